@@ -1,0 +1,11 @@
+//! splatting-tapir: video to camera poses, point cloud and a 3D Gaussian
+//! Splatting scene, on the GPU through wgpu.
+//!
+//! The [`gpu`] module is the compute engine every network and the splat
+//! rasterizer are written on; [`ops`] holds its kernels, each with a CPU
+//! reference beside it.
+
+pub mod gpu;
+pub mod ops;
+
+pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

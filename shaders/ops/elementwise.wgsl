@@ -1,0 +1,87 @@
+// Elementwise kernels: fill, unary (scale/shift + activation), broadcasting binary ops.
+//#include "common/activation.wgsl"
+//#include "common/grid.wgsl"
+
+override WG: u32 = 256u;
+
+struct FillParams {
+    n: u32,
+    value: f32,
+}
+
+struct UnaryParams {
+    n: u32,
+    act: u32,
+    scale: f32,
+    shift: f32,
+}
+
+// Shapes and strides of up to 8 dims, packed in vec4s for uniform layout rules.
+struct BinaryParams {
+    n: u32,
+    op: u32,
+    rank: u32,
+    act: u32,
+    shape: array<vec4<u32>, 2>,
+    stride_a: array<vec4<u32>, 2>,
+    stride_b: array<vec4<u32>, 2>,
+}
+
+const OP_ADD: u32 = 0u;
+const OP_SUB: u32 = 1u;
+const OP_MUL: u32 = 2u;
+const OP_DIV: u32 = 3u;
+
+@group(0) @binding(0) var<uniform> fill_p: FillParams;
+@group(0) @binding(0) var<uniform> unary_p: UnaryParams;
+@group(0) @binding(0) var<uniform> binary_p: BinaryParams;
+@group(0) @binding(1) var<storage, read_write> fill_out: array<f32>;
+@group(0) @binding(1) var<storage, read> x: array<f32>;
+@group(0) @binding(2) var<storage, read_write> unary_out: array<f32>;
+@group(0) @binding(1) var<storage, read> a: array<f32>;
+@group(0) @binding(2) var<storage, read> b: array<f32>;
+@group(0) @binding(3) var<storage, read_write> binary_out: array<f32>;
+
+@compute @workgroup_size(WG)
+fn fill(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i < fill_p.n {
+        fill_out[i] = fill_p.value;
+    }
+}
+
+@compute @workgroup_size(WG)
+fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i < unary_p.n {
+        unary_out[i] = activate(x[i] * unary_p.scale + unary_p.shift, unary_p.act);
+    }
+}
+
+@compute @workgroup_size(WG)
+fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= binary_p.n {
+        return;
+    }
+    var rem = i;
+    var ia = 0u;
+    var ib = 0u;
+    for (var d = i32(binary_p.rank) - 1; d >= 0; d -= 1) {
+        let size = binary_p.shape[d / 4][d % 4];
+        let coord = rem % size;
+        rem = rem / size;
+        ia += coord * binary_p.stride_a[d / 4][d % 4];
+        ib += coord * binary_p.stride_b[d / 4][d % 4];
+    }
+    let va = a[ia];
+    let vb = b[ib];
+    var r: f32;
+    switch binary_p.op {
+        case 0u: { r = va + vb; }
+        case 1u: { r = va - vb; }
+        case 2u: { r = va * vb; }
+        default: { r = va / vb; }
+    }
+    binary_out[i] = activate(r, binary_p.act);
+}

@@ -1,0 +1,179 @@
+// Resampling with PyTorch's exact index conventions: bilinear and bicubic
+// interpolation (F.interpolate), grid_sample (bilinear, zeros/border
+// padding) and 2x2 average pooling. Tensors are NCHW.
+//#include "common/grid.wgsl"
+
+override WG: u32 = 256u;
+
+struct ResizeParams {
+    planes: u32,
+    in_h: u32,
+    in_w: u32,
+    out_h: u32,
+    out_w: u32,
+    align_corners: u32,
+    // Source pixels per destination pixel. PyTorch uses in/out, or 1/scale_factor
+    // when the caller passed scale_factor (transformers' DINOv2 does).
+    scale_h: f32,
+    scale_w: f32,
+}
+
+struct GridParams {
+    n: u32,
+    c: u32,
+    in_h: u32,
+    in_w: u32,
+    // Grid points per batch item (grid is [n, points, 2] of (x, y) in [-1, 1]).
+    points: u32,
+    align_corners: u32,
+    // 0 = zeros, 1 = border.
+    padding: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> rp: ResizeParams;
+@group(0) @binding(0) var<uniform> gp: GridParams;
+@group(0) @binding(1) var<storage, read> src: array<f32>;
+@group(0) @binding(2) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(2) var<storage, read> grid: array<f32>;
+@group(0) @binding(3) var<storage, read_write> sampled: array<f32>;
+
+// area_pixel_compute_source_index in ATen.
+fn source_index(dst_i: u32, out_size: u32, in_size: u32, scale: f32, cubic: bool) -> f32 {
+    if rp.align_corners != 0u {
+        if out_size <= 1u {
+            return 0.0;
+        }
+        return f32(dst_i) * f32(in_size - 1u) / f32(out_size - 1u);
+    }
+    let s = scale * (f32(dst_i) + 0.5) - 0.5;
+    return select(max(s, 0.0), s, cubic);
+}
+
+@compute @workgroup_size(WG)
+fn bilinear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= rp.planes * rp.out_h * rp.out_w {
+        return;
+    }
+    let ox = i % rp.out_w;
+    let oy = (i / rp.out_w) % rp.out_h;
+    let plane = i / (rp.out_w * rp.out_h);
+    let sy = source_index(oy, rp.out_h, rp.in_h, rp.scale_h, false);
+    let sx = source_index(ox, rp.out_w, rp.in_w, rp.scale_w, false);
+    let y0 = min(u32(sy), rp.in_h - 1u);
+    let x0 = min(u32(sx), rp.in_w - 1u);
+    let y1 = min(y0 + 1u, rp.in_h - 1u);
+    let x1 = min(x0 + 1u, rp.in_w - 1u);
+    let ly = sy - f32(y0);
+    let lx = sx - f32(x0);
+    let base = plane * rp.in_h * rp.in_w;
+    let v00 = src[base + y0 * rp.in_w + x0];
+    let v01 = src[base + y0 * rp.in_w + x1];
+    let v10 = src[base + y1 * rp.in_w + x0];
+    let v11 = src[base + y1 * rp.in_w + x1];
+    dst[i] = (1.0 - ly) * ((1.0 - lx) * v00 + lx * v01) + ly * ((1.0 - lx) * v10 + lx * v11);
+}
+
+// Keys' cubic convolution weights with A = -0.75 (ATen's upsample_bicubic2d).
+fn cubic_weights(t: f32) -> vec4<f32> {
+    let a = -0.75;
+    let x0 = t + 1.0;
+    let x1 = t;
+    let x2 = 1.0 - t;
+    let x3 = 2.0 - t;
+    return vec4<f32>(
+        ((a * x0 - 5.0 * a) * x0 + 8.0 * a) * x0 - 4.0 * a,
+        ((a + 2.0) * x1 - (a + 3.0)) * x1 * x1 + 1.0,
+        ((a + 2.0) * x2 - (a + 3.0)) * x2 * x2 + 1.0,
+        ((a * x3 - 5.0 * a) * x3 + 8.0 * a) * x3 - 4.0 * a,
+    );
+}
+
+@compute @workgroup_size(WG)
+fn bicubic(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= rp.planes * rp.out_h * rp.out_w {
+        return;
+    }
+    let ox = i % rp.out_w;
+    let oy = (i / rp.out_w) % rp.out_h;
+    let plane = i / (rp.out_w * rp.out_h);
+    let sy = source_index(oy, rp.out_h, rp.in_h, rp.scale_h, true);
+    let sx = source_index(ox, rp.out_w, rp.in_w, rp.scale_w, true);
+    let fy = floor(sy);
+    let fx = floor(sx);
+    let wy = cubic_weights(sy - fy);
+    let wx = cubic_weights(sx - fx);
+    let base = plane * rp.in_h * rp.in_w;
+    var acc = 0.0;
+    for (var r = 0; r < 4; r++) {
+        let yy = u32(clamp(i32(fy) - 1 + r, 0, i32(rp.in_h) - 1));
+        var row = 0.0;
+        for (var c = 0; c < 4; c++) {
+            let xx = u32(clamp(i32(fx) - 1 + c, 0, i32(rp.in_w) - 1));
+            row += wx[c] * src[base + yy * rp.in_w + xx];
+        }
+        acc += wy[r] * row;
+    }
+    dst[i] = acc;
+}
+
+// One tap of grid_sample: zero outside the image for 'zeros' padding.
+fn tap(base: u32, y: i32, x: i32) -> f32 {
+    if x < 0 || y < 0 || x >= i32(gp.in_w) || y >= i32(gp.in_h) {
+        return 0.0;
+    }
+    return src[base + u32(y) * gp.in_w + u32(x)];
+}
+
+fn unnormalize(coord: f32, size: u32) -> f32 {
+    var c: f32;
+    if gp.align_corners != 0u {
+        c = (coord + 1.0) * 0.5 * f32(size - 1u);
+    } else {
+        c = ((coord + 1.0) * f32(size) - 1.0) * 0.5;
+    }
+    if gp.padding == 1u {
+        c = clamp(c, 0.0, f32(size - 1u));
+    }
+    return c;
+}
+
+// Output [n, c, points]: every channel sampled at every grid point.
+@compute @workgroup_size(WG)
+fn grid_sample(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= gp.n * gp.c * gp.points {
+        return;
+    }
+    let pt = i % gp.points;
+    let ch = (i / gp.points) % gp.c;
+    let b = i / (gp.points * gp.c);
+    let g = (b * gp.points + pt) * 2u;
+    let x = unnormalize(grid[g], gp.in_w);
+    let y = unnormalize(grid[g + 1u], gp.in_h);
+    let x0 = floor(x);
+    let y0 = floor(y);
+    let lx = x - x0;
+    let ly = y - y0;
+    let xi = i32(x0);
+    let yi = i32(y0);
+    let base = (b * gp.c + ch) * gp.in_h * gp.in_w;
+    sampled[i] = (1.0 - ly) * ((1.0 - lx) * tap(base, yi, xi) + lx * tap(base, yi, xi + 1))
+        + ly * ((1.0 - lx) * tap(base, yi + 1, xi) + lx * tap(base, yi + 1, xi + 1));
+}
+
+// 2x2 average pooling, stride 2, floor mode: out [planes, in_h/2, in_w/2].
+@compute @workgroup_size(WG)
+fn avg_pool2(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= rp.planes * rp.out_h * rp.out_w {
+        return;
+    }
+    let ox = i % rp.out_w;
+    let oy = (i / rp.out_w) % rp.out_h;
+    let plane = i / (rp.out_w * rp.out_h);
+    let base = plane * rp.in_h * rp.in_w + 2u * oy * rp.in_w + 2u * ox;
+    dst[i] = 0.25 * (src[base] + src[base + 1u] + src[base + rp.in_w] + src[base + rp.in_w + 1u]);
+}

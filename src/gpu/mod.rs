@@ -1,0 +1,14 @@
+//! The GPU compute engine: context, tensors, buffer pool, pipeline cache and weights.
+
+pub mod context;
+pub mod error;
+pub mod pipeline;
+pub mod pool;
+pub mod tensor;
+pub mod weights;
+
+pub use context::{AdapterClass, ContextOptions, GpuContext, OptionalFeatures};
+pub use error::{GpuError, Result};
+pub use pipeline::{KernelSpec, Shader};
+pub use tensor::Tensor;
+pub use weights::{Scope, WeightError, Weights};

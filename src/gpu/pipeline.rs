@@ -1,0 +1,329 @@
+//! WGSL shaders, their reflection with naga, and the per-device pipeline cache.
+//!
+//! Bind-group layouts are reflected from the WGSL, so a shader is the one
+//! place where its bindings are defined: binding 0 may be a uniform block,
+//! every other binding is a storage buffer bound in declaration order.
+
+use std::borrow::Cow;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+
+use super::error::{GpuError, Result};
+
+/// Shared WGSL helpers that kernels pull in with `//#include "common/<file>"`.
+pub const COMMON_SHADERS: &[(&str, &str)] = &[
+    (
+        "common/activation.wgsl",
+        include_str!("../../shaders/common/activation.wgsl"),
+    ),
+    (
+        "common/grid.wgsl",
+        include_str!("../../shaders/common/grid.wgsl"),
+    ),
+];
+
+/// A WGSL source file under `shaders/`.
+#[derive(Debug)]
+pub struct Shader {
+    /// Path relative to `shaders/`, e.g. `ops/matmul.wgsl`.
+    pub name: &'static str,
+    /// The file's text, `//#include` lines not yet resolved.
+    pub source: &'static str,
+}
+
+impl Shader {
+    /// The source with every `//#include "common/..."` line replaced by that file.
+    pub fn resolved_source(&self) -> Result<String> {
+        resolve_includes(self.name, self.source)
+    }
+}
+
+/// Resolves `//#include "common/<file>"` lines against [`COMMON_SHADERS`].
+pub fn resolve_includes(name: &'static str, source: &str) -> Result<String> {
+    let mut out = String::with_capacity(source.len() + 1024);
+    for line in source.lines() {
+        if let Some(rest) = line.trim().strip_prefix("//#include") {
+            let path = rest.trim().trim_matches('"');
+            let (_, text) = COMMON_SHADERS
+                .iter()
+                .find(|(p, _)| *p == path)
+                .ok_or_else(|| GpuError::Shader {
+                    name,
+                    msg: format!("unknown include '{path}'"),
+                })?;
+            out.push_str(text);
+        } else {
+            out.push_str(line);
+        }
+        out.push('\n');
+    }
+    Ok(out)
+}
+
+/// Parses and validates WGSL with naga, as a test or a build step does.
+pub fn validate_wgsl(
+    name: &'static str,
+    source: &str,
+) -> Result<(naga::Module, naga::valid::ModuleInfo)> {
+    let module = naga::front::wgsl::parse_str(source).map_err(|e| GpuError::Shader {
+        name,
+        msg: e.emit_to_string(source),
+    })?;
+    let info = naga::valid::Validator::new(
+        naga::valid::ValidationFlags::all(),
+        naga::valid::Capabilities::all(),
+    )
+    .validate(&module)
+    .map_err(|e| GpuError::Shader {
+        name,
+        msg: e.emit_to_string(source),
+    })?;
+    Ok((module, info))
+}
+
+/// The bindings an entry point uses, reflected from its WGSL.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct EntryBindings {
+    /// Binding index of the uniform parameter block, if the entry uses one.
+    pub uniform: Option<u32>,
+    /// Size in bytes of the uniform block.
+    pub uniform_size: u32,
+    /// Storage bindings in binding order, with `true` for read-only.
+    pub storage: Vec<(u32, bool)>,
+}
+
+/// Reflects the group-0 bindings used by `entry`.
+pub fn reflect_entry(
+    name: &'static str,
+    module: &naga::Module,
+    info: &naga::valid::ModuleInfo,
+    entry: &str,
+) -> Result<EntryBindings> {
+    let index = module
+        .entry_points
+        .iter()
+        .position(|e| e.name == entry)
+        .ok_or_else(|| GpuError::Shader {
+            name,
+            msg: format!("no entry point '{entry}'"),
+        })?;
+    let ep_info = info.get_entry_point(index);
+    let mut out = EntryBindings {
+        uniform: None,
+        uniform_size: 0,
+        storage: Vec::new(),
+    };
+    for (handle, var) in module.global_variables.iter() {
+        let Some(binding) = &var.binding else {
+            continue;
+        };
+        if ep_info[handle].is_empty() {
+            continue;
+        }
+        if binding.group != 0 {
+            return Err(GpuError::Shader {
+                name,
+                msg: format!(
+                    "'{entry}' uses bind group {}; only group 0 is supported",
+                    binding.group
+                ),
+            });
+        }
+        match var.space {
+            naga::AddressSpace::Uniform => {
+                out.uniform = Some(binding.binding);
+                out.uniform_size = module.types[var.ty].inner.size(module.to_ctx());
+            }
+            naga::AddressSpace::Storage { access } => {
+                out.storage.push((
+                    binding.binding,
+                    !access.contains(naga::StorageAccess::STORE),
+                ));
+            }
+            other => {
+                return Err(GpuError::Shader {
+                    name,
+                    msg: format!("binding {} in unsupported space {other:?}", binding.binding),
+                })
+            }
+        }
+    }
+    out.storage.sort_by_key(|&(b, _)| b);
+    Ok(out)
+}
+
+/// Which pipeline to run: a shader, an entry point and its override constants.
+#[derive(Clone, Debug)]
+pub struct KernelSpec {
+    /// The shader.
+    pub shader: &'static Shader,
+    /// Entry point name.
+    pub entry: &'static str,
+    /// Pipeline-overridable constants (`override` declarations in WGSL).
+    pub constants: Vec<(&'static str, f64)>,
+}
+
+impl KernelSpec {
+    /// A spec without override constants.
+    pub fn new(shader: &'static Shader, entry: &'static str) -> Self {
+        Self {
+            shader,
+            entry,
+            constants: Vec::new(),
+        }
+    }
+
+    /// Adds an override constant.
+    pub fn with(mut self, name: &'static str, value: impl Into<f64>) -> Self {
+        self.constants.push((name, value.into()));
+        self
+    }
+
+    fn key(&self) -> PipelineKey {
+        let mut constants: Vec<(&'static str, u64)> = self
+            .constants
+            .iter()
+            .map(|&(n, v)| (n, v.to_bits()))
+            .collect();
+        constants.sort();
+        PipelineKey {
+            shader: self.shader.name,
+            entry: self.entry,
+            constants,
+        }
+    }
+}
+
+/// Cache key: shader file, entry point, override constants (sorted, bitwise).
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct PipelineKey {
+    shader: &'static str,
+    entry: &'static str,
+    constants: Vec<(&'static str, u64)>,
+}
+
+/// A compute pipeline with its explicit bind-group layout.
+pub(crate) struct CachedPipeline {
+    pub pipeline: wgpu::ComputePipeline,
+    pub layout: wgpu::BindGroupLayout,
+    pub uniform_binding: Option<u32>,
+    pub storage_bindings: Vec<u32>,
+}
+
+struct ShaderEntry {
+    module: wgpu::ShaderModule,
+    naga: naga::Module,
+    info: naga::valid::ModuleInfo,
+}
+
+/// Pipelines created once per device and reused for every dispatch.
+#[derive(Default)]
+pub struct PipelineCache {
+    shaders: Mutex<HashMap<&'static str, Arc<ShaderEntry>>>,
+    pipelines: Mutex<HashMap<PipelineKey, Arc<CachedPipeline>>>,
+}
+
+impl PipelineCache {
+    /// Number of distinct pipelines created so far.
+    pub fn len(&self) -> usize {
+        self.pipelines
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .len()
+    }
+
+    /// Whether no pipeline was created yet.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    fn shader(&self, device: &wgpu::Device, shader: &'static Shader) -> Result<Arc<ShaderEntry>> {
+        let mut shaders = self.shaders.lock().unwrap_or_else(|p| p.into_inner());
+        if let Some(s) = shaders.get(shader.name) {
+            return Ok(s.clone());
+        }
+        let source = shader.resolved_source()?;
+        let (naga, info) = validate_wgsl(shader.name, &source)?;
+        let module = device.create_shader_module(wgpu::ShaderModuleDescriptor {
+            label: Some(shader.name),
+            source: wgpu::ShaderSource::Wgsl(Cow::Owned(source)),
+        });
+        let entry = Arc::new(ShaderEntry { module, naga, info });
+        shaders.insert(shader.name, entry.clone());
+        Ok(entry)
+    }
+
+    pub(crate) fn get(
+        &self,
+        device: &wgpu::Device,
+        spec: &KernelSpec,
+    ) -> Result<Arc<CachedPipeline>> {
+        let key = spec.key();
+        if let Some(p) = self
+            .pipelines
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(&key)
+        {
+            return Ok(p.clone());
+        }
+        let shader = self.shader(device, spec.shader)?;
+        let bindings = reflect_entry(spec.shader.name, &shader.naga, &shader.info, spec.entry)?;
+        let mut entries = Vec::new();
+        if let Some(b) = bindings.uniform {
+            entries.push(wgpu::BindGroupLayoutEntry {
+                binding: b,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Uniform,
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            });
+        }
+        for &(b, read_only) in &bindings.storage {
+            entries.push(wgpu::BindGroupLayoutEntry {
+                binding: b,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            });
+        }
+        let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(spec.entry),
+            entries: &entries,
+        });
+        let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(spec.entry),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(spec.entry),
+            layout: Some(&pipeline_layout),
+            module: &shader.module,
+            entry_point: Some(spec.entry),
+            compilation_options: wgpu::PipelineCompilationOptions {
+                constants: &spec.constants,
+                zero_initialize_workgroup_memory: false,
+            },
+            cache: None,
+        });
+        let cached = Arc::new(CachedPipeline {
+            pipeline,
+            layout,
+            uniform_binding: bindings.uniform,
+            storage_bindings: bindings.storage.iter().map(|&(b, _)| b).collect(),
+        });
+        self.pipelines
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .insert(key, cached.clone());
+        Ok(cached)
+    }
+}

@@ -1,0 +1,249 @@
+//! Batched matrix multiplication with optional transposed B, bias and fused activation.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::{launch, Activation, HostTensor};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+
+/// `shaders/ops/matmul.wgsl`.
+pub static SHADER: Shader = Shader {
+    name: "ops/matmul.wgsl",
+    source: include_str!("../../shaders/ops/matmul.wgsl"),
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct MatmulParams {
+    m: u32,
+    n: u32,
+    k: u32,
+    batch: u32,
+    a_batch_stride: u32,
+    b_batch_stride: u32,
+    trans_b: u32,
+    act: u32,
+    has_bias: u32,
+    alpha: f32,
+    _pad: [u32; 2],
+}
+
+pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
+    vec![
+        (&SHADER, "matmul_reg", size_of::<MatmulParams>()),
+        (&SHADER, "matmul_tiled", size_of::<MatmulParams>()),
+    ]
+}
+
+/// Which matmul kernel runs, and its tile shape.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatmulKernel {
+    /// Register-blocked 4x4 per invocation, operands from storage.
+    Register {
+        /// Workgroup width (invocations along N).
+        wg_x: u32,
+        /// Workgroup height (invocations along M).
+        wg_y: u32,
+    },
+    /// Workgroup-memory tiled; tile is (4 wg_y) x (4 wg_x), `bk` deep.
+    Tiled {
+        /// Workgroup width.
+        wg_x: u32,
+        /// Workgroup height.
+        wg_y: u32,
+        /// Depth of the staged K slice.
+        bk: u32,
+    },
+}
+
+impl MatmulKernel {
+    /// The kernel measured fastest for an adapter class (see BENCHMARKS.md).
+    pub fn for_class(class: AdapterClass) -> Self {
+        match class {
+            AdapterClass::Cpu => MatmulKernel::Register { wg_x: 8, wg_y: 8 },
+            AdapterClass::Gpu => MatmulKernel::Tiled {
+                wg_x: 16,
+                wg_y: 16,
+                bk: 16,
+            },
+        }
+    }
+}
+
+/// C = act(alpha * A op(B) + bias).
+///
+/// A is `[.., M, K]`; B is `[.., K, N]`, or `[.., N, K]` with `trans_b`.
+/// Leading dimensions are the batch; an operand of rank 2 broadcasts over it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Matmul {
+    /// B is stored `[N, K]` (PyTorch `Linear` weight layout).
+    pub trans_b: bool,
+    /// Scale on the product (before bias).
+    pub alpha: f32,
+    /// Fused activation.
+    pub act: Activation,
+    /// Kernel override; `None` picks by adapter class.
+    pub kernel: Option<MatmulKernel>,
+}
+
+impl Default for Matmul {
+    fn default() -> Self {
+        Self {
+            trans_b: false,
+            alpha: 1.0,
+            act: Activation::None,
+            kernel: None,
+        }
+    }
+}
+
+struct Dims {
+    batch: usize,
+    m: usize,
+    n: usize,
+    k: usize,
+    a_batched: bool,
+    b_batched: bool,
+    out_shape: Vec<usize>,
+}
+
+impl Matmul {
+    /// x W^T + b, as `torch.nn.Linear` computes it.
+    pub fn linear() -> Self {
+        Self {
+            trans_b: true,
+            ..Self::default()
+        }
+    }
+
+    fn dims(&self, a: &[usize], b: &[usize], bias: Option<&[usize]>) -> Result<Dims> {
+        let err = |msg: String| GpuError::shape("matmul", msg);
+        if a.len() < 2 || b.len() < 2 {
+            return Err(err(format!("operands need rank >= 2, got {a:?} and {b:?}")));
+        }
+        let (m, k) = (a[a.len() - 2], a[a.len() - 1]);
+        let (kb, n) = if self.trans_b {
+            (b[b.len() - 1], b[b.len() - 2])
+        } else {
+            (b[b.len() - 2], b[b.len() - 1])
+        };
+        if k != kb {
+            return Err(err(format!(
+                "inner dimensions differ: A {a:?}, B {b:?} (trans_b = {})",
+                self.trans_b
+            )));
+        }
+        let a_batch = &a[..a.len() - 2];
+        let b_batch = &b[..b.len() - 2];
+        let batch_shape = match (a_batch.is_empty(), b_batch.is_empty()) {
+            (_, true) => a_batch,
+            (true, false) => b_batch,
+            (false, false) if a_batch == b_batch => a_batch,
+            _ => return Err(err(format!("batch dimensions differ: A {a:?}, B {b:?}"))),
+        };
+        if let Some(bs) = bias {
+            if bs != [n] {
+                return Err(err(format!("bias shape {bs:?}, expected [{n}]")));
+            }
+        }
+        let mut out_shape = batch_shape.to_vec();
+        out_shape.extend([m, n]);
+        Ok(Dims {
+            batch: batch_shape.iter().product(),
+            m,
+            n,
+            k,
+            a_batched: !a_batch.is_empty(),
+            b_batched: !b_batch.is_empty(),
+            out_shape,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        a: &Tensor,
+        b: &Tensor,
+        bias: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let d = self.dims(a.shape(), b.shape(), bias.map(|t| t.shape()))?;
+        let c = Tensor::uninit(ctx, &d.out_shape)?;
+        let params = MatmulParams {
+            m: d.m as u32,
+            n: d.n as u32,
+            k: d.k as u32,
+            batch: d.batch as u32,
+            a_batch_stride: if d.a_batched { (d.m * d.k) as u32 } else { 0 },
+            b_batch_stride: if d.b_batched { (d.k * d.n) as u32 } else { 0 },
+            trans_b: self.trans_b as u32,
+            act: self.act as u32,
+            has_bias: bias.is_some() as u32,
+            alpha: self.alpha,
+            _pad: [0; 2],
+        };
+        let bias_t = bias.unwrap_or(ctx.placeholder());
+        let kernel = self
+            .kernel
+            .unwrap_or_else(|| MatmulKernel::for_class(ctx.adapter_class()));
+        let (spec, tile_x, tile_y) = match kernel {
+            MatmulKernel::Register { wg_x, wg_y } => (
+                KernelSpec::new(&SHADER, "matmul_reg")
+                    .with("WG_X", wg_x)
+                    .with("WG_Y", wg_y),
+                wg_x * 4,
+                wg_y * 4,
+            ),
+            MatmulKernel::Tiled { wg_x, wg_y, bk } => (
+                KernelSpec::new(&SHADER, "matmul_tiled")
+                    .with("WG_X", wg_x)
+                    .with("WG_Y", wg_y)
+                    .with("BK", bk),
+                wg_x * 4,
+                wg_y * 4,
+            ),
+        };
+        let groups = [
+            (d.n as u32).div_ceil(tile_x),
+            (d.m as u32).div_ceil(tile_y),
+            d.batch as u32,
+        ];
+        launch(ctx, &spec, &params, &[a, b, bias_t, &c], groups)?;
+        Ok(c)
+    }
+
+    /// CPU reference (f64 accumulation).
+    pub fn reference(
+        &self,
+        a: &HostTensor,
+        b: &HostTensor,
+        bias: Option<&HostTensor>,
+    ) -> HostTensor {
+        let d = self
+            .dims(&a.shape, &b.shape, bias.map(|t| t.shape.as_slice()))
+            .expect("valid matmul shapes");
+        let mut out = vec![0f32; d.batch * d.m * d.n];
+        for bt in 0..d.batch {
+            let ao = if d.a_batched { bt * d.m * d.k } else { 0 };
+            let bo = if d.b_batched { bt * d.k * d.n } else { 0 };
+            for i in 0..d.m {
+                for j in 0..d.n {
+                    let mut s = 0f64;
+                    for kk in 0..d.k {
+                        let bv = if self.trans_b {
+                            b.data[bo + j * d.k + kk]
+                        } else {
+                            b.data[bo + kk * d.n + j]
+                        };
+                        s += a.data[ao + i * d.k + kk] as f64 * bv as f64;
+                    }
+                    let mut v = self.alpha * s as f32;
+                    if let Some(bias) = bias {
+                        v += bias.data[j];
+                    }
+                    out[bt * d.m * d.n + i * d.n + j] = self.act.apply(v);
+                }
+            }
+        }
+        HostTensor::new(&d.out_shape, out)
+    }
+}

@@ -1,0 +1,95 @@
+//! Batched matmul: every kernel variant, transposes, bias, activation,
+//! broadcasting and sizes that are not multiples of any tile.
+
+use splatting_tapir::ops::matmul::MatmulKernel;
+use splatting_tapir::ops::{Activation, HostTensor, Matmul};
+
+use crate::common::{assert_close, ctx, random, TOL};
+
+const KERNELS: [MatmulKernel; 3] = [
+    MatmulKernel::Register { wg_x: 8, wg_y: 8 },
+    MatmulKernel::Register { wg_x: 4, wg_y: 2 },
+    MatmulKernel::Tiled {
+        wg_x: 8,
+        wg_y: 8,
+        bk: 8,
+    },
+];
+
+fn check(mm: Matmul, a_shape: &[usize], b_shape: &[usize], bias: bool, seed: u64) {
+    let c = ctx();
+    let a = random(a_shape, seed);
+    let b = random(b_shape, seed + 1);
+    let n = if mm.trans_b {
+        b_shape[b_shape.len() - 2]
+    } else {
+        b_shape[b_shape.len() - 1]
+    };
+    let bias = bias.then(|| random(&[n], seed + 2));
+    let want = mm.reference(&a, &b, bias.as_ref());
+    let (ga, gb) = (a.to_gpu(c).unwrap(), b.to_gpu(c).unwrap());
+    let gbias = bias.as_ref().map(|t| t.to_gpu(c).unwrap());
+    for kernel in KERNELS {
+        let k = Matmul {
+            kernel: Some(kernel),
+            ..mm
+        };
+        let got = k.forward(c, &ga, &gb, gbias.as_ref()).unwrap();
+        let got = HostTensor::from_gpu(c, &got).unwrap();
+        assert_close(
+            &got,
+            &want,
+            TOL,
+            &format!("{k:?} A{a_shape:?} B{b_shape:?}"),
+        );
+    }
+}
+
+#[test]
+fn plain_and_odd_sizes() {
+    for (i, &(m, k, n)) in [
+        (1, 1, 1),
+        (4, 4, 4),
+        (33, 17, 65),
+        (70, 129, 31),
+        (5, 300, 3),
+    ]
+    .iter()
+    .enumerate()
+    {
+        check(Matmul::default(), &[m, k], &[k, n], false, 10 + i as u64);
+    }
+}
+
+#[test]
+fn linear_layout_bias_and_activations() {
+    for (i, act) in Activation::ALL.into_iter().enumerate() {
+        let mm = Matmul {
+            act,
+            alpha: 0.75,
+            ..Matmul::linear()
+        };
+        check(mm, &[37, 45], &[19, 45], true, 50 + i as u64);
+    }
+}
+
+#[test]
+fn batched_and_broadcast_operands() {
+    check(Matmul::default(), &[3, 21, 14], &[3, 14, 9], false, 70);
+    check(Matmul::linear(), &[2, 3, 21, 14], &[9, 14], true, 71);
+    check(Matmul::default(), &[13, 6], &[4, 6, 11], false, 72);
+}
+
+#[test]
+fn empty_inner_dimension_gives_bias() {
+    check(Matmul::linear(), &[3, 0], &[5, 0], true, 80);
+}
+
+#[test]
+fn shape_errors_are_clear() {
+    let c = ctx();
+    let a = random(&[3, 4], 1).to_gpu(c).unwrap();
+    let b = random(&[5, 6], 2).to_gpu(c).unwrap();
+    let e = Matmul::default().forward(c, &a, &b, None).unwrap_err();
+    assert!(e.to_string().contains("inner dimensions"), "{e}");
+}
