@@ -1,8 +1,13 @@
 //! One integration-test binary (link time dominates on small machines); each
 //! module covers one part of the engine.
 
+mod attention;
 mod common;
 mod context;
+mod conv;
 mod elementwise;
+mod layout;
 mod matmul;
+mod reduce;
+mod resample;
 mod shaders;

@@ -27,8 +27,15 @@ struct MatmulParams {
     _pad: [u32; 2],
 }
 
+/// `shaders/ops/matmul_vec4.wgsl`.
+pub static SHADER_VEC4: Shader = Shader {
+    name: "ops/matmul_vec4.wgsl",
+    source: include_str!("../../shaders/ops/matmul_vec4.wgsl"),
+};
+
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
     vec![
+        (&SHADER_VEC4, "matmul_vec4", size_of::<MatmulParams>()),
         (&SHADER, "matmul_reg", size_of::<MatmulParams>()),
         (&SHADER, "matmul_tiled", size_of::<MatmulParams>()),
     ]
@@ -39,6 +46,14 @@ pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
 pub enum MatmulKernel {
     /// Register-blocked 4x4 per invocation, operands from storage.
     Register {
+        /// Workgroup width (invocations along N).
+        wg_x: u32,
+        /// Workgroup height (invocations along M).
+        wg_y: u32,
+    },
+    /// Register-blocked 8x4 per invocation with vec4 loads; needs K (and N
+    /// unless `trans_b`) to be multiples of 4, else falls back to `Register`.
+    Vec4 {
         /// Workgroup width (invocations along N).
         wg_x: u32,
         /// Workgroup height (invocations along M).
@@ -59,7 +74,7 @@ impl MatmulKernel {
     /// The kernel measured fastest for an adapter class (see BENCHMARKS.md).
     pub fn for_class(class: AdapterClass) -> Self {
         match class {
-            AdapterClass::Cpu => MatmulKernel::Register { wg_x: 8, wg_y: 8 },
+            AdapterClass::Cpu => MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
             AdapterClass::Gpu => MatmulKernel::Tiled {
                 wg_x: 16,
                 wg_y: 16,
@@ -185,7 +200,19 @@ impl Matmul {
         let kernel = self
             .kernel
             .unwrap_or_else(|| MatmulKernel::for_class(ctx.adapter_class()));
+        let vec4_ok = d.k % 4 == 0 && (self.trans_b || d.n % 4 == 0);
+        let kernel = match kernel {
+            MatmulKernel::Vec4 { wg_x, wg_y } if !vec4_ok => MatmulKernel::Register { wg_x, wg_y },
+            k => k,
+        };
         let (spec, tile_x, tile_y) = match kernel {
+            MatmulKernel::Vec4 { wg_x, wg_y } => (
+                KernelSpec::new(&SHADER_VEC4, "matmul_vec4")
+                    .with("WG_X", wg_x)
+                    .with("WG_Y", wg_y),
+                wg_x * 4,
+                wg_y * 8,
+            ),
             MatmulKernel::Register { wg_x, wg_y } => (
                 KernelSpec::new(&SHADER, "matmul_reg")
                     .with("WG_X", wg_x)

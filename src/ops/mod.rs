@@ -2,15 +2,25 @@
 //! `forward` that records GPU work and a `reference` that computes the same
 //! thing on the CPU, which the tests compare against.
 
+pub mod attention;
+pub mod conv;
 pub mod elementwise;
+pub mod layout;
 pub mod matmul;
+pub mod reduce;
+pub mod resample;
 
 use bytemuck::Pod;
 
 use crate::gpu::{GpuContext, KernelSpec, Result, Tensor};
 
+pub use attention::Attention;
+pub use conv::{Conv1dDepthwise, Conv2d, ConvTranspose2d, Padding1d};
 pub use elementwise::{Binary, BinaryOp, Unary};
+pub use layout::{narrow, Concat, Permute};
 pub use matmul::Matmul;
+pub use reduce::{InstanceNorm, L2Normalize, LayerNorm, Mean, Softmax};
+pub use resample::{AvgPool2, GridPadding, GridSample, Resize, ResizeMode};
 
 /// A CPU tensor: the reference side of every op.
 #[derive(Clone, Debug, PartialEq)]
@@ -139,6 +149,11 @@ pub(crate) fn launch<P: Pod>(
 pub fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
     let mut v = Vec::new();
     v.extend(elementwise::uniform_layouts());
+    v.extend(layout::uniform_layouts());
     v.extend(matmul::uniform_layouts());
+    v.extend(reduce::uniform_layouts());
+    v.extend(resample::uniform_layouts());
+    v.extend(conv::uniform_layouts());
+    v.extend(attention::uniform_layouts());
     v
 }

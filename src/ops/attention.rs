@@ -1,0 +1,211 @@
+//! Multi-head attention with an online softmax (flash-style): the score
+//! matrix is never stored, so any sequence length fits the binding limit.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::elementwise::check_u32;
+use super::{grid_1d, launch, HostTensor};
+use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+
+/// `shaders/ops/attention.wgsl`.
+pub static SHADER: Shader = Shader {
+    name: "ops/attention.wgsl",
+    source: include_str!("../../shaders/ops/attention.wgsl"),
+};
+
+const WG: u32 = 64;
+/// Largest head dimension the kernel holds in registers.
+pub const MAX_HEAD_DIM: usize = 128;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct AttentionParams {
+    batch: u32,
+    heads: u32,
+    nq: u32,
+    nk: u32,
+    d: u32,
+    scale: f32,
+    q_row: u32,
+    q_off: u32,
+    q_batch: u32,
+    k_row: u32,
+    k_off: u32,
+    k_batch: u32,
+    v_row: u32,
+    v_off: u32,
+    v_batch: u32,
+    o_batch: u32,
+}
+
+pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
+    vec![(&SHADER, "attention", size_of::<AttentionParams>())]
+}
+
+/// softmax(scale Q Kᵀ) V per head. Q is `[B, Nq, H·D]`, K and V are
+/// `[B, Nk, H·D]`, the output is `[B, Nq, H·D]` (heads side by side, as
+/// `nn.MultiheadAttention` and ViT blocks lay them out).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Attention {
+    /// Number of heads.
+    pub heads: usize,
+    /// Score scale; `None` is 1/√D.
+    pub scale: Option<f32>,
+}
+
+struct Operand {
+    row: usize,
+    off: usize,
+    batch_stride: usize,
+}
+
+impl Attention {
+    fn head_dim(&self, width: usize) -> Result<usize> {
+        if self.heads == 0 || width % self.heads != 0 {
+            return Err(GpuError::shape(
+                "attention",
+                format!("width {width} not divisible by {} heads", self.heads),
+            ));
+        }
+        let d = width / self.heads;
+        if d > MAX_HEAD_DIM {
+            return Err(GpuError::shape(
+                "attention",
+                format!("head dim {d} > {MAX_HEAD_DIM}"),
+            ));
+        }
+        Ok(d)
+    }
+
+    fn scale(&self, d: usize) -> f32 {
+        self.scale.unwrap_or(1.0 / (d as f32).sqrt())
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn run(
+        &self,
+        ctx: &GpuContext,
+        (b, nq, nk, d): (usize, usize, usize, usize),
+        (q, qo): (&Tensor, Operand),
+        (k, ko): (&Tensor, Operand),
+        (v, vo): (&Tensor, Operand),
+    ) -> Result<Tensor> {
+        let width = self.heads * d;
+        check_u32("attention", b * nq.max(nk) * width * 3)?;
+        let out = Tensor::uninit(ctx, &[b, nq, width])?;
+        let p = AttentionParams {
+            batch: b as u32,
+            heads: self.heads as u32,
+            nq: nq as u32,
+            nk: nk as u32,
+            d: d as u32,
+            scale: self.scale(d),
+            q_row: qo.row as u32,
+            q_off: qo.off as u32,
+            q_batch: qo.batch_stride as u32,
+            k_row: ko.row as u32,
+            k_off: ko.off as u32,
+            k_batch: ko.batch_stride as u32,
+            v_row: vo.row as u32,
+            v_off: vo.off as u32,
+            v_batch: vo.batch_stride as u32,
+            o_batch: (nq * width) as u32,
+        };
+        let spec = KernelSpec::new(&SHADER, "attention").with("WG", WG);
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[q, k, v, &out],
+            grid_1d(ctx, b * self.heads * nq, WG),
+        )?;
+        Ok(out)
+    }
+
+    /// Attention over separate Q, K, V tensors.
+    pub fn forward(&self, ctx: &GpuContext, q: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+        let (&[b, nq, w], &[bk, nk, wk], &[bv, nv, wv]) = (q.shape(), k.shape(), v.shape()) else {
+            return Err(GpuError::shape("attention", "expects [B, N, H*D] operands"));
+        };
+        if (bk, wk) != (b, w) || (bv, nv, wv) != (b, nk, w) {
+            return Err(GpuError::shape(
+                "attention",
+                format!(
+                    "Q {:?}, K {:?}, V {:?} do not agree",
+                    q.shape(),
+                    k.shape(),
+                    v.shape()
+                ),
+            ));
+        }
+        let d = self.head_dim(w)?;
+        let op = |n: usize| Operand {
+            row: w,
+            off: 0,
+            batch_stride: n * w,
+        };
+        self.run(ctx, (b, nq, nk, d), (q, op(nq)), (k, op(nk)), (v, op(nk)))
+    }
+
+    /// Self-attention straight from a fused projection `[B, N, 3·H·D]` laid
+    /// out (Q | K | V), as ViT `qkv` linears produce it.
+    pub fn forward_fused(&self, ctx: &GpuContext, qkv: &Tensor) -> Result<Tensor> {
+        let &[b, n, w3] = qkv.shape() else {
+            return Err(GpuError::shape(
+                "attention",
+                format!("fused qkv must be [B, N, 3W], got {:?}", qkv.shape()),
+            ));
+        };
+        if w3 % 3 != 0 {
+            return Err(GpuError::shape(
+                "attention",
+                format!("fused width {w3} not divisible by 3"),
+            ));
+        }
+        let w = w3 / 3;
+        let d = self.head_dim(w)?;
+        let op = |i: usize| Operand {
+            row: w3,
+            off: i * w,
+            batch_stride: n * w3,
+        };
+        self.run(ctx, (b, n, n, d), (qkv, op(0)), (qkv, op(1)), (qkv, op(2)))
+    }
+
+    /// CPU reference: the full score matrix and a plain softmax, in f64.
+    pub fn reference(&self, q: &HostTensor, k: &HostTensor, v: &HostTensor) -> HostTensor {
+        let (b, nq, w) = (q.shape[0], q.shape[1], q.shape[2]);
+        let nk = k.shape[1];
+        let d = self.head_dim(w).expect("valid width");
+        let scale = self.scale(d) as f64;
+        let mut out = vec![0f32; b * nq * w];
+        for bi in 0..b {
+            for h in 0..self.heads {
+                for i in 0..nq {
+                    let qrow = &q.data[(bi * nq + i) * w + h * d..][..d];
+                    let scores: Vec<f64> = (0..nk)
+                        .map(|j| {
+                            let krow = &k.data[(bi * nk + j) * w + h * d..][..d];
+                            scale
+                                * qrow
+                                    .iter()
+                                    .zip(krow)
+                                    .map(|(a, b)| *a as f64 * *b as f64)
+                                    .sum::<f64>()
+                        })
+                        .collect();
+                    let m = scores.iter().cloned().fold(f64::MIN, f64::max);
+                    let e: Vec<f64> = scores.iter().map(|s| (s - m).exp()).collect();
+                    let z: f64 = e.iter().sum();
+                    for c in 0..d {
+                        let s: f64 = (0..nk)
+                            .map(|j| e[j] * v.data[(bi * nk + j) * w + h * d + c] as f64)
+                            .sum();
+                        out[(bi * nq + i) * w + h * d + c] = (s / z) as f32;
+                    }
+                }
+            }
+        }
+        HostTensor::new(&[b, nq, w], out)
+    }
+}

@@ -1,0 +1,451 @@
+//! Convolutions: conv2d (stride, asymmetric padding, groups), conv-transpose2d
+//! and depthwise conv1d over time ('same' or causal padding). NCHW, PyTorch
+//! weight layouts.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::elementwise::check_u32;
+use super::{grid_1d, launch, HostTensor};
+use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+
+/// `shaders/ops/conv.wgsl`.
+pub static SHADER: Shader = Shader {
+    name: "ops/conv.wgsl",
+    source: include_str!("../../shaders/ops/conv.wgsl"),
+};
+
+const WG: u32 = 64;
+const WG_X: u32 = 16;
+const WG_Y: u32 = 4;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+struct ConvParams {
+    n: u32,
+    cin: u32,
+    h: u32,
+    w: u32,
+    cout: u32,
+    oh: u32,
+    ow: u32,
+    groups: u32,
+    kh: u32,
+    kw: u32,
+    stride_h: u32,
+    stride_w: u32,
+    pad_top: u32,
+    pad_left: u32,
+    has_bias: u32,
+    co_tiles: u32,
+}
+
+pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
+    ["conv2d", "conv_transpose2d", "conv1d_depthwise"]
+        .into_iter()
+        .map(|e| (&SHADER, e, size_of::<ConvParams>()))
+        .collect()
+}
+
+fn check_bias(op: &'static str, bias: Option<&[usize]>, c: usize) -> Result<()> {
+    match bias {
+        Some(s) if s != [c] => Err(GpuError::shape(op, format!("bias {s:?}, expected [{c}]"))),
+        _ => Ok(()),
+    }
+}
+
+/// 2D convolution (`nn.Conv2d`, dilation 1).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv2d {
+    /// (vertical, horizontal) stride.
+    pub stride: (usize, usize),
+    /// Padding (top, bottom, left, right); PyTorch's `padding=p` is (p, p, p, p).
+    pub padding: (usize, usize, usize, usize),
+    /// Channel groups (`groups = Cin` is depthwise).
+    pub groups: usize,
+}
+
+impl Conv2d {
+    /// Stride `s`, symmetric padding `p`, one group.
+    pub fn new(stride: usize, padding: usize) -> Self {
+        Self {
+            stride: (stride, stride),
+            padding: (padding, padding, padding, padding),
+            groups: 1,
+        }
+    }
+
+    fn params(&self, x: &[usize], w: &[usize], bias: Option<&[usize]>) -> Result<ConvParams> {
+        let (&[n, cin, h, wd], &[cout, cin_g, kh, kw]) = (x, w) else {
+            return Err(GpuError::shape(
+                "conv2d",
+                format!("expects x [N,C,H,W] and weight [Cout,Cin/g,KH,KW], got {x:?} and {w:?}"),
+            ));
+        };
+        let g = self.groups;
+        if g == 0 || cin % g != 0 || cout % g != 0 || cin / g != cin_g {
+            return Err(GpuError::shape(
+                "conv2d",
+                format!("input {x:?} and weight {w:?} do not fit {g} groups"),
+            ));
+        }
+        check_bias("conv2d", bias, cout)?;
+        let (pt, pb, pl, pr) = self.padding;
+        let (sh, sw) = self.stride;
+        if h + pt + pb < kh || wd + pl + pr < kw || sh == 0 || sw == 0 {
+            return Err(GpuError::shape(
+                "conv2d",
+                format!("kernel {kh}x{kw} larger than padded input {x:?}"),
+            ));
+        }
+        let oh = (h + pt + pb - kh) / sh + 1;
+        let ow = (wd + pl + pr - kw) / sw + 1;
+        check_u32("conv2d", n * cout * oh * ow)?;
+        check_u32("conv2d", n * cin * h * wd)?;
+        Ok(ConvParams {
+            n: n as u32,
+            cin: cin as u32,
+            h: h as u32,
+            w: wd as u32,
+            cout: cout as u32,
+            oh: oh as u32,
+            ow: ow as u32,
+            groups: g as u32,
+            kh: kh as u32,
+            kw: kw as u32,
+            stride_h: sh as u32,
+            stride_w: sw as u32,
+            pad_top: pt as u32,
+            pad_left: pl as u32,
+            has_bias: bias.is_some() as u32,
+            co_tiles: (cout / g).div_ceil(4) as u32,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        w: &Tensor,
+        bias: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
+        let y = Tensor::uninit(
+            ctx,
+            &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
+        )?;
+        let spec = KernelSpec::new(&SHADER, "conv2d")
+            .with("WG_X", WG_X)
+            .with("WG_Y", WG_Y);
+        let groups = [
+            p.ow.div_ceil(4).div_ceil(WG_X),
+            p.oh.div_ceil(WG_Y),
+            p.n * p.groups * p.co_tiles,
+        ];
+        let bias = bias.unwrap_or(ctx.placeholder());
+        launch(ctx, &spec, &p, &[x, w, bias, &y], groups)?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64 accumulation).
+    pub fn reference(
+        &self,
+        x: &HostTensor,
+        w: &HostTensor,
+        bias: Option<&HostTensor>,
+    ) -> HostTensor {
+        let p = self
+            .params(&x.shape, &w.shape, bias.map(|b| b.shape.as_slice()))
+            .expect("valid conv2d shapes");
+        let (cin, h, wd, cout) = (p.cin as usize, p.h as usize, p.w as usize, p.cout as usize);
+        let (oh, ow, kh, kw) = (p.oh as usize, p.ow as usize, p.kh as usize, p.kw as usize);
+        let (cin_g, cout_g) = (cin / self.groups, cout / self.groups);
+        let mut out = vec![0f32; p.n as usize * cout * oh * ow];
+        for b in 0..p.n as usize {
+            for co in 0..cout {
+                let g = co / cout_g;
+                for oy in 0..oh {
+                    for ox in 0..ow {
+                        let mut s = bias.map_or(0.0, |t| t.data[co] as f64);
+                        for ci in 0..cin_g {
+                            for ky in 0..kh {
+                                for kx in 0..kw {
+                                    let iy =
+                                        (oy * self.stride.0 + ky) as i64 - self.padding.0 as i64;
+                                    let ix =
+                                        (ox * self.stride.1 + kx) as i64 - self.padding.2 as i64;
+                                    if iy < 0 || ix < 0 || iy >= h as i64 || ix >= wd as i64 {
+                                        continue;
+                                    }
+                                    let xi = ((b * cin + g * cin_g + ci) * h + iy as usize) * wd
+                                        + ix as usize;
+                                    let wi = ((co * cin_g + ci) * kh + ky) * kw + kx;
+                                    s += x.data[xi] as f64 * w.data[wi] as f64;
+                                }
+                            }
+                        }
+                        out[((b * cout + co) * oh + oy) * ow + ox] = s as f32;
+                    }
+                }
+            }
+        }
+        HostTensor::new(&[p.n as usize, cout, oh, ow], out)
+    }
+}
+
+/// Transposed 2D convolution (`nn.ConvTranspose2d`, groups 1, no output padding).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ConvTranspose2d {
+    /// (vertical, horizontal) stride.
+    pub stride: (usize, usize),
+    /// Symmetric padding (vertical, horizontal).
+    pub padding: (usize, usize),
+}
+
+impl ConvTranspose2d {
+    /// Kernel = stride, no padding: the DPT reassemble upsampler.
+    pub fn new(stride: usize) -> Self {
+        Self {
+            stride: (stride, stride),
+            padding: (0, 0),
+        }
+    }
+
+    fn params(&self, x: &[usize], w: &[usize], bias: Option<&[usize]>) -> Result<ConvParams> {
+        let (&[n, cin, h, wd], &[wcin, cout, kh, kw]) = (x, w) else {
+            return Err(GpuError::shape(
+                "conv_transpose2d",
+                format!("expects x [N,C,H,W] and weight [Cin,Cout,KH,KW], got {x:?} and {w:?}"),
+            ));
+        };
+        if wcin != cin {
+            return Err(GpuError::shape(
+                "conv_transpose2d",
+                format!("input {x:?} vs weight {w:?}"),
+            ));
+        }
+        check_bias("conv_transpose2d", bias, cout)?;
+        let (sh, sw) = self.stride;
+        let (ph, pw) = self.padding;
+        let oh = ((h - 1) * sh + kh).checked_sub(2 * ph);
+        let ow = ((wd - 1) * sw + kw).checked_sub(2 * pw);
+        let (Some(oh), Some(ow)) = (oh, ow) else {
+            return Err(GpuError::shape(
+                "conv_transpose2d",
+                "padding larger than the output",
+            ));
+        };
+        check_u32("conv_transpose2d", n * cout * oh * ow)?;
+        Ok(ConvParams {
+            n: n as u32,
+            cin: cin as u32,
+            h: h as u32,
+            w: wd as u32,
+            cout: cout as u32,
+            oh: oh as u32,
+            ow: ow as u32,
+            groups: 1,
+            kh: kh as u32,
+            kw: kw as u32,
+            stride_h: sh as u32,
+            stride_w: sw as u32,
+            pad_top: ph as u32,
+            pad_left: pw as u32,
+            has_bias: bias.is_some() as u32,
+            co_tiles: 0,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        w: &Tensor,
+        bias: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
+        let y = Tensor::uninit(
+            ctx,
+            &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
+        )?;
+        let spec = KernelSpec::new(&SHADER, "conv_transpose2d").with("WG", WG);
+        let bias = bias.unwrap_or(ctx.placeholder());
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[x, w, bias, &y],
+            grid_1d(ctx, y.numel(), WG),
+        )?;
+        Ok(y)
+    }
+
+    /// CPU reference: the scatter form (each input pixel spreads its kernel).
+    pub fn reference(
+        &self,
+        x: &HostTensor,
+        w: &HostTensor,
+        bias: Option<&HostTensor>,
+    ) -> HostTensor {
+        let p = self
+            .params(&x.shape, &w.shape, bias.map(|b| b.shape.as_slice()))
+            .expect("valid conv_transpose2d shapes");
+        let (n, cin, h, wd) = (p.n as usize, p.cin as usize, p.h as usize, p.w as usize);
+        let (cout, oh, ow, kh, kw) = (
+            p.cout as usize,
+            p.oh as usize,
+            p.ow as usize,
+            p.kh as usize,
+            p.kw as usize,
+        );
+        let mut out = vec![0f64; n * cout * oh * ow];
+        for b in 0..n {
+            for co in 0..cout {
+                let bv = bias.map_or(0.0, |t| t.data[co] as f64);
+                out[(b * cout + co) * oh * ow..(b * cout + co + 1) * oh * ow].fill(bv);
+            }
+            for ci in 0..cin {
+                for iy in 0..h {
+                    for ix in 0..wd {
+                        let xv = x.data[((b * cin + ci) * h + iy) * wd + ix] as f64;
+                        for co in 0..cout {
+                            for ky in 0..kh {
+                                for kx in 0..kw {
+                                    let oy =
+                                        (iy * self.stride.0 + ky) as i64 - self.padding.0 as i64;
+                                    let ox =
+                                        (ix * self.stride.1 + kx) as i64 - self.padding.1 as i64;
+                                    if oy < 0 || ox < 0 || oy >= oh as i64 || ox >= ow as i64 {
+                                        continue;
+                                    }
+                                    let wv = w.data[((ci * cout + co) * kh + ky) * kw + kx] as f64;
+                                    out[((b * cout + co) * oh + oy as usize) * ow + ox as usize] +=
+                                        xv * wv;
+                                }
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        HostTensor::new(
+            &[n, cout, oh, ow],
+            out.into_iter().map(|v| v as f32).collect(),
+        )
+    }
+}
+
+/// Padding of [`Conv1dDepthwise`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Padding1d {
+    /// Output as long as the input, `padding="same"` (extra pad on the right for even kernels).
+    Same,
+    /// All padding on the left: output t sees inputs up to t (online models).
+    Causal,
+}
+
+/// Depthwise 1D convolution over time: x `[N, C, T]`, weight `[C, 1, K]`, bias `[C]`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Conv1dDepthwise {
+    /// Padding rule.
+    pub padding: Padding1d,
+}
+
+impl Conv1dDepthwise {
+    fn params(&self, x: &[usize], w: &[usize], bias: Option<&[usize]>) -> Result<ConvParams> {
+        let (&[n, c, t], &[wc, 1, k]) = (x, w) else {
+            return Err(GpuError::shape(
+                "conv1d_depthwise",
+                format!("expects x [N,C,T] and weight [C,1,K], got {x:?} and {w:?}"),
+            ));
+        };
+        if wc != c {
+            return Err(GpuError::shape(
+                "conv1d_depthwise",
+                format!("input {x:?} vs weight {w:?}"),
+            ));
+        }
+        check_bias("conv1d_depthwise", bias, c)?;
+        let left = match self.padding {
+            Padding1d::Same => (k - 1) / 2,
+            Padding1d::Causal => k - 1,
+        };
+        check_u32("conv1d_depthwise", n * c * t)?;
+        Ok(ConvParams {
+            n: n as u32,
+            cin: c as u32,
+            h: 1,
+            w: t as u32,
+            cout: c as u32,
+            oh: 1,
+            ow: t as u32,
+            groups: c as u32,
+            kh: 1,
+            kw: k as u32,
+            stride_h: 1,
+            stride_w: 1,
+            pad_top: 0,
+            pad_left: left as u32,
+            has_bias: bias.is_some() as u32,
+            co_tiles: 0,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        w: &Tensor,
+        bias: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
+        let y = Tensor::uninit(ctx, x.shape())?;
+        let spec = KernelSpec::new(&SHADER, "conv1d_depthwise").with("WG", WG);
+        let bias = bias.unwrap_or(ctx.placeholder());
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[x, w, bias, &y],
+            grid_1d(ctx, y.numel(), WG),
+        )?;
+        Ok(y)
+    }
+
+    /// CPU reference.
+    pub fn reference(
+        &self,
+        x: &HostTensor,
+        w: &HostTensor,
+        bias: Option<&HostTensor>,
+    ) -> HostTensor {
+        let p = self
+            .params(&x.shape, &w.shape, bias.map(|b| b.shape.as_slice()))
+            .expect("valid conv1d shapes");
+        let (c, t, k, left) = (
+            p.cin as usize,
+            p.w as usize,
+            p.kw as usize,
+            p.pad_left as usize,
+        );
+        let mut out = Vec::with_capacity(x.data.len());
+        for b in 0..p.n as usize {
+            for ch in 0..c {
+                for ti in 0..t {
+                    let mut s = bias.map_or(0.0, |v| v.data[ch] as f64);
+                    for kk in 0..k {
+                        let src = (ti + kk) as i64 - left as i64;
+                        if src >= 0 && (src as usize) < t {
+                            s += x.data[(b * c + ch) * t + src as usize] as f64
+                                * w.data[ch * k + kk] as f64;
+                        }
+                    }
+                    out.push(s as f32);
+                }
+            }
+        }
+        HostTensor::new(&x.shape, out)
+    }
+}

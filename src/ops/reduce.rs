@@ -1,0 +1,349 @@
+//! Ops along one axis: softmax, mean, L2 normalisation, layer and instance norm.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::elementwise::check_u32;
+use super::{grid_1d, launch, HostTensor};
+use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+
+/// `shaders/ops/reduce.wgsl`.
+pub static SHADER: Shader = Shader {
+    name: "ops/reduce.wgsl",
+    source: include_str!("../../shaders/ops/reduce.wgsl"),
+};
+
+const WG: u32 = 64;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct LineParams {
+    outer: u32,
+    axis: u32,
+    inner: u32,
+    affine: u32,
+    eps: f32,
+    has_beta: u32,
+    channels: u32,
+    _pad: u32,
+}
+
+pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
+    ["softmax", "mean", "l2_normalize", "normalize"]
+        .into_iter()
+        .map(|e| (&SHADER, e, size_of::<LineParams>()))
+        .collect()
+}
+
+/// `shape` seen as `[outer, shape[axis], inner]`.
+fn split(op: &'static str, shape: &[usize], axis: usize) -> Result<(usize, usize, usize)> {
+    if axis >= shape.len() {
+        return Err(GpuError::shape(op, format!("axis {axis} of {shape:?}")));
+    }
+    Ok((
+        shape[..axis].iter().product(),
+        shape[axis],
+        shape[axis + 1..].iter().product(),
+    ))
+}
+
+fn line_params(op: &'static str, outer: usize, axis: usize, inner: usize) -> Result<LineParams> {
+    check_u32(op, outer * axis * inner)?;
+    Ok(LineParams {
+        outer: outer as u32,
+        axis: axis as u32,
+        inner: inner as u32,
+        affine: 2,
+        eps: 0.0,
+        has_beta: 0,
+        channels: 1,
+        _pad: 0,
+    })
+}
+
+fn run_line(
+    ctx: &GpuContext,
+    entry: &'static str,
+    p: &LineParams,
+    x: &Tensor,
+    y: &Tensor,
+    gamma: Option<&Tensor>,
+    beta: Option<&Tensor>,
+) -> Result<()> {
+    let spec = KernelSpec::new(&SHADER, entry).with("WG", WG);
+    let lines = (p.outer * p.inner) as usize;
+    let mut bound: Vec<&Tensor> = vec![x, y];
+    if entry == "normalize" {
+        bound.push(gamma.unwrap_or(ctx.placeholder()));
+        bound.push(beta.unwrap_or(ctx.placeholder()));
+    }
+    launch(ctx, &spec, p, &bound, grid_1d(ctx, lines, WG))
+}
+
+/// Iterates the lines of `[outer, axis, inner]`: yields each line's base index.
+fn lines(outer: usize, axis: usize, inner: usize) -> impl Iterator<Item = usize> {
+    (0..outer).flat_map(move |o| (0..inner).map(move |j| o * axis * inner + j))
+}
+
+/// Softmax along an axis.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Softmax {
+    /// The axis.
+    pub axis: usize,
+}
+
+impl Softmax {
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        let (o, a, i) = split("softmax", x.shape(), self.axis)?;
+        let y = Tensor::uninit(ctx, x.shape())?;
+        run_line(
+            ctx,
+            "softmax",
+            &line_params("softmax", o, a, i)?,
+            x,
+            &y,
+            None,
+            None,
+        )?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64).
+    pub fn reference(&self, x: &HostTensor) -> HostTensor {
+        let (o, a, i) = split("softmax", &x.shape, self.axis).expect("valid axis");
+        let mut y = x.data.clone();
+        for base in lines(o, a, i) {
+            let idx = |k: usize| base + k * i;
+            let m = (0..a)
+                .map(|k| x.data[idx(k)] as f64)
+                .fold(f64::MIN, f64::max);
+            let s: f64 = (0..a).map(|k| (x.data[idx(k)] as f64 - m).exp()).sum();
+            for k in 0..a {
+                y[idx(k)] = ((x.data[idx(k)] as f64 - m).exp() / s) as f32;
+            }
+        }
+        HostTensor::new(&x.shape, y)
+    }
+}
+
+/// Mean over an axis (the axis is removed).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Mean {
+    /// The axis.
+    pub axis: usize,
+}
+
+impl Mean {
+    fn out_shape(&self, shape: &[usize]) -> Vec<usize> {
+        let mut s = shape.to_vec();
+        s.remove(self.axis);
+        s
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        let (o, a, i) = split("mean", x.shape(), self.axis)?;
+        let y = Tensor::uninit(ctx, &self.out_shape(x.shape()))?;
+        run_line(
+            ctx,
+            "mean",
+            &line_params("mean", o, a, i)?,
+            x,
+            &y,
+            None,
+            None,
+        )?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64).
+    pub fn reference(&self, x: &HostTensor) -> HostTensor {
+        let (o, a, i) = split("mean", &x.shape, self.axis).expect("valid axis");
+        let data = lines(o, a, i)
+            .map(|base| {
+                ((0..a).map(|k| x.data[base + k * i] as f64).sum::<f64>() / a as f64) as f32
+            })
+            .collect();
+        HostTensor::new(&self.out_shape(&x.shape), data)
+    }
+}
+
+/// x / max(||x||₂, eps) along an axis (`F.normalize`, default eps 1e-12).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct L2Normalize {
+    /// The axis.
+    pub axis: usize,
+    /// Lower bound on the norm.
+    pub eps: f32,
+}
+
+impl L2Normalize {
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        let (o, a, i) = split("l2_normalize", x.shape(), self.axis)?;
+        let y = Tensor::uninit(ctx, x.shape())?;
+        let p = LineParams {
+            eps: self.eps,
+            ..line_params("l2_normalize", o, a, i)?
+        };
+        run_line(ctx, "l2_normalize", &p, x, &y, None, None)?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64).
+    pub fn reference(&self, x: &HostTensor) -> HostTensor {
+        let (o, a, i) = split("l2_normalize", &x.shape, self.axis).expect("valid axis");
+        let mut y = x.data.clone();
+        for base in lines(o, a, i) {
+            let n = (0..a)
+                .map(|k| (x.data[base + k * i] as f64).powi(2))
+                .sum::<f64>()
+                .sqrt();
+            let inv = 1.0 / n.max(self.eps as f64);
+            for k in 0..a {
+                y[base + k * i] = (x.data[base + k * i] as f64 * inv) as f32;
+            }
+        }
+        HostTensor::new(&x.shape, y)
+    }
+}
+
+/// (x - mean) / sqrt(var + eps) over `lines`, then `gamma[c] * . + beta[c]`
+/// with `c = channel(line, k)`: the reference for both norms.
+fn normalize_reference(
+    x: &HostTensor,
+    (o, a, i): (usize, usize, usize),
+    eps: f32,
+    affine: impl Fn(usize, usize) -> (f32, f32),
+) -> HostTensor {
+    let mut y = x.data.clone();
+    for (line, base) in lines(o, a, i).enumerate() {
+        let v: Vec<f64> = (0..a).map(|k| x.data[base + k * i] as f64).collect();
+        let mu = v.iter().sum::<f64>() / a as f64;
+        let var = v.iter().map(|t| (t - mu).powi(2)).sum::<f64>() / a as f64;
+        let rstd = 1.0 / (var + eps as f64).sqrt();
+        for k in 0..a {
+            let (g, b) = affine(line, k);
+            y[base + k * i] = ((v[k] - mu) * rstd * g as f64 + b as f64) as f32;
+        }
+    }
+    HostTensor::new(&x.shape, y)
+}
+
+/// Layer norm over the last axis with weight `[C]` and optional bias `[C]`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LayerNorm {
+    /// Added to the variance.
+    pub eps: f32,
+}
+
+impl LayerNorm {
+    /// Runs on the GPU.
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        gamma: &Tensor,
+        beta: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let c = *x
+            .shape()
+            .last()
+            .ok_or_else(|| GpuError::shape("layer_norm", "rank 0 input"))?;
+        if gamma.shape() != [c] || beta.is_some_and(|b| b.shape() != [c]) {
+            return Err(GpuError::shape(
+                "layer_norm",
+                format!("weight/bias must be [{c}] for input {:?}", x.shape()),
+            ));
+        }
+        let y = Tensor::uninit(ctx, x.shape())?;
+        let p = LineParams {
+            affine: 0,
+            eps: self.eps,
+            has_beta: beta.is_some() as u32,
+            ..line_params("layer_norm", x.numel() / c.max(1), c, 1)?
+        };
+        run_line(ctx, "normalize", &p, x, &y, Some(gamma), beta)?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64).
+    pub fn reference(
+        &self,
+        x: &HostTensor,
+        gamma: &HostTensor,
+        beta: Option<&HostTensor>,
+    ) -> HostTensor {
+        let c = *x.shape.last().expect("rank >= 1");
+        normalize_reference(x, (x.data.len() / c, c, 1), self.eps, |_, k| {
+            (gamma.data[k], beta.map_or(0.0, |b| b.data[k]))
+        })
+    }
+}
+
+/// Instance norm of `[N, C, ...]` over the trailing (spatial) dims, with
+/// optional per-channel affine weight and bias (`nn.InstanceNorm2d(affine=True)`).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct InstanceNorm {
+    /// Added to the variance.
+    pub eps: f32,
+}
+
+impl InstanceNorm {
+    fn dims(shape: &[usize]) -> Result<(usize, usize, usize)> {
+        if shape.len() < 3 {
+            return Err(GpuError::shape(
+                "instance_norm",
+                format!("need [N, C, ...], got {shape:?}"),
+            ));
+        }
+        Ok((shape[0], shape[1], shape[2..].iter().product()))
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        affine: Option<(&Tensor, &Tensor)>,
+    ) -> Result<Tensor> {
+        let (n, c, hw) = Self::dims(x.shape())?;
+        if affine.is_some_and(|(g, b)| g.shape() != [c] || b.shape() != [c]) {
+            return Err(GpuError::shape(
+                "instance_norm",
+                format!("weight/bias must be [{c}]"),
+            ));
+        }
+        let y = Tensor::uninit(ctx, x.shape())?;
+        let p = LineParams {
+            affine: if affine.is_some() { 1 } else { 2 },
+            eps: self.eps,
+            has_beta: affine.is_some() as u32,
+            channels: c as u32,
+            ..line_params("instance_norm", n * c, hw, 1)?
+        };
+        run_line(
+            ctx,
+            "normalize",
+            &p,
+            x,
+            &y,
+            affine.map(|a| a.0),
+            affine.map(|a| a.1),
+        )?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64).
+    pub fn reference(
+        &self,
+        x: &HostTensor,
+        affine: Option<(&HostTensor, &HostTensor)>,
+    ) -> HostTensor {
+        let (n, c, hw) = Self::dims(&x.shape).expect("[N, C, ...]");
+        normalize_reference(x, (n * c, hw, 1), self.eps, |line, _| match affine {
+            Some((g, b)) => (g.data[line % c], b.data[line % c]),
+            None => (1.0, 0.0),
+        })
+    }
+}

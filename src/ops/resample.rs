@@ -1,0 +1,369 @@
+//! Interpolation with PyTorch's conventions: `F.interpolate` (bilinear,
+//! bicubic), `F.grid_sample` (bilinear) and 2x2 average pooling. NCHW.
+
+use bytemuck::{Pod, Zeroable};
+
+use super::elementwise::check_u32;
+use super::{grid_1d, launch, HostTensor};
+use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+
+/// `shaders/ops/resample.wgsl`.
+pub static SHADER: Shader = Shader {
+    name: "ops/resample.wgsl",
+    source: include_str!("../../shaders/ops/resample.wgsl"),
+};
+
+const WG: u32 = 256;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct ResizeParams {
+    planes: u32,
+    in_h: u32,
+    in_w: u32,
+    out_h: u32,
+    out_w: u32,
+    align_corners: u32,
+    scale_h: f32,
+    scale_w: f32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct GridParams {
+    n: u32,
+    c: u32,
+    in_h: u32,
+    in_w: u32,
+    points: u32,
+    align_corners: u32,
+    padding: u32,
+    _pad: u32,
+}
+
+pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
+    vec![
+        (&SHADER, "bilinear", size_of::<ResizeParams>()),
+        (&SHADER, "bicubic", size_of::<ResizeParams>()),
+        (&SHADER, "avg_pool2", size_of::<ResizeParams>()),
+        (&SHADER, "grid_sample", size_of::<GridParams>()),
+    ]
+}
+
+fn nchw(op: &'static str, shape: &[usize]) -> Result<(usize, usize, usize)> {
+    match shape {
+        [n, c, h, w] => Ok((n * c, *h, *w)),
+        _ => Err(GpuError::shape(op, format!("expects NCHW, got {shape:?}"))),
+    }
+}
+
+/// Interpolation kernel of [`Resize`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ResizeMode {
+    /// `mode="bilinear"`.
+    Bilinear,
+    /// `mode="bicubic"` (A = -0.75, clamped taps).
+    Bicubic,
+}
+
+/// `F.interpolate(x, size=(out_h, out_w), mode, align_corners)`.
+///
+/// `scale_factor` reproduces calls that pass `scale_factor=` instead of
+/// `size=`: PyTorch then maps pixels with 1/scale_factor, not in/out, which
+/// gives different values when the output size was rounded.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Resize {
+    /// Kernel.
+    pub mode: ResizeMode,
+    /// Output height and width.
+    pub out: (usize, usize),
+    /// Corner pixels aligned (`align_corners=True`).
+    pub align_corners: bool,
+    /// `(sh, sw)` when the call used `scale_factor=(sh, sw)`.
+    pub scale_factor: Option<(f64, f64)>,
+}
+
+impl Resize {
+    /// Bilinear to a size.
+    pub fn bilinear(out: (usize, usize), align_corners: bool) -> Self {
+        Self {
+            mode: ResizeMode::Bilinear,
+            out,
+            align_corners,
+            scale_factor: None,
+        }
+    }
+
+    /// Bicubic to a size, `align_corners=False`.
+    pub fn bicubic(out: (usize, usize)) -> Self {
+        Self {
+            mode: ResizeMode::Bicubic,
+            out,
+            align_corners: false,
+            scale_factor: None,
+        }
+    }
+
+    fn params(&self, planes: usize, h: usize, w: usize) -> Result<ResizeParams> {
+        let (oh, ow) = self.out;
+        check_u32("resize", planes * oh * ow)?;
+        if h == 0 || w == 0 || oh == 0 || ow == 0 {
+            return Err(GpuError::shape("resize", format!("{h}x{w} to {oh}x{ow}")));
+        }
+        let (sh, sw) = match self.scale_factor {
+            Some((fh, fw)) => (1.0 / fh, 1.0 / fw),
+            None => (h as f64 / oh as f64, w as f64 / ow as f64),
+        };
+        Ok(ResizeParams {
+            planes: planes as u32,
+            in_h: h as u32,
+            in_w: w as u32,
+            out_h: oh as u32,
+            out_w: ow as u32,
+            align_corners: self.align_corners as u32,
+            scale_h: sh as f32,
+            scale_w: sw as f32,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        let (planes, h, w) = nchw("resize", x.shape())?;
+        let p = self.params(planes, h, w)?;
+        let s = x.shape();
+        let y = Tensor::uninit(ctx, &[s[0], s[1], self.out.0, self.out.1])?;
+        let entry = match self.mode {
+            ResizeMode::Bilinear => "bilinear",
+            ResizeMode::Bicubic => "bicubic",
+        };
+        let spec = KernelSpec::new(&SHADER, entry).with("WG", WG);
+        launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
+        Ok(y)
+    }
+
+    /// CPU reference, a direct transcription of ATen's upsample kernels in f64.
+    pub fn reference(&self, x: &HostTensor) -> HostTensor {
+        let (planes, h, w) = nchw("resize", &x.shape).expect("NCHW");
+        let p = self.params(planes, h, w).expect("valid sizes");
+        let (oh, ow) = self.out;
+        let cubic = self.mode == ResizeMode::Bicubic;
+        let src = |d: usize, out: usize, inp: usize, scale: f32| -> f64 {
+            if self.align_corners {
+                if out <= 1 {
+                    0.0
+                } else {
+                    d as f64 * (inp - 1) as f64 / (out - 1) as f64
+                }
+            } else {
+                let s = scale as f64 * (d as f64 + 0.5) - 0.5;
+                if cubic {
+                    s
+                } else {
+                    s.max(0.0)
+                }
+            }
+        };
+        let mut out = Vec::with_capacity(planes * oh * ow);
+        for pl in 0..planes {
+            let img = &x.data[pl * h * w..(pl + 1) * h * w];
+            let at = |yy: i64, xx: i64| -> f64 {
+                img[yy.clamp(0, h as i64 - 1) as usize * w + xx.clamp(0, w as i64 - 1) as usize]
+                    as f64
+            };
+            for oy in 0..oh {
+                let sy = src(oy, oh, h, p.scale_h);
+                for ox in 0..ow {
+                    let sx = src(ox, ow, w, p.scale_w);
+                    let v = if cubic {
+                        let (fy, fx) = (sy.floor(), sx.floor());
+                        let (wy, wx) = (cubic_weights(sy - fy), cubic_weights(sx - fx));
+                        let mut acc = 0.0;
+                        for r in 0..4 {
+                            let mut row = 0.0;
+                            for c in 0..4 {
+                                row +=
+                                    wx[c] * at(fy as i64 - 1 + r as i64, fx as i64 - 1 + c as i64);
+                            }
+                            acc += wy[r] * row;
+                        }
+                        acc
+                    } else {
+                        let (y0, x0) = ((sy as usize).min(h - 1), (sx as usize).min(w - 1));
+                        let (ly, lx) = (sy - y0 as f64, sx - x0 as f64);
+                        let (y0, x0) = (y0 as i64, x0 as i64);
+                        let (y1, x1) = ((y0 + 1).min(h as i64 - 1), (x0 + 1).min(w as i64 - 1));
+                        (1.0 - ly) * ((1.0 - lx) * at(y0, x0) + lx * at(y0, x1))
+                            + ly * ((1.0 - lx) * at(y1, x0) + lx * at(y1, x1))
+                    };
+                    out.push(v as f32);
+                }
+            }
+        }
+        HostTensor::new(&[x.shape[0], x.shape[1], oh, ow], out)
+    }
+}
+
+fn cubic_weights(t: f64) -> [f64; 4] {
+    let a = -0.75;
+    let near = |x: f64| ((a + 2.0) * x - (a + 3.0)) * x * x + 1.0;
+    let far = |x: f64| ((a * x - 5.0 * a) * x + 8.0 * a) * x - 4.0 * a;
+    [far(t + 1.0), near(t), near(1.0 - t), far(2.0 - t)]
+}
+
+/// Padding mode of [`GridSample`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GridPadding {
+    /// Taps outside the image are 0.
+    Zeros,
+    /// Coordinates are clamped to the image.
+    Border,
+}
+
+/// `F.grid_sample(x, grid, mode="bilinear", padding_mode, align_corners)`.
+///
+/// `x` is `[N, C, H, W]`, `grid` is `[N, Hg, Wg, 2]` of (x, y) in [-1, 1];
+/// the output is `[N, C, Hg, Wg]`. Point sampling is the case Hg = 1.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct GridSample {
+    /// Out-of-image handling.
+    pub padding: GridPadding,
+    /// Corner pixel centres at ±1 (`align_corners=True`).
+    pub align_corners: bool,
+}
+
+impl GridSample {
+    fn params(&self, x: &[usize], grid: &[usize]) -> Result<(GridParams, Vec<usize>)> {
+        let (&[n, c, h, w], &[gn, gh, gw, 2]) = (x, grid) else {
+            return Err(GpuError::shape(
+                "grid_sample",
+                format!("expects x [N,C,H,W] and grid [N,Hg,Wg,2], got {x:?} and {grid:?}"),
+            ));
+        };
+        if gn != n {
+            return Err(GpuError::shape(
+                "grid_sample",
+                format!("batch {n} vs grid batch {gn}"),
+            ));
+        }
+        check_u32("grid_sample", n * c * gh * gw)?;
+        let p = GridParams {
+            n: n as u32,
+            c: c as u32,
+            in_h: h as u32,
+            in_w: w as u32,
+            points: (gh * gw) as u32,
+            align_corners: self.align_corners as u32,
+            padding: (self.padding == GridPadding::Border) as u32,
+            _pad: 0,
+        };
+        Ok((p, vec![n, c, gh, gw]))
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, x: &Tensor, grid: &Tensor) -> Result<Tensor> {
+        let (p, out) = self.params(x.shape(), grid.shape())?;
+        let y = Tensor::uninit(ctx, &out)?;
+        let spec = KernelSpec::new(&SHADER, "grid_sample").with("WG", WG);
+        launch(ctx, &spec, &p, &[x, grid, &y], grid_1d(ctx, y.numel(), WG))?;
+        Ok(y)
+    }
+
+    /// CPU reference (ATen's grid_sampler_2d, bilinear, in f64).
+    pub fn reference(&self, x: &HostTensor, grid: &HostTensor) -> HostTensor {
+        let (p, out) = self.params(&x.shape, &grid.shape).expect("valid shapes");
+        let (c, h, w, pts) = (
+            p.c as usize,
+            p.in_h as usize,
+            p.in_w as usize,
+            p.points as usize,
+        );
+        let unnorm = |g: f64, size: usize| -> f64 {
+            let v = if self.align_corners {
+                (g + 1.0) / 2.0 * (size - 1) as f64
+            } else {
+                ((g + 1.0) * size as f64 - 1.0) / 2.0
+            };
+            match self.padding {
+                GridPadding::Border => v.clamp(0.0, (size - 1) as f64),
+                GridPadding::Zeros => v,
+            }
+        };
+        let mut data = Vec::with_capacity(out.iter().product());
+        for b in 0..p.n as usize {
+            for ch in 0..c {
+                let img = &x.data[(b * c + ch) * h * w..(b * c + ch + 1) * h * w];
+                let tap = |yy: i64, xx: i64| -> f64 {
+                    if yy < 0 || xx < 0 || yy >= h as i64 || xx >= w as i64 {
+                        0.0
+                    } else {
+                        img[yy as usize * w + xx as usize] as f64
+                    }
+                };
+                for pt in 0..pts {
+                    let g = (b * pts + pt) * 2;
+                    let gx = unnorm(grid.data[g] as f64, w);
+                    let gy = unnorm(grid.data[g + 1] as f64, h);
+                    let (x0, y0) = (gx.floor(), gy.floor());
+                    let (lx, ly) = (gx - x0, gy - y0);
+                    let (xi, yi) = (x0 as i64, y0 as i64);
+                    let v = (1.0 - ly) * ((1.0 - lx) * tap(yi, xi) + lx * tap(yi, xi + 1))
+                        + ly * ((1.0 - lx) * tap(yi + 1, xi) + lx * tap(yi + 1, xi + 1));
+                    data.push(v as f32);
+                }
+            }
+        }
+        HostTensor::new(&out, data)
+    }
+}
+
+/// `F.avg_pool2d(x, 2, 2)` (floor mode).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct AvgPool2;
+
+impl AvgPool2 {
+    fn params(shape: &[usize]) -> Result<ResizeParams> {
+        let (planes, h, w) = nchw("avg_pool2", shape)?;
+        Ok(ResizeParams {
+            planes: planes as u32,
+            in_h: h as u32,
+            in_w: w as u32,
+            out_h: (h / 2) as u32,
+            out_w: (w / 2) as u32,
+            align_corners: 0,
+            scale_h: 2.0,
+            scale_w: 2.0,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        let p = Self::params(x.shape())?;
+        let s = x.shape();
+        let y = Tensor::uninit(ctx, &[s[0], s[1], s[2] / 2, s[3] / 2])?;
+        let spec = KernelSpec::new(&SHADER, "avg_pool2").with("WG", WG);
+        launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
+        Ok(y)
+    }
+
+    /// CPU reference.
+    pub fn reference(&self, x: &HostTensor) -> HostTensor {
+        let p = Self::params(&x.shape).expect("NCHW");
+        let (h, w, oh, ow) = (
+            p.in_h as usize,
+            p.in_w as usize,
+            p.out_h as usize,
+            p.out_w as usize,
+        );
+        let mut data = Vec::with_capacity(p.planes as usize * oh * ow);
+        for pl in 0..p.planes as usize {
+            let img = &x.data[pl * h * w..];
+            for oy in 0..oh {
+                for ox in 0..ow {
+                    let at = |dy: usize, dx: usize| img[(2 * oy + dy) * w + 2 * ox + dx];
+                    data.push(0.25 * (at(0, 0) + at(0, 1) + at(1, 0) + at(1, 1)));
+                }
+            }
+        }
+        HostTensor::new(&[x.shape[0], x.shape[1], oh, ow], data)
+    }
+}

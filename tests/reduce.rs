@@ -1,0 +1,111 @@
+//! Softmax, mean, L2 normalisation, layer and instance norm.
+
+use splatting_tapir::ops::{HostTensor, InstanceNorm, L2Normalize, LayerNorm, Mean, Softmax};
+
+use crate::common::{assert_close, ctx, random, TOL};
+
+fn gpu(t: &splatting_tapir::Tensor) -> HostTensor {
+    HostTensor::from_gpu(ctx(), t).unwrap()
+}
+
+#[test]
+fn softmax_mean_l2_over_every_axis() {
+    let c = ctx();
+    let mut x = random(&[3, 17, 5], 3);
+    for v in &mut x.data {
+        *v *= 20.0; // large logits exercise the max subtraction
+    }
+    let gx = x.to_gpu(c).unwrap();
+    for axis in 0..3 {
+        let s = Softmax { axis };
+        assert_close(
+            &gpu(&s.forward(c, &gx).unwrap()),
+            &s.reference(&x),
+            TOL,
+            &format!("softmax {axis}"),
+        );
+        let m = Mean { axis };
+        assert_close(
+            &gpu(&m.forward(c, &gx).unwrap()),
+            &m.reference(&x),
+            TOL,
+            &format!("mean {axis}"),
+        );
+        let l = L2Normalize { axis, eps: 1e-12 };
+        assert_close(
+            &gpu(&l.forward(c, &gx).unwrap()),
+            &l.reference(&x),
+            TOL,
+            &format!("l2 {axis}"),
+        );
+    }
+    // eps bounds the norm of an all-zero line.
+    let z = HostTensor::new(&[2, 3], vec![0.0; 6]);
+    let l = L2Normalize {
+        axis: 1,
+        eps: 1e-12,
+    };
+    assert_eq!(
+        gpu(&l.forward(c, &z.to_gpu(c).unwrap()).unwrap()).data,
+        vec![0.0; 6]
+    );
+}
+
+#[test]
+fn layer_norm_with_and_without_bias() {
+    let c = ctx();
+    let mut x = random(&[7, 9, 45], 4);
+    for v in &mut x.data {
+        *v = *v * 3.0 + 10.0; // offset mean: a one-pass variance would cancel badly
+    }
+    let g = random(&[45], 5);
+    let b = random(&[45], 6);
+    let (gx, gg, gb) = (
+        x.to_gpu(c).unwrap(),
+        g.to_gpu(c).unwrap(),
+        b.to_gpu(c).unwrap(),
+    );
+    for eps in [1e-5, 1e-6] {
+        let ln = LayerNorm { eps };
+        let got = gpu(&ln.forward(c, &gx, &gg, Some(&gb)).unwrap());
+        assert_close(
+            &got,
+            &ln.reference(&x, &g, Some(&b)),
+            TOL,
+            "layer norm + bias",
+        );
+        let got = gpu(&ln.forward(c, &gx, &gg, None).unwrap());
+        assert_close(
+            &got,
+            &ln.reference(&x, &g, None),
+            TOL,
+            "layer norm, no bias",
+        );
+    }
+    assert!(LayerNorm { eps: 1e-5 }
+        .forward(c, &gx, &random(&[44], 1).to_gpu(c).unwrap(), None)
+        .is_err());
+}
+
+#[test]
+fn instance_norm_affine() {
+    let c = ctx();
+    let x = random(&[2, 5, 9, 11], 7);
+    let g = random(&[5], 8);
+    let b = random(&[5], 9);
+    let (gx, gg, gb) = (
+        x.to_gpu(c).unwrap(),
+        g.to_gpu(c).unwrap(),
+        b.to_gpu(c).unwrap(),
+    );
+    let op = InstanceNorm { eps: 1e-5 };
+    let got = gpu(&op.forward(c, &gx, Some((&gg, &gb))).unwrap());
+    assert_close(
+        &got,
+        &op.reference(&x, Some((&g, &b))),
+        TOL,
+        "instance norm affine",
+    );
+    let got = gpu(&op.forward(c, &gx, None).unwrap());
+    assert_close(&got, &op.reference(&x, None), TOL, "instance norm");
+}

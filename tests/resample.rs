@@ -1,0 +1,101 @@
+//! Bilinear/bicubic resize, grid_sample and average pooling.
+
+use splatting_tapir::ops::{AvgPool2, GridPadding, GridSample, HostTensor, Resize};
+
+use crate::common::{assert_close, ctx, random, TOL};
+
+fn gpu(t: &splatting_tapir::Tensor) -> HostTensor {
+    HostTensor::from_gpu(ctx(), t).unwrap()
+}
+
+#[test]
+fn bilinear_align_corners_both_ways() {
+    let c = ctx();
+    let x = random(&[2, 3, 7, 10], 10);
+    let gx = x.to_gpu(c).unwrap();
+    for out in [(14, 20), (5, 3), (13, 37), (1, 1), (7, 10)] {
+        for ac in [false, true] {
+            let op = Resize::bilinear(out, ac);
+            assert_close(
+                &gpu(&op.forward(c, &gx).unwrap()),
+                &op.reference(&x),
+                TOL,
+                &format!("{op:?}"),
+            );
+        }
+    }
+}
+
+#[test]
+fn bicubic_sizes_and_scale_factor() {
+    let c = ctx();
+    let x = random(&[1, 4, 37, 37], 11);
+    let gx = x.to_gpu(c).unwrap();
+    for out in [(37, 49), (16, 16), (74, 74), (3, 5)] {
+        let op = Resize::bicubic(out);
+        assert_close(
+            &gpu(&op.forward(c, &gx).unwrap()),
+            &op.reference(&x),
+            TOL,
+            &format!("{op:?}"),
+        );
+    }
+    // DINOv2-style call: scale_factor given, output size rounded down.
+    let op = Resize {
+        scale_factor: Some((37.0 / 37.0 * (49.0 + 0.1) / 37.0, 1.0)),
+        ..Resize::bicubic((49, 37))
+    };
+    let got = gpu(&op.forward(c, &gx).unwrap());
+    assert_close(&got, &op.reference(&x), TOL, "bicubic scale_factor");
+    assert_ne!(
+        got,
+        Resize::bicubic((49, 37)).reference(&x),
+        "scale_factor must change the mapping"
+    );
+}
+
+#[test]
+fn grid_sample_padding_modes() {
+    let c = ctx();
+    let x = random(&[2, 3, 6, 9], 12);
+    // Points inside, on and outside the image.
+    let mut grid = random(&[2, 4, 5, 2], 13);
+    for v in &mut grid.data {
+        *v *= 1.3;
+    }
+    let (gx, gg) = (x.to_gpu(c).unwrap(), grid.to_gpu(c).unwrap());
+    for padding in [GridPadding::Zeros, GridPadding::Border] {
+        for align_corners in [false, true] {
+            let op = GridSample {
+                padding,
+                align_corners,
+            };
+            assert_close(
+                &gpu(&op.forward(c, &gx, &gg).unwrap()),
+                &op.reference(&x, &grid),
+                TOL,
+                &format!("{op:?}"),
+            );
+        }
+    }
+    // Exact pixel centres return the pixel (align_corners=False convention).
+    let centre = HostTensor::new(
+        &[2, 1, 1, 2],
+        vec![-1.0 + 1.0 / 9.0, -1.0 + 1.0 / 6.0, 0.0, 0.0],
+    );
+    let op = GridSample {
+        padding: GridPadding::Zeros,
+        align_corners: false,
+    };
+    let got = gpu(&op.forward(c, &gx, &centre.to_gpu(c).unwrap()).unwrap());
+    assert!((got.data[0] - x.data[0]).abs() < 1e-6);
+}
+
+#[test]
+fn avg_pool_floor_mode() {
+    let c = ctx();
+    let x = random(&[2, 3, 9, 8], 14);
+    let got = gpu(&AvgPool2.forward(c, &x.to_gpu(c).unwrap()).unwrap());
+    assert_eq!(got.shape, vec![2, 3, 4, 4]);
+    assert_close(&got, &AvgPool2.reference(&x), TOL, "avg pool");
+}
