@@ -11,3 +11,4 @@ mod matmul;
 mod reduce;
 mod resample;
 mod shaders;
+mod weights;
