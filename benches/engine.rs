@@ -42,8 +42,7 @@ fn main() {
         Some("all") => vec![
             MatmulKernel::Register { wg_x: 8, wg_y: 8 },
             MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
-            MatmulKernel::Vec4 { wg_x: 8, wg_y: 1 },
-            MatmulKernel::Vec4 { wg_x: 16, wg_y: 4 },
+            MatmulKernel::Subgroup8,
             MatmulKernel::Tiled {
                 wg_x: 8,
                 wg_y: 8,

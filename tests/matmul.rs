@@ -6,9 +6,11 @@ use splatting_tapir::ops::{Activation, HostTensor, Matmul};
 
 use crate::common::{assert_close, ctx, random, TOL};
 
-const KERNELS: [MatmulKernel; 3] = [
+const KERNELS: [MatmulKernel; 5] = [
     MatmulKernel::Register { wg_x: 8, wg_y: 8 },
     MatmulKernel::Register { wg_x: 4, wg_y: 2 },
+    MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
+    MatmulKernel::Subgroup8,
     MatmulKernel::Tiled {
         wg_x: 8,
         wg_y: 8,
@@ -59,6 +61,21 @@ fn plain_and_odd_sizes() {
     {
         check(Matmul::default(), &[m, k], &[k, n], false, 10 + i as u64);
     }
+}
+
+#[test]
+fn vec4_shapes_with_ragged_edges() {
+    // K and N multiples of 4 (the vec4 and subgroup kernels run), M and N
+    // not multiples of their 16- and 32-wide tiles.
+    for (i, &(m, k, n)) in [(37, 20, 44), (1, 4, 4), (70, 132, 100), (16, 64, 32)]
+        .iter()
+        .enumerate()
+    {
+        check(Matmul::default(), &[m, k], &[k, n], true, 90 + i as u64);
+        check(Matmul::linear(), &[m, k], &[n, k], true, 95 + i as u64);
+    }
+    check(Matmul::linear(), &[2, 3, 9, 12], &[2, 3, 28, 12], false, 99);
+    check(Matmul::default(), &[3, 9, 12], &[12, 8], false, 100);
 }
 
 #[test]

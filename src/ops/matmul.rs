@@ -33,8 +33,15 @@ pub static SHADER_VEC4: Shader = Shader {
     source: include_str!("../../shaders/ops/matmul_vec4.wgsl"),
 };
 
+/// `shaders/ops/matmul_subgroup.wgsl`.
+pub static SHADER_SUBGROUP: Shader = Shader {
+    name: "ops/matmul_subgroup.wgsl",
+    source: include_str!("../../shaders/ops/matmul_subgroup.wgsl"),
+};
+
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
     vec![
+        (&SHADER_SUBGROUP, "matmul_sg", size_of::<MatmulParams>()),
         (&SHADER_VEC4, "matmul_vec4", size_of::<MatmulParams>()),
         (&SHADER, "matmul_reg", size_of::<MatmulParams>()),
         (&SHADER, "matmul_tiled", size_of::<MatmulParams>()),
@@ -59,6 +66,10 @@ pub enum MatmulKernel {
         /// Workgroup height (invocations along M).
         wg_y: u32,
     },
+    /// 16 rows x 32 columns per 8-lane subgroup, A shared by subgroup
+    /// broadcasts; needs subgroups of exactly 8 and the `Vec4` shape rules,
+    /// else falls back to `Vec4`.
+    Subgroup8,
     /// Workgroup-memory tiled; tile is (4 wg_y) x (4 wg_x), `bk` deep.
     Tiled {
         /// Workgroup width.
@@ -74,7 +85,7 @@ impl MatmulKernel {
     /// The kernel measured fastest for an adapter class (see BENCHMARKS.md).
     pub fn for_class(class: AdapterClass) -> Self {
         match class {
-            AdapterClass::Cpu => MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
+            AdapterClass::Cpu => MatmulKernel::Subgroup8,
             AdapterClass::Gpu => MatmulKernel::Tiled {
                 wg_x: 16,
                 wg_y: 16,
@@ -200,12 +211,24 @@ impl Matmul {
         let kernel = self
             .kernel
             .unwrap_or_else(|| MatmulKernel::for_class(ctx.adapter_class()));
-        let vec4_ok = d.k % 4 == 0 && (self.trans_b || d.n % 4 == 0);
+        let vec4_ok = d.k > 0 && d.k % 4 == 0 && (self.trans_b || d.n % 4 == 0);
+        let sg8 = ctx.features().subgroups
+            && ctx.adapter_info().subgroup_min_size == 8
+            && ctx.adapter_info().subgroup_max_size == 8;
+        let kernel = match kernel {
+            MatmulKernel::Subgroup8 if !(sg8 && vec4_ok) => MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
+            k => k,
+        };
         let kernel = match kernel {
             MatmulKernel::Vec4 { wg_x, wg_y } if !vec4_ok => MatmulKernel::Register { wg_x, wg_y },
             k => k,
         };
         let (spec, tile_x, tile_y) = match kernel {
+            MatmulKernel::Subgroup8 => (
+                KernelSpec::new(&SHADER_SUBGROUP, "matmul_sg").with("WG", 8),
+                32,
+                16,
+            ),
             MatmulKernel::Vec4 { wg_x, wg_y } => (
                 KernelSpec::new(&SHADER_VEC4, "matmul_vec4")
                     .with("WG_X", wg_x)
