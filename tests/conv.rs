@@ -35,6 +35,14 @@ fn check_conv2d(op: Conv2d, x: &[usize], w: &[usize], seed: u64) {
         TOL,
         &format!("{op:?} no bias"),
     );
+    // The direct kernel too (forward takes im2col + matmul when ungrouped).
+    let got = gpu(&op.forward_direct(c, &gx, &gw, Some(&gb)).unwrap());
+    assert_close(
+        &got,
+        &op.reference(&xh, &wh, Some(&bh)),
+        TOL,
+        &format!("{op:?} direct"),
+    );
 }
 
 #[test]
@@ -74,6 +82,31 @@ fn conv2d_stride_padding_groups() {
     // 1x1 and a patch-embedding-like 14x14 stride-14 conv.
     check_conv2d(Conv2d::new(1, 0), &[1, 7, 5, 5], &[9, 7, 1, 1], 25);
     check_conv2d(Conv2d::new(14, 0), &[1, 3, 42, 56], &[8, 3, 14, 14], 26);
+    // K = Cin·9 a multiple of 4: the vec4/subgroup matmul runs under im2col.
+    check_conv2d(Conv2d::new(1, 1), &[2, 8, 13, 11], &[12, 8, 3, 3], 27);
+}
+
+#[test]
+fn conv2d_im2col_in_chunks_equals_one_pass() {
+    let c = ctx();
+    let op = Conv2d::new(1, 1);
+    let (x, w, b) = (
+        random(&[2, 4, 9, 10], 60),
+        random(&[8, 4, 3, 3], 61),
+        random(&[8], 62),
+    );
+    let (gx, gw, gb) = (
+        x.to_gpu(c).unwrap(),
+        w.to_gpu(c).unwrap(),
+        b.to_gpu(c).unwrap(),
+    );
+    let want = op.reference(&x, &w, Some(&b));
+    for chunk in [7, 32, 90, 1000] {
+        let got = gpu(&op
+            .forward_im2col(c, &gx, &gw, Some(&gb), Some(chunk))
+            .unwrap());
+        assert_close(&got, &want, TOL, &format!("chunk {chunk}"));
+    }
 }
 
 #[test]

@@ -28,6 +28,11 @@ struct ConvParams {
     has_bias: u32,
     // Output-channel tiles (of 4) per group.
     co_tiles: u32,
+    // im2col: batch item, first output pixel and pixel count of the chunk.
+    batch_index: u32,
+    p0: u32,
+    pcount: u32,
+    _pad: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: ConvParams;
@@ -104,6 +109,28 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>) {
             }
         }
     }
+}
+
+// Transposed im2col of one batch item (groups = 1): col[pc, (ci, ky, kx)]
+// for output pixels p0 .. p0 + pcount, zero where the window leaves the
+// padded image. Rows are contiguous in K, the layout the NT matmul reads.
+@compute @workgroup_size(WG)
+fn im2col(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    let kdim = p.cin * p.kh * p.kw;
+    if i >= p.pcount * kdim {
+        return;
+    }
+    let r = i % kdim;
+    let pix = p.p0 + i / kdim;
+    let kx = r % p.kw;
+    let ky = (r / p.kw) % p.kh;
+    let ci = r / (p.kw * p.kh);
+    let oy = pix / p.ow;
+    let ox = pix % p.ow;
+    let iy = i32(oy * p.stride_h + ky) - i32(p.pad_top);
+    let ix = i32(ox * p.stride_w + kx) - i32(p.pad_left);
+    y[i] = input_at((p.batch_index * p.cin + ci) * p.h * p.w, iy, ix);
 }
 
 // Gather form: each output pixel sums the input pixels whose kernel

@@ -37,10 +37,14 @@ struct ConvParams {
     pad_left: u32,
     has_bias: u32,
     co_tiles: u32,
+    batch_index: u32,
+    p0: u32,
+    pcount: u32,
+    _pad: u32,
 }
 
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    ["conv2d", "conv_transpose2d", "conv1d_depthwise"]
+    ["conv2d", "im2col", "conv_transpose2d", "conv1d_depthwise"]
         .into_iter()
         .map(|e| (&SHADER, e, size_of::<ConvParams>()))
         .collect()
@@ -118,11 +122,28 @@ impl Conv2d {
             pad_left: pl as u32,
             has_bias: bias.is_some() as u32,
             co_tiles: (cout / g).div_ceil(4) as u32,
+            ..ConvParams::default()
         })
     }
 
-    /// Runs on the GPU.
+    /// Runs on the GPU: ungrouped convolutions as im2col + matmul (the
+    /// engine's fastest kernel), grouped ones with the direct kernel.
     pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        w: &Tensor,
+        bias: Option<&Tensor>,
+    ) -> Result<Tensor> {
+        let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
+        if p.groups != 1 {
+            return self.forward_direct(ctx, x, w, bias);
+        }
+        self.forward_im2col(ctx, x, w, bias, None)
+    }
+
+    /// The direct kernel, whatever the groups.
+    pub fn forward_direct(
         &self,
         ctx: &GpuContext,
         x: &Tensor,
@@ -142,8 +163,66 @@ impl Conv2d {
             p.oh.div_ceil(WG_Y),
             p.n * p.groups * p.co_tiles,
         ];
-        let bias = bias.unwrap_or(ctx.placeholder());
-        launch(ctx, &spec, &p, &[x, w, bias, &y], groups)?;
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[x, w, bias.unwrap_or(ctx.placeholder()), &y],
+            groups,
+        )?;
+        Ok(y)
+    }
+
+    /// The im2col path (groups = 1): per batch item and chunk of output
+    /// pixels, a transposed im2col `[pixels, K]`, an NT matmul with the weight
+    /// `[Cout, K]` and fused bias, then a strided write of `[pixels, Cout]`
+    /// into NCHW. By default chunks keep each temporary under the binding
+    /// limit and 64 MiB; `chunk_pixels` sets a smaller chunk.
+    pub fn forward_im2col(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        w: &Tensor,
+        bias: Option<&Tensor>,
+        chunk_pixels: Option<usize>,
+    ) -> Result<Tensor> {
+        let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
+        if p.groups != 1 {
+            return Err(GpuError::shape(
+                "conv2d",
+                "the im2col path needs groups = 1",
+            ));
+        }
+        let y = Tensor::uninit(
+            ctx,
+            &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
+        )?;
+        let kdim = (p.cin * p.kh * p.kw) as usize;
+        let (cout, pixels) = (p.cout as usize, (p.oh * p.ow) as usize);
+        let budget = ctx.max_binding_bytes().min(64 << 20) as usize / 4;
+        let fits = (budget / kdim.max(cout)).max(1);
+        let chunk = chunk_pixels.unwrap_or(fits).clamp(1, fits).min(pixels);
+        let w2 = w.reshape(&[cout, kdim])?;
+        let col_spec = KernelSpec::new(&SHADER, "im2col").with("WG", WG);
+        let mm = super::Matmul::linear();
+        for b in 0..p.n {
+            for p0 in (0..pixels).step_by(chunk) {
+                let pcount = chunk.min(pixels - p0);
+                let cp = ConvParams {
+                    batch_index: b,
+                    p0: p0 as u32,
+                    pcount: pcount as u32,
+                    ..p
+                };
+                let col = Tensor::uninit(ctx, &[pcount, kdim])?;
+                let bound = [x, &col];
+                launch(ctx, &col_spec, &cp, &bound, grid_1d(ctx, pcount * kdim, WG))?;
+                let out = mm.forward(ctx, &col, &w2, bias)?;
+                // out[pc, co] -> y[b, co, p0 + pc]
+                let offset = b as usize * cout * pixels + p0;
+                super::layout::scatter(ctx, &out, &y, &[pcount, cout], &[1, pixels], offset)?;
+            }
+        }
         Ok(y)
     }
 
@@ -252,7 +331,7 @@ impl ConvTranspose2d {
             pad_top: ph as u32,
             pad_left: pw as u32,
             has_bias: bias.is_some() as u32,
-            co_tiles: 0,
+            ..ConvParams::default()
         })
     }
 
@@ -388,7 +467,7 @@ impl Conv1dDepthwise {
             pad_top: 0,
             pad_left: left as u32,
             has_bias: bias.is_some() as u32,
-            co_tiles: 0,
+            ..ConvParams::default()
         })
     }
 

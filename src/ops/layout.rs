@@ -153,6 +153,20 @@ pub fn narrow(
     Ok(y)
 }
 
+/// Writes `src` (iterated with `shape`) into `dst` at `offset + Σ coord·stride`.
+pub(crate) fn scatter(
+    ctx: &GpuContext,
+    src: &Tensor,
+    dst: &Tensor,
+    shape: &[usize],
+    stride: &[usize],
+    offset: usize,
+) -> Result<()> {
+    let p = params("scatter", shape, stride, offset)?;
+    let spec = KernelSpec::new(&SHADER, "scatter").with("WG", WG);
+    launch(ctx, &spec, &p, &[src, dst], grid_1d(ctx, src.numel(), WG))
+}
+
 /// Concatenation along an axis (`torch.cat`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Concat {
@@ -196,11 +210,9 @@ impl Concat {
         let out = self.out_shape(&shapes)?;
         let y = Tensor::uninit(ctx, &out)?;
         let strides = contiguous_strides(&out);
-        let spec = KernelSpec::new(&SHADER, "scatter").with("WG", WG);
         let mut start = 0;
         for x in xs {
-            let p = params("concat", x.shape(), &strides, start * strides[self.axis])?;
-            launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, x.numel(), WG))?;
+            scatter(ctx, x, &y, x.shape(), &strides, start * strides[self.axis])?;
             start += x.shape()[self.axis];
         }
         Ok(y)
