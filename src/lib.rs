@@ -7,5 +7,6 @@
 
 pub mod gpu;
 pub mod ops;
+pub mod selftest;
 
 pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

@@ -195,6 +195,17 @@ impl GpuContext {
     ///
     /// The engine uses whatever limits and features the device was created
     /// with; ops that need more fail with a clear error instead of a panic.
+    ///
+    /// ```no_run
+    /// # fn demo(device: wgpu::Device, queue: wgpu::Queue) -> Result<(), splatting_tapir::GpuError> {
+    /// use splatting_tapir::{ops::Matmul, GpuContext, Tensor};
+    ///
+    /// let ctx = GpuContext::from_device(device, queue);
+    /// let a = Tensor::from_slice(&ctx, &[1.0, 2.0, 3.0, 4.0], &[2, 2])?;
+    /// let c = Matmul::default().forward(&ctx, &a, &a, None)?;
+    /// assert_eq!(c.to_vec(&ctx)?, vec![7.0, 10.0, 15.0, 22.0]);
+    /// # Ok(()) }
+    /// ```
     pub fn from_device(device: wgpu::Device, queue: wgpu::Queue) -> Self {
         let info = device.adapter_info();
         Self::build(device, queue, info, false)

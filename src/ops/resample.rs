@@ -177,14 +177,14 @@ impl Resize {
                     let v = if cubic {
                         let (fy, fx) = (sy.floor(), sx.floor());
                         let (wy, wx) = (cubic_weights(sy - fy), cubic_weights(sx - fx));
+                        let (y0, x0) = (fy as i64 - 1, fx as i64 - 1);
                         let mut acc = 0.0;
-                        for r in 0..4 {
-                            let mut row = 0.0;
-                            for c in 0..4 {
-                                row +=
-                                    wx[c] * at(fy as i64 - 1 + r as i64, fx as i64 - 1 + c as i64);
-                            }
-                            acc += wy[r] * row;
+                        for (r, wr) in (0i64..).zip(wy) {
+                            let row: f64 = (0i64..)
+                                .zip(wx)
+                                .map(|(c, wc)| wc * at(y0 + r, x0 + c))
+                                .sum();
+                            acc += wr * row;
                         }
                         acc
                     } else {
