@@ -12,6 +12,7 @@ fn attention_matches_full_softmax() {
         (1, 37, 37, 6, 16, 1),
         (2, 5, 70, 2, 64, 2),
         (1, 1, 1, 1, 8, 3),
+        (1, 3, 500, 1, 64, 4),
     ] {
         let w = heads * d;
         let mut q = random(&[b, nq, w], seed);
@@ -100,4 +101,51 @@ fn attention_equals_matmul_softmax_composition() {
         TOL,
         "composition",
     );
+}
+
+#[test]
+fn long_sequences_never_store_the_score_matrix() {
+    // 5000 keys x 6 heads: a materialised score matrix for a 5000-token
+    // self-attention would be 600 MB, over lavapipe's 128 MiB binding limit.
+    let c = ctx();
+    let (nq, nk, heads, d) = (24, 5000, 6, 64);
+    let w = heads * d;
+    let q = random(&[1, nq, w], 60);
+    let k = random(&[1, nk, w], 61);
+    let v = random(&[1, nk, w], 62);
+    let op = Attention { heads, scale: None };
+    let got = op
+        .forward(
+            c,
+            &q.to_gpu(c).unwrap(),
+            &k.to_gpu(c).unwrap(),
+            &v.to_gpu(c).unwrap(),
+        )
+        .unwrap();
+    let got = HostTensor::from_gpu(c, &got).unwrap();
+    assert_close(&got, &op.reference(&q, &k, &v), TOL, "5000 keys");
+}
+
+#[test]
+fn vit_small_self_attention_at_1370_tokens() {
+    // The Depth-Anything-Small shape at 518x518; checked on the first rows.
+    let c = ctx();
+    let (n, heads, d, rows) = (1370, 6, 64, 40);
+    let w = heads * d;
+    let qkv = random(&[1, n, 3 * w], 70);
+    let op = Attention { heads, scale: None };
+    let got =
+        HostTensor::from_gpu(c, &op.forward_fused(c, &qkv.to_gpu(c).unwrap()).unwrap()).unwrap();
+    let part = |i: usize, len: usize| {
+        let data = qkv
+            .data
+            .chunks(3 * w)
+            .take(len)
+            .flat_map(|r| r[i * w..(i + 1) * w].to_vec())
+            .collect();
+        HostTensor::new(&[1, len, w], data)
+    };
+    let want = op.reference(&part(0, rows), &part(1, n), &part(2, n));
+    let got_rows = HostTensor::new(&[1, rows, w], got.data[..rows * w].to_vec());
+    assert_close(&got_rows, &want, TOL, "1370 tokens");
 }

@@ -1,6 +1,7 @@
 //! Shared test helpers: one GPU context per test binary, seeded random data,
 //! and the tolerance check every op test uses.
 
+use std::io::Write;
 use std::sync::OnceLock;
 
 use rand::{Rng, SeedableRng};
@@ -18,7 +19,8 @@ pub fn ctx() -> &'static GpuContext {
         };
         match GpuContext::new(&options) {
             Ok(c) => {
-                eprintln!("GPU tests run on {}", c.describe());
+                // Straight to stderr, past libtest's capture, so every log shows the adapter.
+                let _ = writeln!(std::io::stderr(), "GPU tests run on {}", c.describe());
                 c
             }
             Err(e) => panic!("GPU tests need an adapter and found none: {e}"),

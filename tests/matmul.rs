@@ -98,6 +98,25 @@ fn batched_and_broadcast_operands() {
 }
 
 #[test]
+fn transposed_a() {
+    let mm = Matmul {
+        trans_a: true,
+        ..Matmul::default()
+    };
+    check(mm, &[13, 21], &[13, 8], false, 110);
+    check(
+        Matmul {
+            trans_b: true,
+            ..mm
+        },
+        &[2, 16, 9],
+        &[2, 12, 16],
+        true,
+        111,
+    );
+}
+
+#[test]
 fn empty_inner_dimension_gives_bias() {
     check(Matmul::linear(), &[3, 0], &[5, 0], true, 80);
 }

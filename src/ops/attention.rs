@@ -14,7 +14,10 @@ pub static SHADER: Shader = Shader {
 };
 
 const WG: u32 = 64;
-/// Largest head dimension the kernel holds in registers.
+/// Keys one invocation walks: with the head dim at its maximum this stays far
+/// below llvmpipe's 65,535-iteration limit per invocation.
+const KEYS_PER_CHUNK: usize = 256;
+/// Largest head dimension the kernel holds in registers (as vec4s).
 pub const MAX_HEAD_DIM: usize = 128;
 
 #[repr(C)]
@@ -36,10 +39,17 @@ struct AttentionParams {
     v_off: u32,
     v_batch: u32,
     o_batch: u32,
+    chunks: u32,
+    keys_per_chunk: u32,
+    o_off: u32,
+    _pad: u32,
 }
 
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![(&SHADER, "attention", size_of::<AttentionParams>())]
+    vec![
+        (&SHADER, "attention_partial", size_of::<AttentionParams>()),
+        (&SHADER, "attention_combine", size_of::<AttentionParams>()),
+    ]
 }
 
 /// softmax(scale Q Kᵀ) V per head. Q is `[B, Nq, H·D]`, K and V are
@@ -68,10 +78,10 @@ impl Attention {
             ));
         }
         let d = width / self.heads;
-        if d > MAX_HEAD_DIM {
+        if d > MAX_HEAD_DIM || d % 4 != 0 {
             return Err(GpuError::shape(
                 "attention",
-                format!("head dim {d} > {MAX_HEAD_DIM}"),
+                format!("head dim {d} must be a multiple of 4 and at most {MAX_HEAD_DIM}"),
             ));
         }
         Ok(d)
@@ -93,32 +103,50 @@ impl Attention {
         let width = self.heads * d;
         check_u32("attention", b * nq.max(nk) * width * 3)?;
         let out = Tensor::uninit(ctx, &[b, nq, width])?;
-        let p = AttentionParams {
-            batch: b as u32,
-            heads: self.heads as u32,
-            nq: nq as u32,
-            nk: nk as u32,
-            d: d as u32,
-            scale: self.scale(d),
-            q_row: qo.row as u32,
-            q_off: qo.off as u32,
-            q_batch: qo.batch_stride as u32,
-            k_row: ko.row as u32,
-            k_off: ko.off as u32,
-            k_batch: ko.batch_stride as u32,
-            v_row: vo.row as u32,
-            v_off: vo.off as u32,
-            v_batch: vo.batch_stride as u32,
-            o_batch: (nq * width) as u32,
-        };
-        let spec = KernelSpec::new(&SHADER, "attention").with("WG", WG);
-        launch(
-            ctx,
-            &spec,
-            &p,
-            &[q, k, v, &out],
-            grid_1d(ctx, b * self.heads * nq, WG),
-        )?;
+        let chunks = nk.div_ceil(KEYS_PER_CHUNK).max(1);
+        // Partial results per (query, chunk): d/4 + 1 vec4s. Query blocks keep
+        // them under the binding limit and 64 MiB.
+        let per_query = b * self.heads * chunks * (d / 4 + 1) * 16;
+        let budget = ctx.max_binding_bytes().min(64 << 20) as usize;
+        let block = (budget / per_query).clamp(1, nq.max(1));
+        let partial_spec = KernelSpec::new(&SHADER, "attention_partial").with("WG", WG);
+        let combine_spec = KernelSpec::new(&SHADER, "attention_combine").with("WG", WG);
+        for q0 in (0..nq).step_by(block) {
+            let nqb = block.min(nq - q0);
+            let p = AttentionParams {
+                batch: b as u32,
+                heads: self.heads as u32,
+                nq: nqb as u32,
+                nk: nk as u32,
+                d: d as u32,
+                scale: self.scale(d),
+                q_row: qo.row as u32,
+                q_off: (qo.off + q0 * qo.row) as u32,
+                q_batch: qo.batch_stride as u32,
+                k_row: ko.row as u32,
+                k_off: ko.off as u32,
+                k_batch: ko.batch_stride as u32,
+                v_row: vo.row as u32,
+                v_off: vo.off as u32,
+                v_batch: vo.batch_stride as u32,
+                o_batch: (nq * width) as u32,
+                chunks: chunks as u32,
+                keys_per_chunk: KEYS_PER_CHUNK as u32,
+                o_off: (q0 * width) as u32,
+                _pad: 0,
+            };
+            let rows = b * self.heads * nqb;
+            let partial = Tensor::uninit(ctx, &[rows, chunks, d / 4 + 1, 4])?;
+            let groups = grid_1d(ctx, rows * chunks, WG);
+            launch(ctx, &partial_spec, &p, &[q, k, v, &partial], groups)?;
+            launch(
+                ctx,
+                &combine_spec,
+                &p,
+                &[&partial, &out],
+                grid_1d(ctx, rows, WG),
+            )?;
+        }
         Ok(out)
     }
 

@@ -97,10 +97,14 @@ impl MatmulKernel {
 
 /// C = act(alpha * A op(B) + bias).
 ///
-/// A is `[.., M, K]`; B is `[.., K, N]`, or `[.., N, K]` with `trans_b`.
+/// A is `[.., M, K]`, or `[.., K, M]` with `trans_a`; B is `[.., K, N]`, or
+/// `[.., N, K]` with `trans_b`.
 /// Leading dimensions are the batch; an operand of rank 2 broadcasts over it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Matmul {
+    /// A is stored `[K, M]`; it is transposed into a temporary first (the
+    /// kernels read A along K).
+    pub trans_a: bool,
     /// B is stored `[N, K]` (PyTorch `Linear` weight layout).
     pub trans_b: bool,
     /// Scale on the product (before bias).
@@ -114,12 +118,21 @@ pub struct Matmul {
 impl Default for Matmul {
     fn default() -> Self {
         Self {
+            trans_a: false,
             trans_b: false,
             alpha: 1.0,
             act: Activation::None,
             kernel: None,
         }
     }
+}
+
+fn last_two_swapped(rank: usize) -> super::Permute {
+    let mut perm: Vec<usize> = (0..rank).collect();
+    if rank >= 2 {
+        perm.swap(rank - 2, rank - 1);
+    }
+    super::Permute { perm }
 }
 
 struct Dims {
@@ -192,6 +205,14 @@ impl Matmul {
         b: &Tensor,
         bias: Option<&Tensor>,
     ) -> Result<Tensor> {
+        if self.trans_a {
+            let at = last_two_swapped(a.rank()).forward(ctx, a)?;
+            let mm = Matmul {
+                trans_a: false,
+                ..*self
+            };
+            return mm.forward(ctx, &at, b, bias);
+        }
         let d = self.dims(a.shape(), b.shape(), bias.map(|t| t.shape()))?;
         let c = Tensor::uninit(ctx, &d.out_shape)?;
         let params = MatmulParams {
@@ -268,6 +289,14 @@ impl Matmul {
         b: &HostTensor,
         bias: Option<&HostTensor>,
     ) -> HostTensor {
+        if self.trans_a {
+            let at = last_two_swapped(a.shape.len()).reference(a);
+            let mm = Matmul {
+                trans_a: false,
+                ..*self
+            };
+            return mm.reference(&at, b, bias);
+        }
         let d = self
             .dims(&a.shape, &b.shape, bias.map(|t| t.shape.as_slice()))
             .expect("valid matmul shapes");
