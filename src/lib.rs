@@ -1,0 +1,3 @@
+//! SplattingTAPIR: video to camera poses, point cloud and 3D Gaussian Splatting.
+
+pub mod pose;

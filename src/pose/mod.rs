@@ -1,0 +1,3 @@
+//! Camera pose estimation.
+
+pub mod simsync;

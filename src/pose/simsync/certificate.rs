@@ -1,0 +1,116 @@
+//! Dual certificate of global optimality for a rounded solution.
+//!
+//! With `D = blkdiag(diag(2 lambda (sigma_i - 1), 0, 0))` (the gradient of the scale penalty),
+//! `G = (C + D) X^T`, `Lambda_i = sym(G_i X_i) / s_i^2` (made traceless for `i >= 2`, the
+//! multiplier space of the constraints `Z_ii = sigma_i I`), the certificate matrix is
+//! `S = C + D - blkdiag(Lambda_1 .. Lambda_N)`. If `S` is PSD the dual bound
+//! `d = tr(Lambda_1) + lambda * sum_{i>=2} (1 - sigma_i^2)` is a lower bound on the SDP (hence
+//! on the original problem), and the rounded solution is globally optimal up to `f(X) - d`.
+
+use faer::{Mat, Side};
+use glam::DMat3;
+
+use super::linalg::{add_block, block, sigma, stack, sym, trace};
+use super::problem::SyncProblem;
+use super::SimSyncError;
+
+/// Outcome of checking the dual certificate at a rounded solution.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Certificate {
+    /// Smallest eigenvalue of the certificate matrix `S`.
+    pub lambda_min: f64,
+    /// Absolute tolerance used: `relative_tolerance * max(1, ||C||_F)`.
+    pub tolerance: f64,
+    /// Relative tolerance the absolute one was derived from.
+    pub relative_tolerance: f64,
+    /// `lambda_min >= -tolerance`.
+    pub certified: bool,
+    /// Objective of the rounded solution (an upper bound on the optimum).
+    pub objective: f64,
+    /// Dual value `d` of the multipliers.
+    pub dual_value: f64,
+    /// Lower bound on the optimum: `d + min(lambda_min, 0) * tr(Z)`, `tr(Z) = 3 sum sigma_i` of the
+    /// rounded solution (exact when certified; when `lambda_min < 0` it uses the rounded `tr(Z)` in
+    /// place of the unknown optimal one, so it is an estimate).
+    pub lower_bound: f64,
+    /// `objective - lower_bound`.
+    pub gap: f64,
+    /// `|objective - lower_bound| / (1 + |objective| + |lower_bound|)`.
+    pub relative_gap: f64,
+}
+
+/// The certificate matrix `S`, the dual value `d` and `tr(Z)` at `x`.
+pub(crate) fn certificate_matrix(problem: &SyncProblem, x: &[DMat3]) -> (Mat<f64>, f64, f64) {
+    let lambda = problem.scale_regularisation();
+    let mut s = problem.cost().to_owned();
+    for (i, &xi) in x.iter().enumerate().skip(1) {
+        s[(3 * i, 3 * i)] += 2.0 * lambda * (sigma(xi) - 1.0);
+    }
+    let g = &s * stack(x).transpose();
+    let mut dual = 0.0;
+    for (i, &xi) in x.iter().enumerate() {
+        let gi = block(g.as_ref(), 3 * i, 0);
+        let si = sigma(xi).max(f64::MIN_POSITIVE);
+        let mut li = sym(gi * xi) / si;
+        if i == 0 {
+            dual += trace(li);
+        } else {
+            li -= DMat3::IDENTITY * (trace(li) / 3.0);
+        }
+        add_block(&mut s, 3 * i, 3 * i, -li);
+    }
+    dual += lambda
+        * x.iter()
+            .skip(1)
+            .map(|&xi| 1.0 - sigma(xi).powi(2))
+            .sum::<f64>();
+    let trace_z = 3.0 * x.iter().map(|&xi| sigma(xi)).sum::<f64>();
+    (s, dual, trace_z)
+}
+
+/// Checks the certificate at `x` with `relative_tolerance` (scaled by `max(1, ||C||_F)`).
+pub fn certify(
+    problem: &SyncProblem,
+    x: &[DMat3],
+    relative_tolerance: f64,
+) -> Result<Certificate, SimSyncError> {
+    let (s, dual_value, trace_z) = certificate_matrix(problem, x);
+    let eig = s
+        .self_adjoint_eigenvalues(Side::Lower)
+        .map_err(|e| SimSyncError::LinearAlgebra(format!("eigenvalues of S: {e:?}")))?;
+    let lambda_min = eig[0];
+    Ok(assemble(
+        problem,
+        x,
+        relative_tolerance,
+        lambda_min,
+        dual_value,
+        trace_z,
+    ))
+}
+
+/// Builds the certificate record from its parts.
+pub(crate) fn assemble(
+    problem: &SyncProblem,
+    x: &[DMat3],
+    relative_tolerance: f64,
+    lambda_min: f64,
+    dual_value: f64,
+    trace_z: f64,
+) -> Certificate {
+    let tolerance = relative_tolerance * problem.cost().norm_l2().max(1.0);
+    let objective = problem.objective(x);
+    let lower_bound = dual_value + lambda_min.min(0.0) * trace_z;
+    let gap = objective - lower_bound;
+    Certificate {
+        lambda_min,
+        tolerance,
+        relative_tolerance,
+        certified: lambda_min >= -tolerance,
+        objective,
+        dual_value,
+        lower_bound,
+        gap,
+        relative_gap: gap.abs() / (1.0 + objective.abs() + lower_bound.abs()),
+    }
+}
