@@ -1,8 +1,10 @@
 //! Graduated non-convexity with the truncated least squares loss (GNC-TLS, Yang et al. 2020)
 //! over per-correspondence weights.
 //!
-//! Residual of a correspondence: `r = ||X_i p + t_i - X_j q - t_j||` (scene units). With the
-//! noise bound `cbar`, weights follow `w = 1` if `r^2 <= mu cbar^2 / (mu + 1)`,
+//! Residual of a correspondence: `r = ||X_i p + t_i - X_j q - t_j|| / sqrt(s_i s_j)`, normalised
+//! by the two frame scales so that it is in the units of the lifted points (where depth noise
+//! lives) and so that shrinking the scales (scale contraction) cannot make outliers look like
+//! inliers. With the noise bound `cbar`, weights follow `w = 1` if `r^2 <= mu cbar^2 / (mu + 1)`,
 //! `w = cbar sqrt(mu (mu + 1)) / r - mu` if `r^2 <= (mu + 1) cbar^2 / mu`, else `0`; `mu` starts
 //! at `cbar^2 / (2 r_max^2 - cbar^2)` and grows by `mu_factor` per iteration until the weights
 //! are binary. The last problem is re-solved with the binary weights.
@@ -10,13 +12,14 @@
 use glam::DMat3;
 
 use super::graph::ViewGraph;
+use super::linalg;
 use super::problem::SyncProblem;
 use super::SimSyncError;
 
 /// Settings of the GNC-TLS loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GncOptions {
-    /// Largest residual (scene units) of an inlier correspondence, `cbar`.
+    /// Largest normalised residual (lifted-point units) of an inlier correspondence, `cbar`.
     pub noise_bound: f64,
     /// Growth factor of `mu` per iteration.
     pub mu_factor: f64,
@@ -49,20 +52,34 @@ pub struct GncReport {
     pub correspondences: usize,
 }
 
-/// Squared residual of every correspondence at `x`.
+/// Final state of the GNC loop.
+pub(crate) struct GncOutcome {
+    /// Binary weight of each correspondence (edge, index).
+    pub weights: Vec<Vec<f64>>,
+    /// The problem built with those weights.
+    pub problem: SyncProblem,
+    /// Its local solution.
+    pub x: Vec<DMat3>,
+    /// Summary.
+    pub report: GncReport,
+}
+
+/// Squared normalised residual of every correspondence at `x`.
 pub(crate) fn squared_residuals(
     graph: &ViewGraph,
     problem: &SyncProblem,
     x: &[DMat3],
 ) -> Vec<Vec<f64>> {
     let t = problem.translations(x);
+    let sigma: Vec<f64> = x.iter().map(|&xi| linalg::sigma(xi)).collect();
     graph
         .edges
         .iter()
         .map(|e| {
+            let norm = (sigma[e.i] * sigma[e.j]).sqrt().max(f64::MIN_POSITIVE);
             e.correspondences
                 .iter()
-                .map(|c| (x[e.i] * c.p + t[e.i] - x[e.j] * c.q - t[e.j]).length_squared())
+                .map(|c| (x[e.i] * c.p + t[e.i] - x[e.j] * c.q - t[e.j]).length_squared() / norm)
                 .collect()
         })
         .collect()
@@ -79,13 +96,13 @@ fn tls_weight(r2: f64, cbar2: f64, mu: f64) -> f64 {
 }
 
 /// Runs GNC-TLS with `local` as the inner weighted solver (warm-started from the previous
-/// iterate). Returns the final binary weights, the final problem and its solution.
+/// iterate).
 pub(crate) fn gnc(
     graph: &ViewGraph,
     scale_regularisation: f64,
     options: &GncOptions,
     mut local: impl FnMut(&SyncProblem, Option<&[DMat3]>) -> Result<Vec<DMat3>, SimSyncError>,
-) -> Result<(Vec<Vec<f64>>, SyncProblem, Vec<DMat3>, GncReport), SimSyncError> {
+) -> Result<GncOutcome, SimSyncError> {
     if !(options.noise_bound > 0.0 && options.mu_factor > 1.0) {
         return Err(SimSyncError::InvalidConfig(
             "GNC needs noise_bound > 0 and mu_factor > 1".into(),
@@ -131,14 +148,14 @@ pub(crate) fn gnc(
     }
     let correspondences = weights.iter().map(Vec::len).sum();
     let inliers = weights.iter().flatten().filter(|&&w| w > 0.0).count();
-    Ok((
+    Ok(GncOutcome {
         weights,
         problem,
         x,
-        GncReport {
+        report: GncReport {
             iterations,
             inliers,
             correspondences,
         },
-    ))
+    })
 }

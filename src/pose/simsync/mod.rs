@@ -339,11 +339,15 @@ pub fn solve_graph(
     let (problem, warm, weights, gnc_report) = match &config.gnc {
         None => (problem, None, None, None),
         Some(options) => {
-            let (w, p, x, report) =
-                gnc::gnc(graph, config.scale_regularisation, options, |p, init| {
-                    solver.solve_uncertified(p, init)
-                })?;
-            (p, Some(x), Some(w), Some(report))
+            let outcome = gnc::gnc(graph, config.scale_regularisation, options, |p, init| {
+                solver.solve_uncertified(p, init)
+            })?;
+            (
+                outcome.problem,
+                Some(outcome.x),
+                Some(outcome.weights),
+                Some(outcome.report),
+            )
         }
     };
     let out = solver.solve(&problem, warm.as_deref(), config.certificate_tolerance)?;

@@ -1,0 +1,511 @@
+//! SIM-Sync: synthetic ground truth, solver agreement, certificates, robustness, fixtures.
+
+use glam::{DMat3, DQuat, DVec3};
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use splatting_tapir::pose::simsync::{
+    certify, synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GraphConfig, Sim3,
+    SimSyncConfig, SimSyncError, Solver, SyncProblem, SyncSolver, ViewGraph,
+};
+
+/// Synthetic scene: ground-truth frame-to-world poses (frame 0 is the world) and lifted points.
+struct Scene {
+    frames: Vec<FrameObservations>,
+    poses: Vec<Sim3>,
+    points: Vec<DVec3>,
+}
+
+fn gauss(rng: &mut StdRng) -> f64 {
+    let u1: f64 = rng.random_range(f64::EPSILON..1.0);
+    let u2: f64 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f64::consts::TAU * u2).cos()
+}
+
+fn gauss3(rng: &mut StdRng) -> DVec3 {
+    DVec3::new(gauss(rng), gauss(rng), gauss(rng))
+}
+
+fn random_rotation(rng: &mut StdRng) -> DMat3 {
+    let q = DQuat::from_xyzw(gauss(rng), gauss(rng), gauss(rng), gauss(rng)).normalize();
+    DMat3::from_quat(q)
+}
+
+/// `n` frames, `m` points; point `k` is seen by frame `i` when `visible(i, k)`; isotropic
+/// Gaussian noise of standard deviation `noise` on every lifted point.
+fn scene(
+    n: usize,
+    m: usize,
+    noise: f64,
+    seed: u64,
+    visible: impl Fn(usize, usize) -> bool,
+) -> Scene {
+    let mut rng = StdRng::seed_from_u64(seed);
+    let poses: Vec<Sim3> = (0..n)
+        .map(|i| {
+            if i == 0 {
+                Sim3 {
+                    scale: 1.0,
+                    rotation: DMat3::IDENTITY,
+                    translation: DVec3::ZERO,
+                }
+            } else {
+                Sim3 {
+                    scale: rng.random_range(0.6..1.6),
+                    rotation: random_rotation(&mut rng),
+                    translation: DVec3::new(
+                        rng.random_range(-2.0..2.0),
+                        rng.random_range(-2.0..2.0),
+                        rng.random_range(-2.0..2.0),
+                    ),
+                }
+            }
+        })
+        .collect();
+    let points: Vec<DVec3> = (0..m)
+        .map(|_| {
+            DVec3::new(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+            )
+        })
+        .collect();
+    let frames = poses
+        .iter()
+        .enumerate()
+        .map(|(i, pose)| {
+            let mut f = FrameObservations::default();
+            for (k, &p) in points.iter().enumerate() {
+                if visible(i, k) {
+                    let local = pose.rotation.transpose() * (p - pose.translation) / pose.scale;
+                    f.points.push(local + gauss3(&mut rng) * noise);
+                    f.tracks.push(k as u32);
+                }
+            }
+            f
+        })
+        .collect();
+    Scene {
+        frames,
+        poses,
+        points,
+    }
+}
+
+fn rotation_error_deg(a: DMat3, b: DMat3) -> f64 {
+    let m = a.transpose() * b;
+    let c = ((m.x_axis.x + m.y_axis.y + m.z_axis.z - 1.0) / 2.0).clamp(-1.0, 1.0);
+    c.acos().to_degrees()
+}
+
+fn frobenius(a: DMat3) -> f64 {
+    (a.x_axis.length_squared() + a.y_axis.length_squared() + a.z_axis.length_squared()).sqrt()
+}
+
+/// Largest rotation (Frobenius), scale and translation differences between two pose sets.
+fn pose_differences(a: &[Sim3], b: &[Sim3]) -> (f64, f64, f64) {
+    a.iter()
+        .zip(b)
+        .fold((0.0_f64, 0.0_f64, 0.0_f64), |(r, s, t), (p, q)| {
+            (
+                r.max(frobenius(p.rotation - q.rotation)),
+                s.max((p.scale - q.scale).abs()),
+                t.max((p.translation - q.translation).length()),
+            )
+        })
+}
+
+fn max_rotation_error_deg(a: &[Sim3], b: &[Sim3]) -> f64 {
+    a.iter()
+        .zip(b)
+        .map(|(p, q)| rotation_error_deg(p.rotation, q.rotation))
+        .fold(0.0, f64::max)
+}
+
+fn complete_config() -> SimSyncConfig {
+    SimSyncConfig {
+        graph: GraphConfig {
+            min_shared_tracks: 3,
+            ..GraphConfig::default()
+        },
+        ..SimSyncConfig::default()
+    }
+}
+
+#[test]
+fn simsync_noise_free_recovery() {
+    let s = scene(10, 60, 0.0, 1, |_, _| true);
+    let recs = synchronize(&s.frames, &complete_config()).unwrap();
+    assert_eq!(recs.len(), 1);
+    let rec = &recs[0];
+    assert_eq!(rec.graph.frames, 10);
+    assert_eq!(rec.graph.edges, 45);
+    assert_eq!(rec.graph.correspondences, 45 * 60);
+    let (dr, ds, dt) = pose_differences(&rec.poses, &s.poses);
+    assert!(
+        dr < 1e-6 && ds < 1e-6 && dt < 1e-6,
+        "errors {dr:e} {ds:e} {dt:e}"
+    );
+    let c = &rec.report.certificate;
+    assert!(c.certified, "{c:?}");
+    assert!(c.objective < 1e-12, "objective {:e}", c.objective);
+    for p in &rec.points {
+        assert_eq!(p.observations, 10);
+        assert!((p.position - s.points[p.track as usize]).length() < 1e-6);
+        assert!(p.residual < 1e-6);
+    }
+}
+
+#[test]
+fn simsync_noisy_errors_bounded_and_certified() {
+    let noise = 0.01;
+    let s = scene(12, 80, noise, 2, |_, _| true);
+    let rec = &synchronize(&s.frames, &complete_config()).unwrap()[0];
+    let c = &rec.report.certificate;
+    assert!(c.certified, "{c:?}");
+    assert!(c.relative_gap < 1e-9, "{c:?}");
+    let rot = max_rotation_error_deg(&rec.poses, &s.poses);
+    let (_, ds, dt) = pose_differences(&rec.poses, &s.poses);
+    assert!(rot < 0.3, "rotation error {rot} deg");
+    assert!(ds < 0.01, "scale error {ds}");
+    assert!(dt < 0.03, "translation error {dt}");
+    let mean_residual =
+        rec.points.iter().map(|p| p.residual).sum::<f64>() / rec.points.len() as f64;
+    assert!(
+        mean_residual < 3.0 * noise * 1.6,
+        "mean fused residual {mean_residual}"
+    );
+}
+
+/// Solves the same problem with the staircase and with clarabel and compares.
+fn compare_with_clarabel(s: &Scene, graph: &GraphConfig, lambda: f64) {
+    let g = ViewGraph::build(&s.frames, graph).unwrap();
+    assert_eq!(g.components().len(), 1);
+    let problem = SyncProblem::new(&g, lambda).unwrap();
+    let fast = Solver::default().solve(&problem, None, 1e-9).unwrap();
+    let reference = Solver::Clarabel(Default::default())
+        .solve(&problem, None, 1e-6)
+        .unwrap();
+    assert!(fast.certificate.certified, "{:?}", fast.certificate);
+    let sdp = reference.sdp_objective.unwrap();
+    let f = fast.certificate.objective;
+    assert!(
+        (f - sdp).abs() <= 1e-6 * sdp.abs(),
+        "staircase {f} vs clarabel SDP {sdp}"
+    );
+    let fr = reference.certificate.objective;
+    assert!(
+        (f - fr).abs() <= 1e-6 * fr.abs(),
+        "staircase {f} vs clarabel rounded {fr}"
+    );
+    let worst = fast
+        .x
+        .iter()
+        .zip(&reference.x)
+        .map(|(&a, &b)| frobenius(a - b))
+        .fold(0.0, f64::max);
+    let ta = problem.translations(&fast.x);
+    let tb = problem.translations(&reference.x);
+    let worst_t = ta
+        .iter()
+        .zip(&tb)
+        .map(|(a, b)| (*a - *b).length())
+        .fold(0.0, f64::max);
+    assert!(
+        worst < 1e-4 && worst_t < 1e-4,
+        "pose differences {worst:e} {worst_t:e}"
+    );
+}
+
+#[test]
+fn simsync_staircase_matches_clarabel_complete_graph() {
+    let s = scene(8, 40, 0.02, 3, |_, _| true);
+    compare_with_clarabel(&s, &complete_config().graph, 0.0);
+}
+
+#[test]
+fn simsync_staircase_matches_clarabel_windowed_with_scale_regularisation() {
+    // Point k is seen by frames within 3 of its "home" frame k % 12.
+    let s = scene(12, 240, 0.03, 4, |i, k| {
+        (i as i64 - (k % 12) as i64).abs() <= 3
+    });
+    let graph = GraphConfig {
+        min_shared_tracks: 5,
+        temporal_window: Some(4),
+        max_neighbours: None,
+    };
+    compare_with_clarabel(&s, &graph, 0.5);
+}
+
+#[test]
+fn simsync_gnc_rejects_outliers() {
+    // Each track is shared by exactly one frame pair, so one track is one correspondence.
+    let n = 8;
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .collect();
+    let per_pair = 25;
+    let m = pairs.len() * per_pair;
+    let mut s = scene(n, m, 0.01, 5, |f, k| {
+        let (i, j) = pairs[k / per_pair];
+        f == i || f == j
+    });
+    // 30 % wrong matches: replace the second observation of those tracks by a random point.
+    let mut rng = StdRng::seed_from_u64(6);
+    let mut outliers = 0;
+    for k in 0..m {
+        if k % 10 < 3 {
+            let (_, j) = pairs[k / per_pair];
+            let idx = s.frames[j]
+                .tracks
+                .iter()
+                .position(|&t| t == k as u32)
+                .unwrap();
+            s.frames[j].points[idx] = DVec3::new(
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+                rng.random_range(-3.0..3.0),
+            );
+            outliers += 1;
+        }
+    }
+    assert_eq!(outliers * 10, m * 3);
+    let graph = GraphConfig {
+        min_shared_tracks: 3,
+        ..GraphConfig::default()
+    };
+    // Scale regularisation keeps the outlier-contaminated first solve from contracting the scales.
+    let plain = SimSyncConfig {
+        graph: graph.clone(),
+        scale_regularisation: 1.0,
+        ..SimSyncConfig::default()
+    };
+    let ls = &synchronize(&s.frames, &plain).unwrap()[0];
+    let ls_err = max_rotation_error_deg(&ls.poses, &s.poses);
+    assert!(
+        ls_err > 1.0,
+        "least squares unexpectedly accurate: {ls_err} deg"
+    );
+    let robust = SimSyncConfig {
+        graph,
+        gnc: Some(GncOptions::new(0.15)),
+        scale_regularisation: 1.0,
+        ..SimSyncConfig::default()
+    };
+    let rec = &synchronize(&s.frames, &robust).unwrap()[0];
+    let err = max_rotation_error_deg(&rec.poses, &s.poses);
+    assert!(
+        err < 1.0,
+        "GNC rotation error {err} deg (least squares {ls_err} deg)"
+    );
+    let gnc = rec.report.gnc.unwrap();
+    assert_eq!(gnc.correspondences, m);
+    let weights = rec.weights.as_ref().unwrap();
+    let g = ViewGraph::build(&s.frames, &robust.graph).unwrap();
+    let mut wrong = 0;
+    for (e, we) in g.edges.iter().zip(weights) {
+        for (c, &w) in e.correspondences.iter().zip(we) {
+            let is_outlier = c.track % 10 < 3;
+            if (w > 0.5) == is_outlier {
+                wrong += 1;
+            }
+        }
+    }
+    assert!(wrong <= m / 100, "{wrong} misclassified correspondences");
+    assert!(
+        rec.report.certificate.certified,
+        "{:?}",
+        rec.report.certificate
+    );
+}
+
+fn frames_with_tracks(tracks: &[&[u32]]) -> Vec<FrameObservations> {
+    tracks
+        .iter()
+        .map(|t| FrameObservations {
+            points: t.iter().map(|&k| DVec3::new(k as f64, 1.0, 2.0)).collect(),
+            tracks: t.to_vec(),
+            weights: None,
+        })
+        .collect()
+}
+
+fn edge_list(g: &ViewGraph) -> Vec<(usize, usize, usize)> {
+    g.edges
+        .iter()
+        .map(|e| (e.i, e.j, e.correspondences.len()))
+        .collect()
+}
+
+#[test]
+fn simsync_graph_rules() {
+    let frames = frames_with_tracks(&[
+        &[0, 1, 2, 3, 4],
+        &[0, 1, 2, 3, 5],
+        &[0, 1, 2, 6],
+        &[0, 1, 7],
+    ]);
+    let all = ViewGraph::build(
+        &frames,
+        &GraphConfig {
+            min_shared_tracks: 2,
+            temporal_window: None,
+            max_neighbours: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        edge_list(&all),
+        vec![
+            (0, 1, 4),
+            (0, 2, 3),
+            (0, 3, 2),
+            (1, 2, 3),
+            (1, 3, 2),
+            (2, 3, 2)
+        ]
+    );
+    let summary = all.summary();
+    assert_eq!(
+        (summary.frames, summary.edges, summary.correspondences),
+        (4, 6, 16)
+    );
+    let k3 = ViewGraph::build(
+        &frames,
+        &GraphConfig {
+            min_shared_tracks: 3,
+            temporal_window: None,
+            max_neighbours: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(edge_list(&k3), vec![(0, 1, 4), (0, 2, 3), (1, 2, 3)]);
+    let window = ViewGraph::build(
+        &frames,
+        &GraphConfig {
+            min_shared_tracks: 2,
+            temporal_window: Some(1),
+            max_neighbours: None,
+        },
+    )
+    .unwrap();
+    assert_eq!(edge_list(&window), vec![(0, 1, 4), (1, 2, 3), (2, 3, 2)]);
+    // One neighbour each: 0 -> 1 (4 shared), 1 -> 0, 2 -> 0 (3, tie with 1 broken by distance: 1),
+    // so 2 -> 1; 3 -> 2 (all 2, nearest).
+    let top1 = ViewGraph::build(
+        &frames,
+        &GraphConfig {
+            min_shared_tracks: 2,
+            temporal_window: None,
+            max_neighbours: Some(1),
+        },
+    )
+    .unwrap();
+    assert_eq!(edge_list(&top1), vec![(0, 1, 4), (1, 2, 3), (2, 3, 2)]);
+    let c = &all.edges[0].correspondences[0];
+    assert_eq!(
+        (c.track, c.p, c.q, c.weight),
+        (0, DVec3::new(0.0, 1.0, 2.0), DVec3::new(0.0, 1.0, 2.0), 1.0)
+    );
+}
+
+#[test]
+fn simsync_invalid_input_is_rejected() {
+    let mut frames = frames_with_tracks(&[&[0, 1, 2], &[0, 1, 2]]);
+    frames[1].tracks[2] = 1;
+    let err = ViewGraph::build(&frames, &GraphConfig::default()).unwrap_err();
+    assert!(
+        matches!(err, SimSyncError::DuplicateTrack { frame: 1, track: 1 }),
+        "{err}"
+    );
+    let mut frames = frames_with_tracks(&[&[0, 1, 2], &[0, 1, 2]]);
+    frames[0].weights = Some(vec![1.0]);
+    let err = ViewGraph::build(&frames, &GraphConfig::default()).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            SimSyncError::LengthMismatch {
+                frame: 0,
+                points: 3,
+                values: 1
+            }
+        ),
+        "{err}"
+    );
+    let mut frames = frames_with_tracks(&[&[0, 1, 2], &[0, 1, 2]]);
+    frames[1].points[0].x = f64::NAN;
+    let err = ViewGraph::build(&frames, &GraphConfig::default()).unwrap_err();
+    assert!(
+        matches!(err, SimSyncError::InvalidObservation { frame: 1, index: 0 }),
+        "{err}"
+    );
+}
+
+#[test]
+fn simsync_disconnected_graph_rejected_or_solved_per_component() {
+    // Frames 0, 2, 4 see points 0..30; frames 1, 3 see points 30..60; nothing is shared across.
+    let s = scene(5, 60, 0.0, 7, |i, k| (i % 2 == 0) == (k < 30));
+    let config = complete_config();
+    match synchronize(&s.frames, &config) {
+        Err(SimSyncError::Disconnected { components }) => {
+            assert_eq!(components, vec![vec![0, 2, 4], vec![1, 3]]);
+        }
+        other => panic!("expected a disconnected-graph error, got {other:?}"),
+    }
+    let split = SimSyncConfig {
+        disconnected: DisconnectedPolicy::PerComponent,
+        ..config
+    };
+    let recs = synchronize(&s.frames, &split).unwrap();
+    assert_eq!(recs.len(), 2);
+    assert_eq!(recs[0].frames, vec![0, 2, 4]);
+    assert_eq!(recs[1].frames, vec![1, 3]);
+    for rec in &recs {
+        assert!(rec.report.certificate.certified);
+        // Each component's world is its first frame: compare relative poses.
+        let base = s.poses[rec.frames[0]];
+        for (k, &f) in rec.frames.iter().enumerate() {
+            let gt = s.poses[f];
+            let rel_r = base.rotation.transpose() * gt.rotation;
+            let rel_s = gt.scale / base.scale;
+            let rel_t =
+                base.rotation.transpose() * (gt.translation - base.translation) / base.scale;
+            let p = rec.poses[k];
+            assert!(frobenius(p.rotation - rel_r) < 1e-6);
+            assert!((p.scale - rel_s).abs() < 1e-6);
+            assert!((p.translation - rel_t).length() < 1e-6);
+        }
+    }
+}
+
+#[test]
+fn simsync_certificate_rejects_non_optimal_points() {
+    let s = scene(8, 50, 0.01, 8, |_, _| true);
+    let g = ViewGraph::build(&s.frames, &complete_config().graph).unwrap();
+    let problem = SyncProblem::new(&g, 0.0).unwrap();
+    let out = Solver::default().solve(&problem, None, 1e-9).unwrap();
+    assert!(out.certificate.certified);
+    let mut x = out.x.clone();
+    x[3] *= DMat3::from_axis_angle(DVec3::Y, 0.2);
+    let bad = certify(&problem, &x, 1e-9).unwrap();
+    assert!(!bad.certified, "{bad:?}");
+    assert!(bad.lambda_min < -bad.tolerance);
+    assert!(bad.objective > out.certificate.objective);
+    assert!(bad.lower_bound <= out.certificate.objective);
+}
+
+#[test]
+fn simsync_staircase_from_random_start_reaches_certified_optimum() {
+    let s = scene(10, 60, 0.02, 9, |_, _| true);
+    let g = ViewGraph::build(&s.frames, &complete_config().graph).unwrap();
+    let problem = SyncProblem::new(&g, 0.0).unwrap();
+    let cold = Solver::default().solve(&problem, None, 1e-9).unwrap();
+    let mut rng = StdRng::seed_from_u64(10);
+    let start: Vec<DMat3> = (0..10).map(|_| random_rotation(&mut rng)).collect();
+    let warm = Solver::default()
+        .solve(&problem, Some(&start), 1e-9)
+        .unwrap();
+    assert!(warm.certificate.certified, "{:?}", warm.certificate);
+    let (a, b) = (warm.certificate.objective, cold.certificate.objective);
+    assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
+}
