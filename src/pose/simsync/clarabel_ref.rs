@@ -23,6 +23,9 @@ pub struct ClarabelOptions {
     pub tolerance: f64,
     /// Iteration limit.
     pub max_iterations: u32,
+    /// clarabel's KKT factorisation: `"qdldl"`, or `"faer"` when built with the `clarabel-faer`
+    /// feature (the default then, and much faster on the dense PSD block).
+    pub direct_solve_method: &'static str,
 }
 
 impl Default for ClarabelOptions {
@@ -31,6 +34,11 @@ impl Default for ClarabelOptions {
             max_frames: 60,
             tolerance: 1e-10,
             max_iterations: 200,
+            direct_solve_method: if cfg!(feature = "clarabel-faer") {
+                "faer"
+            } else {
+                "qdldl"
+            },
         }
     }
 }
@@ -149,6 +157,7 @@ pub(crate) fn solve_sdp(
         tol_gap_abs: options.tolerance,
         tol_gap_rel: options.tolerance,
         tol_feas: options.tolerance,
+        direct_solve_method: options.direct_solve_method.to_string(),
         ..DefaultSettings::default()
     };
     let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings)

@@ -310,15 +310,15 @@ pub fn synchronize(
                 .collect(),
         });
     }
+    if components.len() == 1 {
+        let mut rec = solve_graph(frames, &graph, config)?;
+        rec.report.timings.construction += graph_time;
+        return Ok(vec![rec]);
+    }
     components
         .iter()
         .map(|members| {
-            let sub = if components.len() == 1 {
-                graph.clone()
-            } else {
-                graph.subgraph(members)
-            };
-            let mut rec = solve_graph(frames, &sub, config)?;
+            let mut rec = solve_graph(frames, &graph.subgraph(members), config)?;
             rec.report.timings.construction += graph_time / components.len() as u32;
             Ok(rec)
         })
