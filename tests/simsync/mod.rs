@@ -509,3 +509,90 @@ fn simsync_staircase_from_random_start_reaches_certified_optimum() {
     let (a, b) = (warm.certificate.objective, cold.certificate.objective);
     assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
 }
+
+/// A fixture written by `tools/simsync_fixtures.py`: observations, graph rule and cvxpy's solution.
+struct Fixture {
+    frames: Vec<FrameObservations>,
+    graph: GraphConfig,
+    lambda: f64,
+    objective: f64,
+    poses: Vec<Sim3>,
+}
+
+fn optional(v: &str) -> Option<usize> {
+    (v != "none").then(|| v.parse().unwrap())
+}
+
+fn load_fixture(name: &str) -> Fixture {
+    let path = format!("{}/tests/fixtures/simsync/{name}", env!("CARGO_MANIFEST_DIR"));
+    let text = std::fs::read_to_string(&path).unwrap();
+    let mut fx = Fixture {
+        frames: Vec::new(),
+        graph: GraphConfig::default(),
+        lambda: 0.0,
+        objective: f64::NAN,
+        poses: Vec::new(),
+    };
+    for line in text.lines().filter(|l| !l.starts_with('#') && !l.is_empty()) {
+        let f: Vec<&str> = line.split_whitespace().collect();
+        let num = |k: usize| f[k].parse::<f64>().unwrap();
+        match f[0] {
+            "frames" => fx.frames = vec![FrameObservations::default(); f[1].parse().unwrap()],
+            "min_shared_tracks" => fx.graph.min_shared_tracks = f[1].parse().unwrap(),
+            "temporal_window" => fx.graph.temporal_window = optional(f[1]),
+            "max_neighbours" => fx.graph.max_neighbours = optional(f[1]),
+            "scale_regularisation" => fx.lambda = num(1),
+            "obs" => {
+                let o = &mut fx.frames[f[1].parse::<usize>().unwrap()];
+                o.tracks.push(f[2].parse().unwrap());
+                o.points.push(DVec3::new(num(3), num(4), num(5)));
+                o.weights.get_or_insert_with(Vec::new).push(num(6));
+            }
+            "objective" => fx.objective = num(1),
+            "pose" => fx.poses.push(Sim3 {
+                scale: num(2),
+                rotation: DMat3::from_cols_array(&[
+                    num(3),
+                    num(6),
+                    num(9),
+                    num(4),
+                    num(7),
+                    num(10),
+                    num(5),
+                    num(8),
+                    num(11),
+                ]),
+                translation: DVec3::new(num(12), num(13), num(14)),
+            }),
+            other => panic!("{path}: unknown record {other}"),
+        }
+    }
+    fx
+}
+
+fn check_fixture(name: &str) {
+    let fx = load_fixture(name);
+    let config = SimSyncConfig {
+        graph: fx.graph.clone(),
+        scale_regularisation: fx.lambda,
+        ..SimSyncConfig::default()
+    };
+    let rec = &synchronize(&fx.frames, &config).unwrap()[0];
+    let c = &rec.report.certificate;
+    assert!(c.certified, "{c:?}");
+    let rel = (c.objective - fx.objective).abs() / fx.objective.abs();
+    assert!(rel < 1e-5, "{name}: objective {} vs cvxpy {} (rel {rel:e})", c.objective, fx.objective);
+    assert_eq!(rec.poses.len(), fx.poses.len());
+    let (dr, ds, dt) = pose_differences(&rec.poses, &fx.poses);
+    assert!(dr < 1e-4 && ds < 1e-4 && dt < 1e-4, "{name}: pose differences {dr:e} {ds:e} {dt:e}");
+}
+
+#[test]
+fn simsync_matches_cvxpy_fixture_complete_graph() {
+    check_fixture("complete_n6.txt");
+}
+
+#[test]
+fn simsync_matches_cvxpy_fixture_windowed_weighted_regularised() {
+    check_fixture("window_weighted_n10.txt");
+}
