@@ -4,8 +4,9 @@ use glam::{DMat3, DQuat, DVec3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use splatting_tapir::pose::simsync::{
-    certify, synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GraphConfig, Sim3,
-    SimSyncConfig, SimSyncError, Solver, SyncProblem, SyncSolver, ViewGraph,
+    certify, synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GraphConfig,
+    NewtonOptions, Sim3, SimSyncConfig, SimSyncError, Solver, StaircaseOptions, SyncProblem,
+    SyncSolver, ViewGraph,
 };
 
 /// Synthetic scene: ground-truth frame-to-world poses (frame 0 is the world) and lifted points.
@@ -524,7 +525,10 @@ fn optional(v: &str) -> Option<usize> {
 }
 
 fn load_fixture(name: &str) -> Fixture {
-    let path = format!("{}/tests/fixtures/simsync/{name}", env!("CARGO_MANIFEST_DIR"));
+    let path = format!(
+        "{}/tests/fixtures/simsync/{name}",
+        env!("CARGO_MANIFEST_DIR")
+    );
     let text = std::fs::read_to_string(&path).unwrap();
     let mut fx = Fixture {
         frames: Vec::new(),
@@ -533,7 +537,10 @@ fn load_fixture(name: &str) -> Fixture {
         objective: f64::NAN,
         poses: Vec::new(),
     };
-    for line in text.lines().filter(|l| !l.starts_with('#') && !l.is_empty()) {
+    for line in text
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.is_empty())
+    {
         let f: Vec<&str> = line.split_whitespace().collect();
         let num = |k: usize| f[k].parse::<f64>().unwrap();
         match f[0] {
@@ -581,10 +588,18 @@ fn check_fixture(name: &str) {
     let c = &rec.report.certificate;
     assert!(c.certified, "{c:?}");
     let rel = (c.objective - fx.objective).abs() / fx.objective.abs();
-    assert!(rel < 1e-5, "{name}: objective {} vs cvxpy {} (rel {rel:e})", c.objective, fx.objective);
+    assert!(
+        rel < 1e-5,
+        "{name}: objective {} vs cvxpy {} (rel {rel:e})",
+        c.objective,
+        fx.objective
+    );
     assert_eq!(rec.poses.len(), fx.poses.len());
     let (dr, ds, dt) = pose_differences(&rec.poses, &fx.poses);
-    assert!(dr < 1e-4 && ds < 1e-4 && dt < 1e-4, "{name}: pose differences {dr:e} {ds:e} {dt:e}");
+    assert!(
+        dr < 1e-4 && ds < 1e-4 && dt < 1e-4,
+        "{name}: pose differences {dr:e} {ds:e} {dt:e}"
+    );
 }
 
 #[test]
@@ -595,4 +610,38 @@ fn simsync_matches_cvxpy_fixture_complete_graph() {
 #[test]
 fn simsync_matches_cvxpy_fixture_windowed_weighted_regularised() {
     check_fixture("window_weighted_n10.txt");
+}
+
+#[test]
+fn simsync_staircase_escape_recovers_from_unconverged_rank3_point() {
+    // Two Newton steps from a random start cannot converge, so the rank-3 certificate fails and
+    // the staircase must lift to rank 4 along the eigenvector of lambda_min(S), run
+    // block-coordinate descent there, round and polish.
+    let s = scene(10, 60, 0.02, 11, |_, _| true);
+    let g = ViewGraph::build(&s.frames, &complete_config().graph).unwrap();
+    let problem = SyncProblem::new(&g, 0.0).unwrap();
+    let reference = Solver::default().solve(&problem, None, 1e-9).unwrap();
+    let mut rng = StdRng::seed_from_u64(12);
+    let start: Vec<DMat3> = (0..10).map(|_| random_rotation(&mut rng)).collect();
+    let options = StaircaseOptions {
+        newton: NewtonOptions {
+            max_iterations: 2,
+            ..NewtonOptions::default()
+        },
+        ..StaircaseOptions::default()
+    };
+    let local = Solver::Staircase(StaircaseOptions {
+        max_rank: 3,
+        ..options
+    })
+    .solve(&problem, Some(&start), 1e-9)
+    .unwrap();
+    assert!(!local.certificate.certified, "{:?}", local.certificate);
+    let out = Solver::Staircase(options)
+        .solve(&problem, Some(&start), 1e-9)
+        .unwrap();
+    assert!(out.escapes >= 1);
+    assert!(out.certificate.certified, "{:?}", out.certificate);
+    let (a, b) = (out.certificate.objective, reference.certificate.objective);
+    assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
 }
