@@ -194,6 +194,10 @@ fn compare_with_clarabel(s: &Scene, graph: &GraphConfig, lambda: f64) {
         (f - sdp).abs() <= 1e-6 * sdp.abs(),
         "staircase {f} vs clarabel SDP {sdp}"
     );
+    assert!(
+        reference.sdp_rank_ratio.unwrap() < 1e-6,
+        "relaxation not tight"
+    );
     let fr = reference.certificate.objective;
     assert!(
         (f - fr).abs() <= 1e-6 * fr.abs(),
@@ -444,12 +448,12 @@ fn simsync_invalid_input_is_rejected() {
 
 #[test]
 fn simsync_disconnected_graph_rejected_or_solved_per_component() {
-    // Frames 0, 2, 4 see points 0..30; frames 1, 3 see points 30..60; nothing is shared across.
-    let s = scene(5, 60, 0.0, 7, |i, k| (i % 2 == 0) == (k < 30));
+    // Frames 0, 2, 4 see points 0..30; frames 1, 3 see points 30..60; frame 5 shares nothing.
+    let s = scene(6, 60, 0.0, 7, |i, k| i < 5 && (i % 2 == 0) == (k < 30));
     let config = complete_config();
     match synchronize(&s.frames, &config) {
         Err(SimSyncError::Disconnected { components }) => {
-            assert_eq!(components, vec![vec![0, 2, 4], vec![1, 3]]);
+            assert_eq!(components, vec![vec![0, 2, 4], vec![1, 3], vec![5]]);
         }
         other => panic!("expected a disconnected-graph error, got {other:?}"),
     }
@@ -458,9 +462,11 @@ fn simsync_disconnected_graph_rejected_or_solved_per_component() {
         ..config
     };
     let recs = synchronize(&s.frames, &split).unwrap();
-    assert_eq!(recs.len(), 2);
+    assert_eq!(recs.len(), 3);
     assert_eq!(recs[0].frames, vec![0, 2, 4]);
     assert_eq!(recs[1].frames, vec![1, 3]);
+    assert_eq!(recs[2].frames, vec![5]);
+    assert_eq!(recs[2].graph.edges, 0);
     for rec in &recs {
         assert!(rec.report.certificate.certified);
         // Each component's world is its first frame: compare relative poses.

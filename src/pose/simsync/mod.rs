@@ -107,6 +107,9 @@ pub struct SolverOutput {
     pub escapes: usize,
     /// Optimal value of the SDP relaxation, when the solver computes it.
     pub sdp_objective: Option<f64>,
+    /// Fourth over first eigenvalue of the SDP solution `Z` (about 0 when the relaxation is tight,
+    /// i.e. `rank(Z) = 3`), when the solver computes `Z`.
+    pub sdp_rank_ratio: Option<f64>,
     /// Time spent in certificate checks.
     pub certificate_time: Duration,
 }
@@ -169,6 +172,7 @@ impl SyncSolver for Solver {
                     iterations: r.iterations,
                     escapes: r.escapes,
                     sdp_objective: None,
+                    sdp_rank_ratio: None,
                     certificate_time: r.certificate_time,
                 })
             }
@@ -183,6 +187,7 @@ impl SyncSolver for Solver {
                     iterations: sdp.iterations,
                     escapes: 0,
                     sdp_objective: Some(sdp.objective),
+                    sdp_rank_ratio: Some(rounded.rank_ratio),
                     certificate_time: start.elapsed(),
                 })
             }
@@ -265,6 +270,8 @@ pub struct SolveReport {
     pub certificate: Certificate,
     /// Optimal SDP value when the solver computes it (clarabel).
     pub sdp_objective: Option<f64>,
+    /// `lambda_4 / lambda_1` of the SDP solution when the solver computes it (clarabel).
+    pub sdp_rank_ratio: Option<f64>,
     /// Solver iterations of the final solve.
     pub iterations: usize,
     /// Staircase escapes of the final solve.
@@ -379,6 +386,7 @@ pub fn solve_graph(
             solver: solver.name(),
             certificate: out.certificate,
             sdp_objective: out.sdp_objective,
+            sdp_rank_ratio: out.sdp_rank_ratio,
             iterations: out.iterations,
             escapes: out.escapes,
             gnc: gnc_report,
