@@ -1,3 +1,5 @@
 //! Camera pose estimation.
 
+#![deny(missing_docs)]
+
 pub mod simsync;

@@ -255,7 +255,8 @@ fn simsync_gnc_rejects_outliers() {
         let (i, j) = pairs[k / per_pair];
         f == i || f == j
     });
-    // 30 % wrong matches: replace the second observation of those tracks by a random point.
+    // 30 % outliers in the second observation of a track: wrong matches (a random point) and
+    // bad depth (the lifted point scaled by 1.5 to 3 along its ray), alternating.
     let mut rng = StdRng::seed_from_u64(6);
     let mut outliers = 0;
     for k in 0..m {
@@ -266,11 +267,16 @@ fn simsync_gnc_rejects_outliers() {
                 .iter()
                 .position(|&t| t == k as u32)
                 .unwrap();
-            s.frames[j].points[idx] = DVec3::new(
-                rng.random_range(-3.0..3.0),
-                rng.random_range(-3.0..3.0),
-                rng.random_range(-3.0..3.0),
-            );
+            let p = &mut s.frames[j].points[idx];
+            *p = if k % 2 == 0 {
+                DVec3::new(
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                    rng.random_range(-3.0..3.0),
+                )
+            } else {
+                *p * rng.random_range(1.5..3.0)
+            };
             outliers += 1;
         }
     }
