@@ -81,7 +81,8 @@ fn rotation_error_deg(a: DMat3, b: DMat3) -> f64 {
         .to_degrees()
 }
 
-fn row(frames: usize, tracks: usize, solver: Solver) {
+/// Prints one table row; returns the objective and the poses.
+fn row(frames: usize, tracks: usize, solver: Solver) -> (f64, Vec<Sim3>) {
     let (obs, truth) = trajectory(frames, tracks, 0.005, frames as u64);
     let observations: usize = obs.iter().map(|o| o.points.len()).sum();
     let config = SimSyncConfig {
@@ -121,6 +122,7 @@ fn row(frames: usize, tracks: usize, solver: Solver) {
         c.certified,
         rot,
     );
+    (c.objective, rec.poses.clone())
 }
 
 fn main() {
@@ -129,10 +131,28 @@ fn main() {
     let clarabel: Vec<usize> = std::env::var("SIMSYNC_BENCH_CLARABEL")
         .map(|v| v.split(',').filter_map(|s| s.trim().parse().ok()).collect())
         .unwrap_or_default();
+    let mut agreement = Vec::new();
     for &n in &clarabel {
-        row(n, 100 * n, Solver::default());
-        row(n, 100 * n, Solver::Clarabel(ClarabelOptions::default()));
+        let (fa, pa) = row(n, 100 * n, Solver::default());
+        let (fb, pb) = row(n, 100 * n, Solver::Clarabel(ClarabelOptions::default()));
+        let pose = pa
+            .iter()
+            .zip(&pb)
+            .map(|(a, b)| {
+                let dr = a.rotation - b.rotation;
+                let fro = (dr.x_axis.length_squared()
+                    + dr.y_axis.length_squared()
+                    + dr.z_axis.length_squared())
+                .sqrt();
+                fro.max((a.scale - b.scale).abs())
+                    .max((a.translation - b.translation).length())
+            })
+            .fold(0.0, f64::max);
+        agreement.push((n, (fa - fb).abs() / fb.abs(), pose));
     }
     row(50, 5_000, Solver::default());
     row(300, 30_000, Solver::default());
+    for (n, rel, pose) in agreement {
+        println!("\nN = {n}: staircase vs clarabel objective rel. difference {rel:.1e}, max pose difference {pose:.1e}");
+    }
 }
