@@ -323,6 +323,15 @@ fn simsync_gnc_rejects_outliers() {
         }
     }
     assert!(wrong <= m / 100, "{wrong} misclassified correspondences");
+    // The fused cloud leaves out rejected observations; an outlier track's only correspondence is
+    // rejected, so neither of its views supports it and it disappears.
+    assert_eq!(rec.points.len(), gnc.inliers);
+    for p in &rec.points {
+        let k = p.track as usize;
+        assert!(k % 10 >= 3, "outlier track {k} fused");
+        assert_eq!(p.observations, 2, "track {k}");
+        assert!((p.position - s.points[k]).length() < 0.1, "track {k}");
+    }
     assert!(
         rec.report.certificate.certified,
         "{:?}",

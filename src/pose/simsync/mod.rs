@@ -291,7 +291,8 @@ pub struct Reconstruction {
     pub poses: Vec<Sim3>,
     /// Per-correspondence GNC weights (edge, correspondence) when GNC ran.
     pub weights: Option<Vec<Vec<f64>>>,
-    /// Fused point cloud over the component's frames, sorted by track id.
+    /// Fused point cloud over the component's frames, sorted by track id; with GNC, observations
+    /// whose correspondences were all rejected are left out.
     pub points: Vec<FusedPoint>,
     /// Frames, edges and correspondences of the component's view graph.
     pub graph: GraphSummary,
@@ -374,7 +375,11 @@ pub fn solve_graph(
             }
         })
         .collect();
-    let points = output::fuse(frames, graph, &poses);
+    let rejected = weights
+        .as_ref()
+        .map(|w| output::rejected_observations(graph, w))
+        .unwrap_or_default();
+    let points = output::fuse(frames, graph, &poses, &rejected);
     let output_time = start.elapsed();
     Ok(Reconstruction {
         frames: graph.frames.clone(),
