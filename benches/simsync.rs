@@ -10,7 +10,8 @@ use glam::{DMat3, DQuat, DVec3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use splatting_tapir::pose::simsync::{
-    synchronize, ClarabelOptions, FrameObservations, GraphConfig, Sim3, SimSyncConfig, Solver,
+    synchronize, ClarabelOptions, FrameObservations, GncOptions, GraphConfig, Sim3, SimSyncConfig,
+    Solver,
 };
 
 fn gauss(rng: &mut StdRng) -> f64 {
@@ -81,9 +82,24 @@ fn rotation_error_deg(a: DMat3, b: DMat3) -> f64 {
         .to_degrees()
 }
 
-/// Prints one table row; returns the objective and the poses.
-fn row(frames: usize, tracks: usize, solver: Solver) -> (f64, Vec<Sim3>) {
-    let (obs, truth) = trajectory(frames, tracks, 0.005, frames as u64);
+/// Prints one table row; returns the objective and the poses. With `outliers > 0`, that fraction
+/// of the observations (other than a track's first) is replaced by random points and GNC-TLS runs
+/// (noise bound 0.05, scale regularisation 1).
+fn row(frames: usize, tracks: usize, solver: Solver, outliers: f64) -> (f64, Vec<Sim3>) {
+    let (mut obs, truth) = trajectory(frames, tracks, 0.005, frames as u64);
+    let mut rng = StdRng::seed_from_u64(99);
+    let mut seen = std::collections::HashSet::new();
+    for o in obs.iter_mut() {
+        for (p, &t) in o.points.iter_mut().zip(&o.tracks) {
+            if !seen.insert(t) && rng.random::<f64>() < outliers {
+                *p = DVec3::new(
+                    rng.random_range(-2.0..2.0),
+                    rng.random_range(-2.0..2.0),
+                    rng.random_range(2.0..6.0),
+                );
+            }
+        }
+    }
     let observations: usize = obs.iter().map(|o| o.points.len()).sum();
     let config = SimSyncConfig {
         graph: GraphConfig {
@@ -91,6 +107,8 @@ fn row(frames: usize, tracks: usize, solver: Solver) -> (f64, Vec<Sim3>) {
             ..GraphConfig::default()
         },
         solver,
+        gnc: (outliers > 0.0).then(|| GncOptions::new(0.05)),
+        scale_regularisation: if outliers > 0.0 { 1.0 } else { 0.0 },
         ..SimSyncConfig::default()
     };
     let start = Instant::now();
@@ -108,7 +126,11 @@ fn row(frames: usize, tracks: usize, solver: Solver) -> (f64, Vec<Sim3>) {
     let ms = |d: std::time::Duration| d.as_secs_f64() * 1e3;
     println!(
         "| {} | {frames} | {tracks} | {observations} | {} | {} | {:.1} | {:.1} | {:.1} | {:.1} | **{:.1}** | {} | {:.1e} | {:.1e} | {} | {:.3} |",
-        rec.report.solver,
+        if outliers > 0.0 {
+            format!("{} + GNC ({:.0} % outliers)", rec.report.solver, outliers * 100.0)
+        } else {
+            rec.report.solver.to_string()
+        },
         rec.graph.edges,
         rec.graph.correspondences,
         ms(t.construction),
@@ -133,8 +155,13 @@ fn main() {
         .unwrap_or_default();
     let mut agreement = Vec::new();
     for &n in &clarabel {
-        let (fa, pa) = row(n, 100 * n, Solver::default());
-        let (fb, pb) = row(n, 100 * n, Solver::Clarabel(ClarabelOptions::default()));
+        let (fa, pa) = row(n, 100 * n, Solver::default(), 0.0);
+        let (fb, pb) = row(
+            n,
+            100 * n,
+            Solver::Clarabel(ClarabelOptions::default()),
+            0.0,
+        );
         let pose = pa
             .iter()
             .zip(&pb)
@@ -150,8 +177,10 @@ fn main() {
             .fold(0.0, f64::max);
         agreement.push((n, (fa - fb).abs() / fb.abs(), pose));
     }
-    row(50, 5_000, Solver::default());
-    row(300, 30_000, Solver::default());
+    row(50, 5_000, Solver::default(), 0.0);
+    row(300, 30_000, Solver::default(), 0.0);
+    row(50, 5_000, Solver::default(), 0.1);
+    row(300, 30_000, Solver::default(), 0.1);
     for (n, rel, pose) in agreement {
         println!("\nN = {n}: staircase vs clarabel objective rel. difference {rel:.1e}, max pose difference {pose:.1e}");
     }

@@ -4,7 +4,7 @@ use glam::{DMat3, DQuat, DVec3};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use splatting_tapir::pose::simsync::{
-    certify, synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GraphConfig,
+    certify, synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GncScope, GraphConfig,
     NewtonOptions, Sim3, SimSyncConfig, SimSyncError, Solver, StaircaseOptions, SyncProblem,
     SyncSolver, ViewGraph,
 };
@@ -297,46 +297,54 @@ fn simsync_gnc_rejects_outliers() {
         ls_err > 1.0,
         "least squares unexpectedly accurate: {ls_err} deg"
     );
-    let robust = SimSyncConfig {
-        graph,
-        gnc: Some(GncOptions::new(0.15)),
-        scale_regularisation: 1.0,
-        ..SimSyncConfig::default()
-    };
-    let rec = &synchronize(&s.frames, &robust).unwrap()[0];
-    let err = max_rotation_error_deg(&rec.poses, &s.poses);
-    assert!(
-        err < 1.0,
-        "GNC rotation error {err} deg (least squares {ls_err} deg)"
-    );
-    let gnc = rec.report.gnc.unwrap();
-    assert_eq!(gnc.correspondences, m);
-    let weights = rec.weights.as_ref().unwrap();
-    let g = ViewGraph::build(&s.frames, &robust.graph).unwrap();
-    let mut wrong = 0;
-    for (e, we) in g.edges.iter().zip(weights) {
-        for (c, &w) in e.correspondences.iter().zip(we) {
-            let is_outlier = c.track % 10 < 3;
-            if (w > 0.5) == is_outlier {
-                wrong += 1;
+    for scope in [GncScope::Edges, GncScope::Global, GncScope::EdgesThenGlobal] {
+        let robust = SimSyncConfig {
+            graph: graph.clone(),
+            gnc: Some(GncOptions {
+                scope,
+                ..GncOptions::new(0.15)
+            }),
+            scale_regularisation: 1.0,
+            ..SimSyncConfig::default()
+        };
+        let rec = &synchronize(&s.frames, &robust).unwrap()[0];
+        let err = max_rotation_error_deg(&rec.poses, &s.poses);
+        assert!(
+            err < 1.0,
+            "{scope:?}: GNC rotation error {err} deg (least squares {ls_err} deg)"
+        );
+        let gnc = rec.report.gnc.unwrap();
+        assert_eq!(gnc.correspondences, m);
+        let weights = rec.weights.as_ref().unwrap();
+        let g = ViewGraph::build(&s.frames, &robust.graph).unwrap();
+        let mut wrong = 0;
+        for (e, we) in g.edges.iter().zip(weights) {
+            for (c, &w) in e.correspondences.iter().zip(we) {
+                let is_outlier = c.track % 10 < 3;
+                if (w > 0.5) == is_outlier {
+                    wrong += 1;
+                }
             }
         }
+        assert!(
+            wrong <= m / 100,
+            "{scope:?}: {wrong} misclassified correspondences"
+        );
+        // The fused cloud leaves out rejected observations; an outlier track's only
+        // correspondence is rejected, so neither of its views supports it and it disappears.
+        assert_eq!(rec.points.len(), gnc.inliers);
+        for p in &rec.points {
+            let k = p.track as usize;
+            assert!(k % 10 >= 3, "{scope:?}: outlier track {k} fused");
+            assert_eq!(p.observations, 2, "track {k}");
+            assert!((p.position - s.points[k]).length() < 0.1, "track {k}");
+        }
+        assert!(
+            rec.report.certificate.certified,
+            "{:?}",
+            rec.report.certificate
+        );
     }
-    assert!(wrong <= m / 100, "{wrong} misclassified correspondences");
-    // The fused cloud leaves out rejected observations; an outlier track's only correspondence is
-    // rejected, so neither of its views supports it and it disappears.
-    assert_eq!(rec.points.len(), gnc.inliers);
-    for p in &rec.points {
-        let k = p.track as usize;
-        assert!(k % 10 >= 3, "outlier track {k} fused");
-        assert_eq!(p.observations, 2, "track {k}");
-        assert!((p.position - s.points[k]).length() < 0.1, "track {k}");
-    }
-    assert!(
-        rec.report.certificate.certified,
-        "{:?}",
-        rec.report.certificate
-    );
 }
 
 fn frames_with_tracks(tracks: &[&[u32]]) -> Vec<FrameObservations> {

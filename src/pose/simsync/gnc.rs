@@ -1,24 +1,44 @@
 //! Graduated non-convexity with the truncated least squares loss (GNC-TLS, Yang et al. 2020)
-//! over per-correspondence weights.
+//! over per-correspondence weights, run per edge, globally, or both ([`GncScope`]).
 //!
-//! Residual of a correspondence: `r = ||X_i p + t_i - X_j q - t_j|| / sqrt(s_i s_j)`, normalised
+//! Per edge, the model is the pairwise Sim(3) `p ~ s R q + t` fitted in closed form (weighted
+//! Umeyama) and the residual is `||p - s R q - t|| / sqrt(s)`. Globally,
+//! the residual of a correspondence is `r = ||X_i p + t_i - X_j q - t_j|| / sqrt(s_i s_j)`, normalised
 //! by the two frame scales so that it is in the units of the lifted points (where depth noise
 //! lives) and so that shrinking the scales (scale contraction) cannot make outliers look like
 //! inliers. With the noise bound `cbar`, weights follow `w = 1` if `r^2 <= mu cbar^2 / (mu + 1)`,
 //! `w = cbar sqrt(mu (mu + 1)) / r - mu` if `r^2 <= (mu + 1) cbar^2 / mu`, else `0`; `mu` starts
 //! at `cbar^2 / (2 r_max^2 - cbar^2)` and grows by `mu_factor` per iteration until the weights
-//! are binary. The last problem is re-solved with the binary weights.
+//! are binary; the final weights are `r^2 <= cbar^2`. If the rejection disconnects the view graph,
+//! [`SimSyncError::Disconnected`] names the components.
 
-use glam::DMat3;
+use glam::{DMat3, DVec3};
 
-use super::graph::ViewGraph;
+use super::graph::{Correspondence, ViewGraph};
 use super::linalg;
 use super::problem::SyncProblem;
 use super::SimSyncError;
 
+/// Where GNC-TLS runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GncScope {
+    /// On each edge's pairwise Sim(3), independently of the global solution (as the official
+    /// pipeline does with TEASER++), then one weighted global solve. Cost: iterations times
+    /// correspondences, no global re-solve.
+    #[default]
+    Edges,
+    /// Around the global synchronisation, re-solving the weighted problem every iteration
+    /// (warm-started); relies on the least-squares solution as its starting point.
+    Global,
+    /// [`GncScope::Edges`], then [`GncScope::Global`] from the per-edge inliers' solution.
+    EdgesThenGlobal,
+}
+
 /// Settings of the GNC-TLS loop.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GncOptions {
+    /// Per edge, global, or both.
+    pub scope: GncScope,
     /// Largest normalised residual (lifted-point units) of an inlier correspondence, `cbar`.
     pub noise_bound: f64,
     /// Growth factor of `mu` per iteration.
@@ -33,6 +53,7 @@ impl GncOptions {
     /// Default schedule for a given noise bound.
     pub fn new(noise_bound: f64) -> Self {
         Self {
+            scope: GncScope::Edges,
             noise_bound,
             mu_factor: 1.4,
             max_iterations: 100,
@@ -44,7 +65,7 @@ impl GncOptions {
 /// What the GNC loop did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct GncReport {
-    /// Number of GNC iterations (weighted solves after the first).
+    /// GNC iterations: the most over edges plus the global ones.
     pub iterations: usize,
     /// Correspondences kept as inliers.
     pub inliers: usize,
@@ -95,8 +116,122 @@ fn tls_weight(r2: f64, cbar2: f64, mu: f64) -> f64 {
     }
 }
 
-/// Runs GNC-TLS with `local` as the inner weighted solver (warm-started from the previous
-/// iterate).
+/// Closed-form weighted Sim(3) `p ~ s R q + t` (Umeyama); `None` without weight or spread.
+fn align(corr: &[Correspondence], w: &[f64]) -> Option<(f64, DMat3, DVec3)> {
+    let (mut total, mut p, mut q) = (0.0, DVec3::ZERO, DVec3::ZERO);
+    for (c, &wk) in corr.iter().zip(w) {
+        let ww = c.weight * wk;
+        total += ww;
+        p += c.p * ww;
+        q += c.q * ww;
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    let (p, q) = (p / total, q / total);
+    let (mut cov, mut var) = (DMat3::ZERO, 0.0);
+    for (c, &wk) in corr.iter().zip(w) {
+        let ww = c.weight * wk / total;
+        let (dp, dq) = (c.p - p, c.q - q);
+        cov += DMat3::from_cols(dp * dq.x, dp * dq.y, dp * dq.z) * ww;
+        var += ww * dq.length_squared();
+    }
+    if var <= 0.0 {
+        return None;
+    }
+    let (s3, r) = linalg::project_scaled_rotation(cov);
+    let s = 3.0 * s3 / var;
+    if s <= 0.0 {
+        return None;
+    }
+    Some((s, r, p - r * q * s))
+}
+
+/// Normalised squared residuals of an edge under the pairwise model.
+fn edge_residuals(corr: &[Correspondence], (s, r, t): (f64, DMat3, DVec3)) -> Vec<f64> {
+    corr.iter()
+        .map(|c| (c.p - r * c.q * s - t).length_squared() / s)
+        .collect()
+}
+
+/// Runs the GNC-TLS schedule: `update(weights) -> squared residuals` re-fits the model for the
+/// given weights. Returns the final binary weights and the number of iterations.
+fn schedule(
+    options: &GncOptions,
+    mut r2: Vec<Vec<f64>>,
+    mut update: impl FnMut(&[Vec<f64>]) -> Result<Vec<Vec<f64>>, SimSyncError>,
+) -> Result<(Vec<Vec<f64>>, usize), SimSyncError> {
+    let cbar2 = options.noise_bound * options.noise_bound;
+    let mut weights: Vec<Vec<f64>> = r2.iter().map(|r| vec![1.0; r.len()]).collect();
+    let r2max = r2.iter().flatten().fold(0.0_f64, |a, &b| a.max(b));
+    let mut iterations = 0;
+    if r2max > cbar2 {
+        let mut mu = cbar2 / (2.0 * r2max - cbar2);
+        while iterations < options.max_iterations {
+            iterations += 1;
+            let mut non_binary = 0.0;
+            for (we, re) in weights.iter_mut().zip(&r2) {
+                for (w, &r) in we.iter_mut().zip(re) {
+                    *w = tls_weight(r, cbar2, mu);
+                    non_binary += *w * (1.0 - *w);
+                }
+            }
+            r2 = update(&weights)?;
+            if non_binary < options.binary_tolerance {
+                break;
+            }
+            mu *= options.mu_factor;
+        }
+    }
+    for (we, re) in weights.iter_mut().zip(&r2) {
+        for (w, &r) in we.iter_mut().zip(re) {
+            *w = if r <= cbar2 { 1.0 } else { 0.0 };
+        }
+    }
+    Ok((weights, iterations))
+}
+
+/// Per-edge GNC-TLS: binary weights of one edge (all zero if fewer than 3 inliers remain).
+fn edge_gnc(corr: &[Correspondence], options: &GncOptions) -> (Vec<f64>, usize) {
+    let ones = vec![1.0; corr.len()];
+    let Some(model) = align(corr, &ones) else {
+        return (vec![0.0; corr.len()], 0);
+    };
+    let mut degenerate = false;
+    let result = schedule(options, vec![edge_residuals(corr, model)], |w| {
+        Ok(vec![match align(corr, &w[0]) {
+            Some(m) => edge_residuals(corr, m),
+            None => {
+                degenerate = true;
+                vec![f64::INFINITY; corr.len()]
+            }
+        }])
+    });
+    let (mut weights, iterations) = match result {
+        Ok((mut w, it)) => (w.remove(0), it),
+        Err(_) => (vec![0.0; corr.len()], 0),
+    };
+    if degenerate || weights.iter().filter(|&&w| w > 0.0).count() < 3 {
+        weights.iter_mut().for_each(|w| *w = 0.0);
+    }
+    (weights, iterations)
+}
+
+fn check_connected(graph: &ViewGraph, weights: &[Vec<f64>]) -> Result<(), SimSyncError> {
+    let components = graph.components_with(Some(weights));
+    if components.len() > 1 {
+        return Err(SimSyncError::Disconnected {
+            components: components
+                .iter()
+                .map(|c| c.iter().map(|&f| graph.frames[f]).collect())
+                .collect(),
+        });
+    }
+    Ok(())
+}
+
+/// Runs GNC-TLS in the configured scope with `local` as the weighted global solver
+/// (warm-started from the previous iterate in the global scope).
 pub(crate) fn gnc(
     graph: &ViewGraph,
     scale_regularisation: f64,
@@ -108,41 +243,33 @@ pub(crate) fn gnc(
             "GNC needs noise_bound > 0 and mu_factor > 1".into(),
         ));
     }
-    let cbar2 = options.noise_bound * options.noise_bound;
+    let mut iterations = 0;
     let mut weights: Vec<Vec<f64>> = graph
         .edges
         .iter()
         .map(|e| vec![1.0; e.correspondences.len()])
         .collect();
+    if options.scope != GncScope::Global {
+        weights.clear();
+        for e in &graph.edges {
+            let (w, it) = edge_gnc(&e.correspondences, options);
+            weights.push(w);
+            iterations = iterations.max(it);
+        }
+        check_connected(graph, &weights)?;
+    }
     let mut problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
     let mut x = local(&problem, None)?;
-    let mut r2 = squared_residuals(graph, &problem, &x);
-    let r2max = r2.iter().flatten().fold(0.0_f64, |a, &b| a.max(b));
-    let mut iterations = 0;
-    if r2max > cbar2 {
-        let mut mu = cbar2 / (2.0 * r2max - cbar2).max(cbar2 * 1e-12);
-        while iterations < options.max_iterations {
-            iterations += 1;
-            let mut non_binary = 0.0;
-            for (we, re) in weights.iter_mut().zip(&r2) {
-                for (w, &r) in we.iter_mut().zip(re) {
-                    *w = tls_weight(r, cbar2, mu);
-                    non_binary += *w * (1.0 - *w);
-                }
-            }
-            problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
-            x = local(&problem, Some(&x))?;
-            r2 = squared_residuals(graph, &problem, &x);
-            if non_binary < options.binary_tolerance {
-                break;
-            }
-            mu *= options.mu_factor;
-        }
-        for (we, re) in weights.iter_mut().zip(&r2) {
-            for (w, &r) in we.iter_mut().zip(re) {
-                *w = if r <= cbar2 { 1.0 } else { 0.0 };
-            }
-        }
+    if options.scope != GncScope::Edges {
+        let r2 = squared_residuals(graph, &problem, &x);
+        let (w, it) = schedule(options, r2, |w| {
+            let p = SyncProblem::with_multipliers(graph, scale_regularisation, Some(w))?;
+            x = local(&p, Some(&x))?;
+            Ok(squared_residuals(graph, &p, &x))
+        })?;
+        weights = w;
+        iterations += it;
+        check_connected(graph, &weights)?;
         problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
         x = local(&problem, Some(&x))?;
     }

@@ -250,6 +250,12 @@ impl ViewGraph {
     /// Connected components as sorted lists of local frame indices, ordered by their first frame.
     /// Edges whose correspondences all have zero weight do not connect.
     pub fn components(&self) -> Vec<Vec<usize>> {
+        self.components_with(None)
+    }
+
+    /// As [`ViewGraph::components`], with each correspondence weight multiplied by
+    /// `multipliers[edge][k]` (e.g. GNC inlier weights).
+    pub fn components_with(&self, multipliers: Option<&[Vec<f64>]>) -> Vec<Vec<usize>> {
         let n = self.frames.len();
         let mut parent: Vec<usize> = (0..n).collect();
         fn root(parent: &mut [usize], mut a: usize) -> usize {
@@ -259,8 +265,14 @@ impl ViewGraph {
             }
             a
         }
-        for e in &self.edges {
-            if e.correspondences.iter().any(|c| c.weight > 0.0) {
+        for (k, e) in self.edges.iter().enumerate() {
+            let weight =
+                |(m, c): (usize, &Correspondence)| c.weight * multipliers.map_or(1.0, |w| w[k][m]);
+            if e.correspondences
+                .iter()
+                .enumerate()
+                .any(|mc| weight(mc) > 0.0)
+            {
                 let (a, b) = (root(&mut parent, e.i), root(&mut parent, e.j));
                 parent[a.max(b)] = a.min(b);
             }

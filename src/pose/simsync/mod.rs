@@ -26,7 +26,7 @@ use glam::DMat3;
 
 pub use certificate::{certify, Certificate};
 pub use clarabel_ref::ClarabelOptions;
-pub use gnc::{GncOptions, GncReport};
+pub use gnc::{GncOptions, GncReport, GncScope};
 pub use graph::{Correspondence, Edge, FrameObservations, GraphConfig, GraphSummary, ViewGraph};
 pub use newton::NewtonOptions;
 pub use output::{FusedPoint, Sim3};
@@ -66,7 +66,8 @@ pub enum SimSyncError {
         /// The repeated track id.
         track: u32,
     },
-    /// The view graph has several connected components and the policy is to reject it.
+    /// The view graph has several connected components and the policy is to reject it, or GNC's
+    /// outlier rejection disconnected it.
     #[error("the view graph has {} connected components (input frame indices): {components:?}", components.len())]
     Disconnected {
         /// Input frame indices of each component.
