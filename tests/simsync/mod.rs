@@ -674,3 +674,28 @@ fn simsync_staircase_escape_recovers_from_unconverged_rank3_point() {
     let (a, b) = (out.certificate.objective, reference.certificate.objective);
     assert!((a - b).abs() <= 1e-9 * b, "{a} vs {b}");
 }
+
+#[test]
+fn simsync_gnc_reports_frames_it_disconnects() {
+    // Frame 3's points are all wrong matches: per-edge GNC rejects its edges, and the result
+    // must name the components instead of solving a disconnected problem.
+    let mut s = scene(4, 40, 0.01, 13, |_, _| true);
+    let mut rng = StdRng::seed_from_u64(14);
+    for p in &mut s.frames[3].points {
+        *p = DVec3::new(
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-3.0..3.0),
+            rng.random_range(-3.0..3.0),
+        );
+    }
+    let config = SimSyncConfig {
+        gnc: Some(GncOptions::new(0.15)),
+        ..complete_config()
+    };
+    match synchronize(&s.frames, &config) {
+        Err(SimSyncError::Disconnected { components }) => {
+            assert_eq!(components, vec![vec![0, 1, 2], vec![3]]);
+        }
+        other => panic!("expected a disconnected-graph error, got {other:?}"),
+    }
+}
