@@ -217,19 +217,6 @@ fn edge_gnc(corr: &[Correspondence], options: &GncOptions) -> (Vec<f64>, usize) 
     (weights, iterations)
 }
 
-fn check_connected(graph: &ViewGraph, weights: &[Vec<f64>]) -> Result<(), SimSyncError> {
-    let components = graph.components_with(Some(weights));
-    if components.len() > 1 {
-        return Err(SimSyncError::Disconnected {
-            components: components
-                .iter()
-                .map(|c| c.iter().map(|&f| graph.frames[f]).collect())
-                .collect(),
-        });
-    }
-    Ok(())
-}
-
 /// Runs GNC-TLS in the configured scope with `local` as the weighted global solver
 /// (warm-started from the previous iterate in the global scope).
 pub(crate) fn gnc(
@@ -256,7 +243,7 @@ pub(crate) fn gnc(
             weights.push(w);
             iterations = iterations.max(it);
         }
-        check_connected(graph, &weights)?;
+        graph.ensure_connected(Some(&weights))?;
     }
     let mut problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
     let mut x = local(&problem, None)?;
@@ -269,7 +256,7 @@ pub(crate) fn gnc(
         })?;
         weights = w;
         iterations += it;
-        check_connected(graph, &weights)?;
+        graph.ensure_connected(Some(&weights))?;
         problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
         x = local(&problem, Some(&x))?;
     }

@@ -290,6 +290,21 @@ impl ViewGraph {
         components
     }
 
+    /// [`SimSyncError::Disconnected`] naming the components (input frame indices) unless the
+    /// graph, with correspondence weights multiplied by `multipliers`, is connected.
+    pub fn ensure_connected(&self, multipliers: Option<&[Vec<f64>]>) -> Result<(), SimSyncError> {
+        let components = self.components_with(multipliers);
+        if components.len() > 1 {
+            return Err(SimSyncError::Disconnected {
+                components: components
+                    .iter()
+                    .map(|c| c.iter().map(|&f| self.frames[f]).collect())
+                    .collect(),
+            });
+        }
+        Ok(())
+    }
+
     /// The subgraph induced by the sorted local frames `members`, re-indexed from 0.
     pub fn subgraph(&self, members: &[usize]) -> ViewGraph {
         let mut local = vec![usize::MAX; self.frames.len()];

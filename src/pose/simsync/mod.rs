@@ -252,9 +252,10 @@ impl Default for SimSyncConfig {
 /// Wall-clock time of each phase.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct PhaseTimings {
-    /// View graph and cost matrix construction.
+    /// View graph and cost matrix construction (with GNC: the view graph only).
     pub construction: Duration,
-    /// Solver (including the GNC loop), excluding certificate checks.
+    /// Solver (including the GNC loop and its weighted cost matrices), excluding certificate
+    /// checks.
     pub solve: Duration,
     /// Certificate checks.
     pub certificate: Duration,
@@ -311,13 +312,8 @@ pub fn synchronize(
     let graph = ViewGraph::build(frames, &config.graph)?;
     let graph_time = start.elapsed();
     let components = graph.components();
-    if components.len() > 1 && config.disconnected == DisconnectedPolicy::Reject {
-        return Err(SimSyncError::Disconnected {
-            components: components
-                .iter()
-                .map(|c| c.iter().map(|&f| graph.frames[f]).collect())
-                .collect(),
-        });
+    if config.disconnected == DisconnectedPolicy::Reject {
+        graph.ensure_connected(None)?;
     }
     if components.len() == 1 {
         let mut rec = solve_graph(frames, &graph, config)?;
@@ -334,20 +330,23 @@ pub fn synchronize(
         .collect()
 }
 
-/// Solves one connected view graph built from `frames` (see [`ViewGraph::build`]).
+/// Solves one connected view graph built from `frames` (see [`ViewGraph::build`]; `graph.frames`
+/// index into `frames`). A disconnected graph gives [`SimSyncError::Disconnected`].
 pub fn solve_graph(
     frames: &[FrameObservations],
     graph: &ViewGraph,
     config: &SimSyncConfig,
 ) -> Result<Reconstruction, SimSyncError> {
-    let start = Instant::now();
-    let problem = SyncProblem::new(graph, config.scale_regularisation)?;
-    let construction = start.elapsed();
+    graph.ensure_connected(None)?;
     let start = Instant::now();
     let solver = &config.solver;
-    let (problem, warm, weights, gnc_report) = match &config.gnc {
-        None => (problem, None, None, None),
+    let (problem, warm, weights, gnc_report, construction) = match &config.gnc {
+        None => {
+            let problem = SyncProblem::new(graph, config.scale_regularisation)?;
+            (problem, None, None, None, start.elapsed())
+        }
         Some(options) => {
+            // GNC builds its weighted problems itself; their construction counts as solve time.
             let outcome = gnc::gnc(graph, config.scale_regularisation, options, |p, init| {
                 solver.solve_uncertified(p, init)
             })?;
@@ -356,11 +355,14 @@ pub fn solve_graph(
                 Some(outcome.x),
                 Some(outcome.weights),
                 Some(outcome.report),
+                Duration::ZERO,
             )
         }
     };
     let out = solver.solve(&problem, warm.as_deref(), config.certificate_tolerance)?;
-    let solve = start.elapsed().saturating_sub(out.certificate_time);
+    let solve = start
+        .elapsed()
+        .saturating_sub(out.certificate_time + construction);
     let start = Instant::now();
     let translations = problem.translations(&out.x);
     let poses: Vec<Sim3> = out
