@@ -3,7 +3,8 @@
 //! Rank 3 is the original problem (`X_i = s_i R_i`), solved to high accuracy by damped Newton
 //! ([`super::newton`]) from the linear initialisation or a warm start, then checked with the dual
 //! certificate. If `lambda_min(S) < -tol`, the factor is lifted to rank `r + 1` along the
-//! eigenvector of `lambda_min(S)` (a descent direction of the rank-(r+1) problem), block-coordinate
+//! eigenvector of `lambda_min(S)` at the best rank-3 point so far (at a rank-3 critical point,
+//! a descent direction of the rank-4 problem), block-coordinate
 //! descent ([`super::bcd`]) runs at that rank, the result is rounded to rank 3 and polished by
 //! Newton, and certified again, up to `max_rank`.
 
