@@ -3,10 +3,12 @@
 //!
 //! The [`gpu`] module is the compute engine every network and the splat
 //! rasterizer are written on; [`ops`] holds its kernels, each with a CPU
-//! reference beside it.
+//! reference beside it; [`pose`] holds SIM-Sync, the certifiable Sim(3)
+//! synchronisation that turns lifted tracks into camera poses (CPU).
 
 pub mod gpu;
 pub mod ops;
+pub mod pose;
 pub mod selftest;
 
 pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

@@ -11,4 +11,5 @@ mod matmul;
 mod reduce;
 mod resample;
 mod shaders;
+mod simsync;
 mod weights;

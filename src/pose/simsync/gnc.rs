@@ -1,0 +1,275 @@
+//! Graduated non-convexity with the truncated least squares loss (GNC-TLS, Yang et al. 2020)
+//! over per-correspondence weights, run per edge, globally, or both ([`GncScope`]).
+//!
+//! Per edge, the model is the pairwise Sim(3) `p ~ s R q + t` fitted in closed form (weighted
+//! Umeyama) and the residual is `||p - s R q - t|| / sqrt(s)`. Globally,
+//! the residual of a correspondence is `r = ||X_i p + t_i - X_j q - t_j|| / sqrt(s_i s_j)`, normalised
+//! by the two frame scales so that it is in the units of the lifted points (where depth noise
+//! lives) and so that shrinking the scales (scale contraction) cannot make outliers look like
+//! inliers. With the noise bound `cbar`, weights follow `w = 1` if `r^2 <= mu cbar^2 / (mu + 1)`,
+//! `w = cbar sqrt(mu (mu + 1)) / r - mu` if `r^2 <= (mu + 1) cbar^2 / mu`, else `0`; `mu` starts
+//! at `cbar^2 / (2 r_max^2 - cbar^2)` and grows by `mu_factor` per iteration until the weights
+//! are binary; the final weights are `r^2 <= cbar^2`. If the rejection disconnects the view graph,
+//! [`SimSyncError::Disconnected`] names the components.
+
+use glam::{DMat3, DVec3};
+
+use super::graph::{Correspondence, ViewGraph};
+use super::linalg;
+use super::problem::SyncProblem;
+use super::SimSyncError;
+
+/// Where GNC-TLS runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GncScope {
+    /// On each edge's pairwise Sim(3), independently of the global solution (as the official
+    /// pipeline does with TEASER++), then one weighted global solve. Cost: iterations times
+    /// correspondences, no global re-solve.
+    #[default]
+    Edges,
+    /// Around the global synchronisation, re-solving the weighted problem every iteration
+    /// (warm-started); relies on the least-squares solution as its starting point.
+    Global,
+    /// [`GncScope::Edges`], then [`GncScope::Global`] from the per-edge inliers' solution.
+    EdgesThenGlobal,
+}
+
+/// Settings of the GNC-TLS loop.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GncOptions {
+    /// Per edge, global, or both.
+    pub scope: GncScope,
+    /// Largest normalised residual (lifted-point units) of an inlier correspondence, `cbar`.
+    pub noise_bound: f64,
+    /// Growth factor of `mu` per iteration.
+    pub mu_factor: f64,
+    /// Iteration limit.
+    pub max_iterations: usize,
+    /// Stop when `sum w (1 - w)` over correspondences is below this.
+    pub binary_tolerance: f64,
+}
+
+impl GncOptions {
+    /// Default schedule for a given noise bound.
+    pub fn new(noise_bound: f64) -> Self {
+        Self {
+            scope: GncScope::Edges,
+            noise_bound,
+            mu_factor: 1.4,
+            max_iterations: 100,
+            binary_tolerance: 1e-6,
+        }
+    }
+}
+
+/// What the GNC loop did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct GncReport {
+    /// GNC iterations: the most over edges plus the global ones.
+    pub iterations: usize,
+    /// Correspondences kept as inliers.
+    pub inliers: usize,
+    /// All correspondences.
+    pub correspondences: usize,
+}
+
+/// Final state of the GNC loop.
+pub(crate) struct GncOutcome {
+    /// Binary weight of each correspondence (edge, index).
+    pub weights: Vec<Vec<f64>>,
+    /// The problem built with those weights.
+    pub problem: SyncProblem,
+    /// Its local solution.
+    pub x: Vec<DMat3>,
+    /// Summary.
+    pub report: GncReport,
+}
+
+/// Squared normalised residual of every correspondence at `x`.
+pub(crate) fn squared_residuals(
+    graph: &ViewGraph,
+    problem: &SyncProblem,
+    x: &[DMat3],
+) -> Vec<Vec<f64>> {
+    let t = problem.translations(x);
+    let sigma: Vec<f64> = x.iter().map(|&xi| linalg::sigma(xi)).collect();
+    graph
+        .edges
+        .iter()
+        .map(|e| {
+            let norm = (sigma[e.i] * sigma[e.j]).sqrt().max(f64::MIN_POSITIVE);
+            e.correspondences
+                .iter()
+                .map(|c| (x[e.i] * c.p + t[e.i] - x[e.j] * c.q - t[e.j]).length_squared() / norm)
+                .collect()
+        })
+        .collect()
+}
+
+fn tls_weight(r2: f64, cbar2: f64, mu: f64) -> f64 {
+    if r2 <= mu / (mu + 1.0) * cbar2 {
+        1.0
+    } else if r2 <= (mu + 1.0) / mu * cbar2 {
+        (cbar2 * mu * (mu + 1.0) / r2).sqrt() - mu
+    } else {
+        0.0
+    }
+}
+
+/// Closed-form weighted Sim(3) `p ~ s R q + t` (Umeyama); `None` without weight or spread.
+fn align(corr: &[Correspondence], w: &[f64]) -> Option<(f64, DMat3, DVec3)> {
+    let (mut total, mut p, mut q) = (0.0, DVec3::ZERO, DVec3::ZERO);
+    for (c, &wk) in corr.iter().zip(w) {
+        let ww = c.weight * wk;
+        total += ww;
+        p += c.p * ww;
+        q += c.q * ww;
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    let (p, q) = (p / total, q / total);
+    let (mut cov, mut var) = (DMat3::ZERO, 0.0);
+    for (c, &wk) in corr.iter().zip(w) {
+        let ww = c.weight * wk / total;
+        let (dp, dq) = (c.p - p, c.q - q);
+        cov += DMat3::from_cols(dp * dq.x, dp * dq.y, dp * dq.z) * ww;
+        var += ww * dq.length_squared();
+    }
+    if var <= 0.0 {
+        return None;
+    }
+    let (s3, r) = linalg::project_scaled_rotation(cov);
+    let s = 3.0 * s3 / var;
+    if s <= 0.0 {
+        return None;
+    }
+    Some((s, r, p - r * q * s))
+}
+
+/// Normalised squared residuals of an edge under the pairwise model.
+fn edge_residuals(corr: &[Correspondence], (s, r, t): (f64, DMat3, DVec3)) -> Vec<f64> {
+    corr.iter()
+        .map(|c| (c.p - r * c.q * s - t).length_squared() / s)
+        .collect()
+}
+
+/// Runs the GNC-TLS schedule: `update(weights) -> squared residuals` re-fits the model for the
+/// given weights. Returns the final binary weights and the number of iterations.
+fn schedule(
+    options: &GncOptions,
+    mut r2: Vec<Vec<f64>>,
+    mut update: impl FnMut(&[Vec<f64>]) -> Result<Vec<Vec<f64>>, SimSyncError>,
+) -> Result<(Vec<Vec<f64>>, usize), SimSyncError> {
+    let cbar2 = options.noise_bound * options.noise_bound;
+    let mut weights: Vec<Vec<f64>> = r2.iter().map(|r| vec![1.0; r.len()]).collect();
+    let r2max = r2.iter().flatten().fold(0.0_f64, |a, &b| a.max(b));
+    let mut iterations = 0;
+    if r2max > cbar2 {
+        let mut mu = cbar2 / (2.0 * r2max - cbar2);
+        while iterations < options.max_iterations {
+            iterations += 1;
+            let mut non_binary = 0.0;
+            for (we, re) in weights.iter_mut().zip(&r2) {
+                for (w, &r) in we.iter_mut().zip(re) {
+                    *w = tls_weight(r, cbar2, mu);
+                    non_binary += *w * (1.0 - *w);
+                }
+            }
+            r2 = update(&weights)?;
+            if non_binary < options.binary_tolerance {
+                break;
+            }
+            mu *= options.mu_factor;
+        }
+    }
+    for (we, re) in weights.iter_mut().zip(&r2) {
+        for (w, &r) in we.iter_mut().zip(re) {
+            *w = if r <= cbar2 { 1.0 } else { 0.0 };
+        }
+    }
+    Ok((weights, iterations))
+}
+
+/// Per-edge GNC-TLS: binary weights of one edge (all zero if fewer than 3 inliers remain).
+fn edge_gnc(corr: &[Correspondence], options: &GncOptions) -> (Vec<f64>, usize) {
+    let ones = vec![1.0; corr.len()];
+    let Some(model) = align(corr, &ones) else {
+        return (vec![0.0; corr.len()], 0);
+    };
+    let mut degenerate = false;
+    let result = schedule(options, vec![edge_residuals(corr, model)], |w| {
+        Ok(vec![match align(corr, &w[0]) {
+            Some(m) => edge_residuals(corr, m),
+            None => {
+                degenerate = true;
+                vec![f64::INFINITY; corr.len()]
+            }
+        }])
+    });
+    let (mut weights, iterations) = match result {
+        Ok((mut w, it)) => (w.remove(0), it),
+        Err(_) => (vec![0.0; corr.len()], 0),
+    };
+    if degenerate || weights.iter().filter(|&&w| w > 0.0).count() < 3 {
+        weights.iter_mut().for_each(|w| *w = 0.0);
+    }
+    (weights, iterations)
+}
+
+/// Runs GNC-TLS in the configured scope with `local` as the weighted global solver
+/// (warm-started from the previous iterate in the global scope).
+pub(crate) fn gnc(
+    graph: &ViewGraph,
+    scale_regularisation: f64,
+    options: &GncOptions,
+    mut local: impl FnMut(&SyncProblem, Option<&[DMat3]>) -> Result<Vec<DMat3>, SimSyncError>,
+) -> Result<GncOutcome, SimSyncError> {
+    if !(options.noise_bound > 0.0 && options.mu_factor > 1.0) {
+        return Err(SimSyncError::InvalidConfig(
+            "GNC needs noise_bound > 0 and mu_factor > 1".into(),
+        ));
+    }
+    let mut iterations = 0;
+    let mut weights: Vec<Vec<f64>> = graph
+        .edges
+        .iter()
+        .map(|e| vec![1.0; e.correspondences.len()])
+        .collect();
+    if options.scope != GncScope::Global {
+        weights.clear();
+        for e in &graph.edges {
+            let (w, it) = edge_gnc(&e.correspondences, options);
+            weights.push(w);
+            iterations = iterations.max(it);
+        }
+        graph.ensure_connected(Some(&weights))?;
+    }
+    let mut problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
+    let mut x = local(&problem, None)?;
+    if options.scope != GncScope::Edges {
+        let r2 = squared_residuals(graph, &problem, &x);
+        let (w, it) = schedule(options, r2, |w| {
+            let p = SyncProblem::with_multipliers(graph, scale_regularisation, Some(w))?;
+            x = local(&p, Some(&x))?;
+            Ok(squared_residuals(graph, &p, &x))
+        })?;
+        weights = w;
+        iterations += it;
+        graph.ensure_connected(Some(&weights))?;
+        problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
+        x = local(&problem, Some(&x))?;
+    }
+    let correspondences = weights.iter().map(Vec::len).sum();
+    let inliers = weights.iter().flatten().filter(|&&w| w > 0.0).count();
+    Ok(GncOutcome {
+        weights,
+        problem,
+        x,
+        report: GncReport {
+            iterations,
+            inliers,
+            correspondences,
+        },
+    })
+}
