@@ -129,3 +129,16 @@ fn shape_errors_are_clear() {
     let e = Matmul::default().forward(c, &a, &b, None).unwrap_err();
     assert!(e.to_string().contains("inner dimensions"), "{e}");
 }
+
+#[test]
+fn loop_budget_is_an_error_on_cpu_adapters() {
+    let c = ctx();
+    if c.adapter_class() != splatting_tapir::gpu::AdapterClass::Cpu {
+        return; // only CPU adapters stop long-running invocations
+    }
+    // The scalar kernel loops once per K: 70,000 exceeds llvmpipe's budget.
+    let a = splatting_tapir::Tensor::zeros(c, &[1, 70_000]).unwrap();
+    let b = splatting_tapir::Tensor::zeros(c, &[70_000, 1]).unwrap();
+    let e = Matmul::default().forward(c, &a, &b, None).unwrap_err();
+    assert!(e.to_string().contains("llvmpipe"), "{e}");
+}

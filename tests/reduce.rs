@@ -109,3 +109,42 @@ fn instance_norm_affine() {
     let got = gpu(&op.forward(c, &gx, None).unwrap());
     assert_close(&got, &op.reference(&x, None), TOL, "instance norm");
 }
+
+#[test]
+fn long_lines_and_many_lines() {
+    // Axes far longer than one invocation may loop on llvmpipe (65,535
+    // iterations), and more lines than workgroups per dimension.
+    let c = ctx();
+    let x = random(&[2, 150_000], 15);
+    let gx = x.to_gpu(c).unwrap();
+    let m = Mean { axis: 1 };
+    assert_close(
+        &gpu(&m.forward(c, &gx).unwrap()),
+        &m.reference(&x),
+        TOL,
+        "mean over 150k",
+    );
+    let s = Softmax { axis: 1 };
+    assert_close(
+        &gpu(&s.forward(c, &gx).unwrap()),
+        &s.reference(&x),
+        TOL,
+        "softmax over 150k",
+    );
+    let g = random(&[150_000], 16);
+    let ln = LayerNorm { eps: 1e-5 };
+    let got = gpu(&ln.forward(c, &gx, &g.to_gpu(c).unwrap(), None).unwrap());
+    assert_close(
+        &got,
+        &ln.reference(&x, &g, None),
+        TOL,
+        "layer norm over 150k",
+    );
+    let many = random(&[70_000, 3], 17);
+    let l = L2Normalize {
+        axis: 1,
+        eps: 1e-12,
+    };
+    let got = gpu(&l.forward(c, &many.to_gpu(c).unwrap()).unwrap());
+    assert_close(&got, &l.reference(&many), TOL, "70k lines");
+}

@@ -117,6 +117,10 @@ pub struct GpuContext {
     placeholder: OnceLock<Tensor>,
 }
 
+/// Loop iterations one invocation may run on a CPU adapter (llvmpipe's
+/// limit is 65,535; the margin covers a kernel's fixed loops).
+pub const CPU_LOOP_BUDGET: u64 = 60_000;
+
 /// Bytes reserved per dispatch for uniform parameters.
 const UNIFORM_SLOT_BYTES: u64 = 256;
 
@@ -355,6 +359,24 @@ impl GpuContext {
                 what: what.to_string(),
                 bytes,
                 limit,
+            });
+        }
+        Ok(())
+    }
+
+    /// Refuses work whose invocations would loop more than llvmpipe allows.
+    ///
+    /// llvmpipe (lavapipe) stops an invocation after 65,535 loop iterations
+    /// in total and leaves its outputs unwritten, without any error. Kernels
+    /// bound their loops; where a bound depends on the input (a matmul's K,
+    /// a convolution's window), the op checks it here so the limit is an
+    /// error on CPU adapters instead of a wrong answer.
+    pub fn check_loop_budget(&self, what: &str, iterations: u64) -> Result<()> {
+        if self.class == AdapterClass::Cpu && iterations > CPU_LOOP_BUDGET {
+            return Err(GpuError::LoopBudget {
+                what: what.to_string(),
+                iterations,
+                limit: CPU_LOOP_BUDGET,
             });
         }
         Ok(())

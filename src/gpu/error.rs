@@ -51,6 +51,19 @@ pub enum GpuError {
         /// The device limit.
         limit: u64,
     },
+    /// An invocation would loop longer than the CPU adapter runs it.
+    #[error(
+        "{what} needs {iterations} loop iterations per GPU invocation; llvmpipe stops at {limit} \
+         without an error, so this is refused: use a GPU adapter or smaller inputs"
+    )]
+    LoopBudget {
+        /// Which op.
+        what: String,
+        /// Iterations needed.
+        iterations: u64,
+        /// The budget.
+        limit: u64,
+    },
     /// Shapes that an op cannot accept.
     #[error("{op}: {msg}")]
     Shape {

@@ -155,6 +155,8 @@ impl Conv2d {
             ctx,
             &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
         )?;
+        let window = (p.cin / p.groups) as u64 * (p.kh as u64 * (p.kw as u64 + 1) + 1);
+        ctx.check_loop_budget("conv2d (direct)", window)?;
         let spec = KernelSpec::new(&SHADER, "conv2d")
             .with("WG_X", WG_X)
             .with("WG_Y", WG_Y);
@@ -348,6 +350,11 @@ impl ConvTranspose2d {
             ctx,
             &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
         )?;
+        let taps = p.kh as u64 * p.kw as u64;
+        ctx.check_loop_budget(
+            "conv_transpose2d",
+            taps + p.kh as u64 + taps.div_ceil((p.stride_h * p.stride_w) as u64) * p.cin as u64,
+        )?;
         let spec = KernelSpec::new(&SHADER, "conv_transpose2d").with("WG", WG);
         let bias = bias.unwrap_or(ctx.placeholder());
         launch(
@@ -481,6 +488,7 @@ impl Conv1dDepthwise {
     ) -> Result<Tensor> {
         let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
         let y = Tensor::uninit(ctx, x.shape())?;
+        ctx.check_loop_budget("conv1d_depthwise", p.kw as u64)?;
         let spec = KernelSpec::new(&SHADER, "conv1d_depthwise").with("WG", WG);
         let bias = bias.unwrap_or(ctx.placeholder());
         launch(

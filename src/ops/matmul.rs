@@ -244,6 +244,11 @@ impl Matmul {
             MatmulKernel::Vec4 { wg_x, wg_y } if !vec4_ok => MatmulKernel::Register { wg_x, wg_y },
             k => k,
         };
+        let k_loop = match kernel {
+            MatmulKernel::Register { .. } => d.k,
+            _ => d.k / 4,
+        };
+        ctx.check_loop_budget("matmul", k_loop as u64)?;
         let (spec, tile_x, tile_y) = match kernel {
             MatmulKernel::Subgroup8 => (
                 KernelSpec::new(&SHADER_SUBGROUP, "matmul_sg").with("WG", 8),

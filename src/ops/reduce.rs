@@ -76,7 +76,8 @@ fn run_line(
         bound.push(gamma.unwrap_or(ctx.placeholder()));
         bound.push(beta.unwrap_or(ctx.placeholder()));
     }
-    launch(ctx, &spec, p, &bound, grid_1d(ctx, lines, WG))
+    // One workgroup per line.
+    launch(ctx, &spec, p, &bound, grid_1d(ctx, lines, 1))
 }
 
 /// Iterates the lines of `[outer, axis, inner]`: yields each line's base index.
