@@ -66,7 +66,7 @@ pub enum MatmulKernel {
         /// Workgroup height (invocations along M).
         wg_y: u32,
     },
-    /// 16 rows x 32 columns per 8-lane subgroup, A shared by subgroup
+    /// 32 rows x 32 columns per 8-lane subgroup, A shared by subgroup
     /// broadcasts; needs subgroups of exactly 8 and the `Vec4` shape rules,
     /// else falls back to `Vec4`.
     Subgroup8,
@@ -253,7 +253,7 @@ impl Matmul {
             MatmulKernel::Subgroup8 => (
                 KernelSpec::new(&SHADER_SUBGROUP, "matmul_sg").with("WG", 8),
                 32,
-                16,
+                32,
             ),
             MatmulKernel::Vec4 { wg_x, wg_y } => (
                 KernelSpec::new(&SHADER_VEC4, "matmul_vec4")
