@@ -9,6 +9,7 @@
 use std::time::Instant;
 
 use splatting_tapir::gpu::{ContextOptions, GpuContext, Tensor};
+use splatting_tapir::ops::attention::AttentionKernel;
 use splatting_tapir::ops::matmul::MatmulKernel;
 use splatting_tapir::ops::{Attention, Conv2d, Matmul};
 
@@ -120,16 +121,21 @@ fn main() {
 
     let (tokens, heads, d) = (1370, 6, 64);
     let qkv = tensor(&ctx, &[1, tokens, 3 * heads * d]);
-    let attn = Attention { heads, scale: None };
-    let s = time(&ctx, || {
-        attn.forward_fused(&ctx, &qkv).expect("attention");
-    });
     let flops = 4.0 * (tokens * tokens * heads * d) as f64;
-    row(
-        "attention",
-        "1370 tok x 6 heads x 64",
-        "online softmax",
-        s,
-        flops,
-    );
+    for kernel in [AttentionKernel::MatmulTiles, AttentionKernel::Flash] {
+        let attn = Attention {
+            kernel: Some(kernel),
+            ..Attention::new(heads)
+        };
+        let s = time(&ctx, || {
+            attn.forward_fused(&ctx, &qkv).expect("attention");
+        });
+        row(
+            "attention",
+            "1370 tok x 6 heads x 64",
+            &format!("{kernel:?}"),
+            s,
+            flops,
+        );
+    }
 }

@@ -117,10 +117,7 @@ pub fn run(ctx: &GpuContext) -> Result<Vec<Check>> {
             .collect();
         HostTensor::new(&[1, 257, 384], data)
     };
-    let attn = Attention {
-        heads: 6,
-        scale: None,
-    };
+    let attn = Attention::new(6);
     let want = attn.reference(&split(0), &split(1), &split(2));
     out.push(check(
         ctx,

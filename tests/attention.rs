@@ -1,18 +1,46 @@
-//! Flash-style attention against the full-softmax reference.
+//! Attention, both kernels (online-softmax flash kernel and matmul tiles),
+//! against the full-softmax reference.
 
-use splatting_tapir::ops::{Attention, HostTensor, Matmul};
+use splatting_tapir::ops::attention::AttentionKernel;
+use splatting_tapir::ops::{Attention, HostTensor, Matmul, Softmax};
 
 use crate::common::{assert_close, ctx, random, TOL};
 
+const KERNELS: [AttentionKernel; 2] = [AttentionKernel::Flash, AttentionKernel::MatmulTiles];
+
+fn with(op: Attention, kernel: AttentionKernel) -> Attention {
+    Attention {
+        kernel: Some(kernel),
+        ..op
+    }
+}
+
+/// Runs Q, K, V through both kernels and checks each against the reference.
+fn check(op: Attention, q: &HostTensor, k: &HostTensor, v: &HostTensor, what: &str) {
+    let c = ctx();
+    let want = op.reference(q, k, v);
+    let (gq, gk, gv) = (
+        q.to_gpu(c).unwrap(),
+        k.to_gpu(c).unwrap(),
+        v.to_gpu(c).unwrap(),
+    );
+    for kernel in KERNELS {
+        let got = with(op, kernel).forward(c, &gq, &gk, &gv).unwrap();
+        let got = HostTensor::from_gpu(c, &got).unwrap();
+        assert_close(&got, &want, TOL, &format!("{what} {kernel:?}"));
+    }
+}
+
 #[test]
 fn attention_matches_full_softmax() {
-    let c = ctx();
-    // Key counts that are not multiples of the 16-key tile, cross attention.
+    // Key counts that are not multiples of the 16-key tile or the 256-key
+    // chunk, odd key counts (the P V matmul falls back from vec4), cross attention.
     for (b, nq, nk, heads, d, seed) in [
         (1, 37, 37, 6, 16, 1),
         (2, 5, 70, 2, 64, 2),
         (1, 1, 1, 1, 8, 3),
         (1, 3, 500, 1, 64, 4),
+        (1, 9, 600, 3, 12, 5),
     ] {
         let w = heads * d;
         let mut q = random(&[b, nq, w], seed);
@@ -21,20 +49,11 @@ fn attention_matches_full_softmax() {
         }
         let k = random(&[b, nk, w], seed + 10);
         let v = random(&[b, nk, w], seed + 20);
-        let op = Attention { heads, scale: None };
-        let got = op
-            .forward(
-                c,
-                &q.to_gpu(c).unwrap(),
-                &k.to_gpu(c).unwrap(),
-                &v.to_gpu(c).unwrap(),
-            )
-            .unwrap();
-        let got = HostTensor::from_gpu(c, &got).unwrap();
-        assert_close(
-            &got,
-            &op.reference(&q, &k, &v),
-            TOL,
+        check(
+            Attention::new(heads),
+            &q,
+            &k,
+            &v,
             &format!("b{b} nq{nq} nk{nk} h{heads} d{d}"),
         );
     }
@@ -47,30 +66,29 @@ fn fused_qkv_equals_separate_operands() {
     let w = heads * d;
     let qkv = random(&[b, n, 3 * w], 7);
     let split = |i: usize| {
-        let mut t = Vec::new();
-        for row in qkv.data.chunks(3 * w) {
-            t.extend_from_slice(&row[i * w..(i + 1) * w]);
-        }
-        HostTensor::new(&[b, n, w], t)
+        let data = qkv
+            .data
+            .chunks(3 * w)
+            .flat_map(|r| r[i * w..(i + 1) * w].to_vec())
+            .collect();
+        HostTensor::new(&[b, n, w], data)
     };
     let op = Attention {
-        heads,
         scale: Some(0.3),
+        ..Attention::new(heads)
     };
-    let got =
-        HostTensor::from_gpu(c, &op.forward_fused(c, &qkv.to_gpu(c).unwrap()).unwrap()).unwrap();
-    assert_close(
-        &got,
-        &op.reference(&split(0), &split(1), &split(2)),
-        TOL,
-        "fused qkv",
-    );
+    let want = op.reference(&split(0), &split(1), &split(2));
+    let gqkv = qkv.to_gpu(c).unwrap();
+    for kernel in KERNELS {
+        let got =
+            HostTensor::from_gpu(c, &with(op, kernel).forward_fused(c, &gqkv).unwrap()).unwrap();
+        assert_close(&got, &want, TOL, &format!("fused qkv {kernel:?}"));
+    }
 }
 
 #[test]
 fn attention_equals_matmul_softmax_composition() {
-    // An independent route through other ops: Q Kᵀ, softmax, P V.
-    let c = ctx();
+    // An independent route through other ops' references: Q Kᵀ, softmax, P V.
     let (n, d) = (19, 8);
     let q = random(&[1, n, d], 50);
     let k = random(&[1, n, d], 51);
@@ -81,49 +99,28 @@ fn attention_equals_matmul_softmax_composition() {
         ..Matmul::default()
     }
     .reference(&q, &k, None);
-    let p = splatting_tapir::ops::Softmax { axis: 2 }.reference(&scores);
+    let p = Softmax { axis: 2 }.reference(&scores);
     let want = Matmul::default().reference(&p, &v, None);
-    let op = Attention {
-        heads: 1,
-        scale: None,
-    };
-    let got = op
-        .forward(
-            c,
-            &q.to_gpu(c).unwrap(),
-            &k.to_gpu(c).unwrap(),
-            &v.to_gpu(c).unwrap(),
-        )
-        .unwrap();
     assert_close(
-        &HostTensor::from_gpu(c, &got).unwrap(),
+        &Attention::new(1).reference(&q, &k, &v),
         &want,
         TOL,
-        "composition",
+        "reference",
     );
+    check(Attention::new(1), &q, &k, &v, "composition");
 }
 
 #[test]
-fn long_sequences_never_store_the_score_matrix() {
-    // 5000 keys x 6 heads: a materialised score matrix for a 5000-token
-    // self-attention would be 600 MB, over lavapipe's 128 MiB binding limit.
-    let c = ctx();
+fn long_sequences() {
+    // 5000 keys x 6 heads: a score matrix for a 5000-token self-attention
+    // would be 600 MB, over lavapipe's 128 MiB binding limit; the flash kernel
+    // walks 20 key chunks, the tile path sizes its query blocks to fit.
     let (nq, nk, heads, d) = (24, 5000, 6, 64);
     let w = heads * d;
     let q = random(&[1, nq, w], 60);
     let k = random(&[1, nk, w], 61);
     let v = random(&[1, nk, w], 62);
-    let op = Attention { heads, scale: None };
-    let got = op
-        .forward(
-            c,
-            &q.to_gpu(c).unwrap(),
-            &k.to_gpu(c).unwrap(),
-            &v.to_gpu(c).unwrap(),
-        )
-        .unwrap();
-    let got = HostTensor::from_gpu(c, &got).unwrap();
-    assert_close(&got, &op.reference(&q, &k, &v), TOL, "5000 keys");
+    check(Attention::new(heads), &q, &k, &v, "5000 keys");
 }
 
 #[test]
@@ -133,9 +130,6 @@ fn vit_small_self_attention_at_1370_tokens() {
     let (n, heads, d, rows) = (1370, 6, 64, 40);
     let w = heads * d;
     let qkv = random(&[1, n, 3 * w], 70);
-    let op = Attention { heads, scale: None };
-    let got =
-        HostTensor::from_gpu(c, &op.forward_fused(c, &qkv.to_gpu(c).unwrap()).unwrap()).unwrap();
     let part = |i: usize, len: usize| {
         let data = qkv
             .data
@@ -145,7 +139,13 @@ fn vit_small_self_attention_at_1370_tokens() {
             .collect();
         HostTensor::new(&[1, len, w], data)
     };
+    let op = Attention::new(heads);
     let want = op.reference(&part(0, rows), &part(1, n), &part(2, n));
-    let got_rows = HostTensor::new(&[1, rows, w], got.data[..rows * w].to_vec());
-    assert_close(&got_rows, &want, TOL, "1370 tokens");
+    let gqkv = qkv.to_gpu(c).unwrap();
+    for kernel in KERNELS {
+        let got =
+            HostTensor::from_gpu(c, &with(op, kernel).forward_fused(c, &gqkv).unwrap()).unwrap();
+        let got_rows = HostTensor::new(&[1, rows, w], got.data[..rows * w].to_vec());
+        assert_close(&got_rows, &want, TOL, &format!("1370 tokens {kernel:?}"));
+    }
 }

@@ -148,3 +148,26 @@ fn long_lines_and_many_lines() {
     let got = gpu(&l.forward(c, &many.to_gpu(c).unwrap()).unwrap());
     assert_close(&got, &l.reference(&many), TOL, "70k lines");
 }
+
+#[test]
+fn softmax_into_a_zero_padded_axis() {
+    let c = ctx();
+    let x = random(&[3, 4, 7], 18);
+    let s = Softmax { axis: 1 };
+    let got = gpu(&s.forward_padded(c, &x.to_gpu(c).unwrap(), 6).unwrap());
+    let want = s.reference(&x);
+    assert_eq!(got.shape, vec![3, 6, 7]);
+    for o in 0..3 {
+        for a in 0..6 {
+            for j in 0..7 {
+                let g = got.data[(o * 6 + a) * 7 + j];
+                let w = if a < 4 {
+                    want.data[(o * 4 + a) * 7 + j]
+                } else {
+                    0.0
+                };
+                assert!((g - w).abs() < 1e-6, "({o},{a},{j}): {g} vs {w}");
+            }
+        }
+    }
+}

@@ -16,7 +16,9 @@ struct LineParams {
     eps: f32,
     has_beta: u32,
     channels: u32,
-    _pad: u32,
+    // Softmax only: the output's axis length (>= axis); the extra entries
+    // are zero, so the probabilities can feed a matmul padded to vec4.
+    y_axis: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: LineParams;
@@ -73,9 +75,13 @@ fn softmax(
         s += exp(x[base + a * p.inner] - m);
     }
     let inv = 1.0 / combine(lid, s, false);
-    for (var a = lid; a < p.axis; a += WG) {
-        let k = base + a * p.inner;
-        y[k] = exp(x[k] - m) * inv;
+    let ybase = (line / p.inner) * p.y_axis * p.inner + line % p.inner;
+    for (var a = lid; a < p.y_axis; a += WG) {
+        var e = 0.0;
+        if a < p.axis {
+            e = exp(x[base + a * p.inner] - m) * inv;
+        }
+        y[ybase + a * p.inner] = e;
     }
 }
 

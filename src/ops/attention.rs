@@ -4,8 +4,8 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::check_u32;
-use super::{grid_1d, launch, HostTensor};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use super::{grid_1d, launch, layout, HostTensor, Matmul, Softmax};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
 
 /// `shaders/ops/attention.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -57,10 +57,33 @@ pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
 /// `nn.MultiheadAttention` and ViT blocks lay them out).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Attention {
+    /// Kernel override; `None` picks by adapter class.
+    pub kernel: Option<AttentionKernel>,
     /// Number of heads.
     pub heads: usize,
     /// Score scale; `None` is 1/√D.
     pub scale: Option<f32>,
+}
+
+/// How attention is computed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum AttentionKernel {
+    /// One kernel with an online softmax over key chunks; no score matrix.
+    Flash,
+    /// Per block of queries: scores by matmul, softmax, then P V by matmul,
+    /// with the block sized so its scores fit the binding limit and 64 MiB.
+    /// On CPU adapters the subgroup matmul makes this several times faster.
+    MatmulTiles,
+}
+
+impl AttentionKernel {
+    /// The variant measured fastest for an adapter class (see BENCHMARKS.md).
+    pub fn for_class(class: AdapterClass) -> Self {
+        match class {
+            AdapterClass::Cpu => AttentionKernel::MatmulTiles,
+            AdapterClass::Gpu => AttentionKernel::Flash,
+        }
+    }
 }
 
 struct Operand {
@@ -70,6 +93,15 @@ struct Operand {
 }
 
 impl Attention {
+    /// `heads` heads, scale 1/√D, kernel chosen by adapter.
+    pub fn new(heads: usize) -> Self {
+        Self {
+            kernel: None,
+            heads,
+            scale: None,
+        }
+    }
+
     fn head_dim(&self, width: usize) -> Result<usize> {
         if self.heads == 0 || width % self.heads != 0 {
             return Err(GpuError::shape(
@@ -102,6 +134,12 @@ impl Attention {
     ) -> Result<Tensor> {
         let width = self.heads * d;
         check_u32("attention", b * nq.max(nk) * width * 3)?;
+        let kernel = self
+            .kernel
+            .unwrap_or_else(|| AttentionKernel::for_class(ctx.adapter_class()));
+        if kernel == AttentionKernel::MatmulTiles {
+            return self.run_tiles(ctx, (b, nq, nk, d), (q, qo), (k, ko), (v, vo));
+        }
         let out = Tensor::uninit(ctx, &[b, nq, width])?;
         let chunks = nk.div_ceil(KEYS_PER_CHUNK).max(1);
         // Partial results per (query, chunk): d/4 + 1 vec4s. Query blocks keep
@@ -146,6 +184,51 @@ impl Attention {
                 &[&partial, &out],
                 grid_1d(ctx, rows, WG),
             )?;
+        }
+        Ok(out)
+    }
+
+    /// The matmul-tile path: heads made contiguous (`[B·H, N, D]`), then per
+    /// block of queries S = scale Q Kᵀ, softmax over keys, O = P V, written
+    /// back into `[B, Nq, H·D]`.
+    fn run_tiles(
+        &self,
+        ctx: &GpuContext,
+        (b, nq, nk, d): (usize, usize, usize, usize),
+        (q, qo): (&Tensor, Operand),
+        (k, ko): (&Tensor, Operand),
+        (v, vo): (&Tensor, Operand),
+    ) -> Result<Tensor> {
+        let h = self.heads;
+        let heads_major = |t: &Tensor, o: &Operand, n: usize| {
+            layout::strided_copy(ctx, t, &[b, h, n, d], &[o.batch_stride, d, o.row, 1], o.off)
+        };
+        let (qh, kh) = (heads_major(q, &qo, nq)?, heads_major(k, &ko, nk)?);
+        let kh = kh.reshape(&[b * h, nk, d])?;
+        // P V runs on the vec4 kernels only when its inner size is a multiple
+        // of 4: pad the keys of V (and later of P) with zeros.
+        let nk4 = nk.next_multiple_of(4);
+        let vh = Tensor::zeros(ctx, &[b * h, nk4, d])?;
+        let v_stride = [vo.batch_stride, d, vo.row, 1];
+        let vsrc = layout::strided_copy(ctx, v, &[b, h, nk, d], &v_stride, vo.off)?;
+        layout::scatter(ctx, &vsrc, &vh, &[b * h, nk, d], &[nk4 * d, d, 1], 0)?;
+        let out = Tensor::uninit(ctx, &[b, nq, h * d])?;
+        let budget = ctx.max_binding_bytes().min(64 << 20) as usize;
+        let block = (budget / (b * h * nk4 * 4).max(1)).clamp(1, nq.max(1));
+        let scores = Matmul {
+            trans_b: true,
+            alpha: self.scale(d),
+            ..Matmul::default()
+        };
+        for q0 in (0..nq).step_by(block) {
+            let nqb = block.min(nq - q0);
+            let qt = layout::strided_copy(ctx, &qh, &[b * h, nqb, d], &[nq * d, d, 1], q0 * d)?;
+            let s = scores.forward(ctx, &qt, &kh, None)?;
+            let p = Softmax { axis: 2 }.forward_padded(ctx, &s, nk4)?;
+            let o = Matmul::default().forward(ctx, &p, &vh, None)?;
+            // o[b, h, i, c] -> out[b, q0 + i, h, c]
+            let stride = [nq * h * d, d, h * d, 1];
+            layout::scatter(ctx, &o, &out, &[b, h, nqb, d], &stride, q0 * h * d)?;
         }
         Ok(out)
     }

@@ -100,11 +100,7 @@ impl Permute {
     /// Runs on the GPU.
     pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
         let (out, st) = self.plan(x.shape())?;
-        let y = Tensor::uninit(ctx, &out)?;
-        let p = params("permute", &out, &st, 0)?;
-        let spec = KernelSpec::new(&SHADER, "gather").with("WG", WG);
-        launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
-        Ok(y)
+        strided_copy(ctx, x, &out, &st, 0)
     }
 
     /// CPU reference.
@@ -146,10 +142,21 @@ pub fn narrow(
     let strides = contiguous_strides(shape);
     let mut out = shape.to_vec();
     out[axis] = len;
-    let y = Tensor::uninit(ctx, &out)?;
-    let p = params("narrow", &out, &strides, start * strides[axis])?;
+    strided_copy(ctx, x, &out, &strides, start * strides[axis])
+}
+
+/// A contiguous copy of the strided view `offset + Σ coord·stride` of `src`.
+pub(crate) fn strided_copy(
+    ctx: &GpuContext,
+    src: &Tensor,
+    shape: &[usize],
+    stride: &[usize],
+    offset: usize,
+) -> Result<Tensor> {
+    let y = Tensor::uninit(ctx, shape)?;
+    let p = params("strided_copy", shape, stride, offset)?;
     let spec = KernelSpec::new(&SHADER, "gather").with("WG", WG);
-    launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
+    launch(ctx, &spec, &p, &[src, &y], grid_1d(ctx, y.numel(), WG))?;
     Ok(y)
 }
 

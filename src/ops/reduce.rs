@@ -4,15 +4,13 @@ use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::check_u32;
 use super::{grid_1d, launch, HostTensor};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
 
 /// `shaders/ops/reduce.wgsl`.
 pub static SHADER: Shader = Shader {
     name: "ops/reduce.wgsl",
     source: include_str!("../../shaders/ops/reduce.wgsl"),
 };
-
-const WG: u32 = 64;
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -24,7 +22,7 @@ struct LineParams {
     eps: f32,
     has_beta: u32,
     channels: u32,
-    _pad: u32,
+    y_axis: u32,
 }
 
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
@@ -56,7 +54,7 @@ fn line_params(op: &'static str, outer: usize, axis: usize, inner: usize) -> Res
         eps: 0.0,
         has_beta: 0,
         channels: 1,
-        _pad: 0,
+        y_axis: axis as u32,
     })
 }
 
@@ -69,7 +67,14 @@ fn run_line(
     gamma: Option<&Tensor>,
     beta: Option<&Tensor>,
 ) -> Result<()> {
-    let spec = KernelSpec::new(&SHADER, entry).with("WG", WG);
+    // Invocations per line: few on CPU adapters, where each barrier switches
+    // coroutines, more on GPUs.
+    let wg: u32 = match ctx.adapter_class() {
+        AdapterClass::Cpu => 16,
+        AdapterClass::Gpu => 128,
+    };
+    ctx.check_loop_budget(entry, 3 * (p.axis.div_ceil(wg) as u64) + 3 * 8)?;
+    let spec = KernelSpec::new(&SHADER, entry).with("WG", wg);
     let lines = (p.outer * p.inner) as usize;
     let mut bound: Vec<&Tensor> = vec![x, y];
     if entry == "normalize" {
@@ -95,17 +100,28 @@ pub struct Softmax {
 impl Softmax {
     /// Runs on the GPU.
     pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        let (_, a, _) = split("softmax", x.shape(), self.axis)?;
+        self.forward_padded(ctx, x, a)
+    }
+
+    /// Softmax whose output axis has `padded` ≥ `x.shape()[axis]` entries,
+    /// the extra ones zero (for a following matmul that wants vec4 sizes).
+    pub fn forward_padded(&self, ctx: &GpuContext, x: &Tensor, padded: usize) -> Result<Tensor> {
         let (o, a, i) = split("softmax", x.shape(), self.axis)?;
-        let y = Tensor::uninit(ctx, x.shape())?;
-        run_line(
-            ctx,
-            "softmax",
-            &line_params("softmax", o, a, i)?,
-            x,
-            &y,
-            None,
-            None,
-        )?;
+        if padded < a {
+            return Err(GpuError::shape(
+                "softmax",
+                format!("padded axis {padded} < {a}"),
+            ));
+        }
+        let mut shape = x.shape().to_vec();
+        shape[self.axis] = padded;
+        let y = Tensor::uninit(ctx, &shape)?;
+        let p = LineParams {
+            y_axis: padded as u32,
+            ..line_params("softmax", o, a, i)?
+        };
+        run_line(ctx, "softmax", &p, x, &y, None, None)?;
         Ok(y)
     }
 
