@@ -699,3 +699,32 @@ fn simsync_gnc_reports_frames_it_disconnects() {
         other => panic!("expected a disconnected-graph error, got {other:?}"),
     }
 }
+
+#[test]
+fn simsync_underdetermined_pose_is_an_error_not_a_certified_answer() {
+    // A frame that sees only two points can rotate freely about the line
+    // through them: the solver must say so, never return certified poses.
+    let config = SimSyncConfig {
+        graph: GraphConfig {
+            min_shared_tracks: 2,
+            ..GraphConfig::default()
+        },
+        ..SimSyncConfig::default()
+    };
+    for frame in [0, 2] {
+        let s = scene(4, 30, 0.0, 9, |i, k| i != frame || k < 2);
+        match synchronize(&s.frames, &config) {
+            Err(e) => assert!(e.to_string().contains("singular"), "{e}"),
+            Ok(recs) => {
+                let c = &recs[0].report.certificate;
+                assert!(!c.unique && !c.certified, "frame {frame}: {c:?}");
+            }
+        }
+    }
+    // The same scene with every frame seeing everything is determined.
+    let full = scene(4, 30, 0.0, 9, |_, _| true);
+    let c = &synchronize(&full.frames, &config).unwrap()[0]
+        .report
+        .certificate;
+    assert!(c.unique && c.certified, "{c:?}");
+}

@@ -23,15 +23,20 @@ pub struct Certificate {
     pub tolerance: f64,
     /// Relative tolerance the absolute one was derived from.
     pub relative_tolerance: f64,
-    /// `lambda_min >= -tolerance`.
+    /// `lambda_min >= -tolerance` and the optimum is unique (`unique`).
     pub certified: bool,
+    /// The fourth-smallest eigenvalue of `S` exceeds the tolerance: the three
+    /// zero eigenvalues every solution forces are the only ones, so the
+    /// optimum (and the poses) are determined by the data.
+    pub unique: bool,
     /// Objective of the rounded solution (an upper bound on the optimum).
     pub objective: f64,
     /// Dual value `d` of the multipliers.
     pub dual_value: f64,
-    /// Lower bound on the optimum: `d + min(lambda_min, 0) * tr(Z)`, `tr(Z) = 3 sum sigma_i` of the
-    /// rounded solution (exact when certified; when `lambda_min < 0` it uses the rounded `tr(Z)` in
-    /// place of the unknown optimal one, so it is an estimate).
+    /// Lower bound on the optimum: `max(0, d + min(lambda_min, 0) * tr(Z))`, `tr(Z) = 3 sum sigma_i`
+    /// of the rounded solution. Rigorous when `lambda_min >= 0` (it is then `d`); when
+    /// `lambda_min < 0` it uses the rounded `tr(Z)` in place of the unknown optimal one and is an
+    /// estimate, never below the trivial bound 0 (C is PSD).
     pub lower_bound: f64,
     /// `objective - lower_bound`.
     pub gap: f64,
@@ -79,38 +84,25 @@ pub fn certify(
         .self_adjoint_eigenvalues(Side::Lower)
         .map_err(|e| SimSyncError::LinearAlgebra(format!("eigenvalues of S: {e:?}")))?;
     let lambda_min = eig[0];
-    Ok(assemble(
-        problem,
-        x,
-        relative_tolerance,
-        lambda_min,
-        dual_value,
-        trace_z,
-    ))
-}
-
-/// Builds the certificate record from its parts.
-pub(crate) fn assemble(
-    problem: &SyncProblem,
-    x: &[DMat3],
-    relative_tolerance: f64,
-    lambda_min: f64,
-    dual_value: f64,
-    trace_z: f64,
-) -> Certificate {
     let tolerance = relative_tolerance * problem.cost().norm_l2().max(1.0);
+    // S Xᵀ = 0 forces three zero eigenvalues; a fourth means other optima
+    // exist (too few or degenerate correspondences), so the poses are not
+    // determined by the data and must not be reported as certified.
+    let unique = eig.len() <= 3 || eig[3] > tolerance;
     let objective = problem.objective(x);
-    let lower_bound = dual_value + lambda_min.min(0.0) * trace_z;
+    // C is PSD, so 0 bounds the optimum from below whatever the multipliers.
+    let lower_bound = (dual_value + lambda_min.min(0.0) * trace_z).max(0.0);
     let gap = objective - lower_bound;
-    Certificate {
+    Ok(Certificate {
         lambda_min,
         tolerance,
         relative_tolerance,
-        certified: lambda_min >= -tolerance,
+        certified: lambda_min >= -tolerance && unique,
+        unique,
         objective,
         dual_value,
         lower_bound,
         gap,
         relative_gap: gap.abs() / (1.0 + objective.abs() + lower_bound.abs()),
-    }
+    })
 }

@@ -31,7 +31,7 @@ pub struct ClarabelOptions {
 impl Default for ClarabelOptions {
     fn default() -> Self {
         Self {
-            max_frames: 60,
+            max_frames: 40,
             tolerance: 1e-10,
             max_iterations: 200,
             direct_solve_method: if cfg!(feature = "clarabel-faer") {
