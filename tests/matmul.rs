@@ -6,7 +6,8 @@ use splatting_tapir::ops::{Activation, HostTensor, Matmul};
 
 use crate::common::{assert_close, ctx, random, TOL};
 
-const KERNELS: [MatmulKernel; 5] = [
+const KERNELS: [MatmulKernel; 6] = [
+    MatmulKernel::Subgroup8Texture,
     MatmulKernel::Register { wg_x: 8, wg_y: 8 },
     MatmulKernel::Register { wg_x: 4, wg_y: 2 },
     MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
@@ -76,6 +77,16 @@ fn vec4_shapes_with_ragged_edges() {
     }
     check(Matmul::linear(), &[2, 3, 9, 12], &[2, 3, 28, 12], false, 99);
     check(Matmul::default(), &[3, 9, 12], &[12, 8], false, 100);
+}
+
+#[test]
+fn texture_operand_shapes() {
+    // K (and N) multiples of 64: the texture kernel runs, with ragged M and
+    // N tiles, batches, a broadcast weight and transposed B.
+    check(Matmul::default(), &[37, 64], &[64, 128], true, 120);
+    check(Matmul::linear(), &[70, 128], &[50, 128], true, 121);
+    check(Matmul::default(), &[3, 9, 64], &[3, 64, 64], false, 122);
+    check(Matmul::linear(), &[2, 33, 192], &[96, 192], false, 123);
 }
 
 #[test]

@@ -394,7 +394,32 @@ impl GpuContext {
         buffers: &[(&wgpu::Buffer, u64)],
         workgroups: [u32; 3],
     ) -> Result<()> {
+        self.dispatch_with_textures(spec, params, buffers, &[], workgroups)
+    }
+
+    /// [`GpuContext::dispatch`] for kernels that also read sampled textures
+    /// (bound in order to the shader's texture bindings).
+    pub(crate) fn dispatch_with_textures(
+        &self,
+        spec: &KernelSpec,
+        params: &[u8],
+        buffers: &[(&wgpu::Buffer, u64)],
+        textures: &[&wgpu::TextureView],
+        workgroups: [u32; 3],
+    ) -> Result<()> {
         let pipeline = self.pipelines.get(&self.device, spec)?;
+        if textures.len() != pipeline.texture_bindings.len() {
+            return Err(GpuError::shape(
+                "dispatch",
+                format!(
+                    "{}::{} takes {} textures, got {}",
+                    spec.shader.name,
+                    spec.entry,
+                    pipeline.texture_bindings.len(),
+                    textures.len()
+                ),
+            ));
+        }
         if buffers.len() != pipeline.storage_bindings.len() {
             return Err(GpuError::shape(
                 "dispatch",
@@ -457,6 +482,12 @@ impl GpuContext {
                 }),
             });
         }
+        for (&binding, &view) in pipeline.texture_bindings.iter().zip(textures) {
+            entries.push(wgpu::BindGroupEntry {
+                binding,
+                resource: wgpu::BindingResource::TextureView(view),
+            });
+        }
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some(spec.entry),
             layout: &pipeline.layout,
@@ -491,6 +522,36 @@ impl GpuContext {
                 })
         });
         encoder.copy_buffer_to_buffer(src, 0, dst, 0, bytes);
+    }
+
+    /// Records a copy of a buffer into a texture (rows of `bytes_per_row`,
+    /// a multiple of 256) into the pending batch.
+    pub(crate) fn copy_buffer_to_texture(
+        &self,
+        src: &wgpu::Buffer,
+        dst: &wgpu::Texture,
+        bytes_per_row: u32,
+        rows_per_image: u32,
+    ) {
+        let mut batch = self.batch.lock().unwrap_or_else(|p| p.into_inner());
+        let encoder = batch.encoder.get_or_insert_with(|| {
+            self.device
+                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
+                    label: Some("batch"),
+                })
+        });
+        encoder.copy_buffer_to_texture(
+            wgpu::TexelCopyBufferInfo {
+                buffer: src,
+                layout: wgpu::TexelCopyBufferLayout {
+                    offset: 0,
+                    bytes_per_row: Some(bytes_per_row),
+                    rows_per_image: Some(rows_per_image),
+                },
+            },
+            dst.as_image_copy(),
+            dst.size(),
+        );
     }
 
     /// Submits the pending batch without waiting for it.

@@ -90,6 +90,8 @@ pub struct EntryBindings {
     pub uniform_size: u32,
     /// Storage bindings in binding order, with `true` for read-only.
     pub storage: Vec<(u32, bool)>,
+    /// Sampled float textures in binding order, with their view dimension.
+    pub textures: Vec<(u32, wgpu::TextureViewDimension)>,
 }
 
 /// Reflects the group-0 bindings used by `entry`.
@@ -112,6 +114,7 @@ pub fn reflect_entry(
         uniform: None,
         uniform_size: 0,
         storage: Vec::new(),
+        textures: Vec::new(),
     };
     for (handle, var) in module.global_variables.iter() {
         let Some(binding) = &var.binding else {
@@ -140,6 +143,30 @@ pub fn reflect_entry(
                     !access.contains(naga::StorageAccess::STORE),
                 ));
             }
+            naga::AddressSpace::Handle => match module.types[var.ty].inner {
+                naga::TypeInner::Image {
+                    dim: naga::ImageDimension::D2,
+                    arrayed,
+                    class:
+                        naga::ImageClass::Sampled {
+                            kind: naga::ScalarKind::Float,
+                            multi: false,
+                        },
+                } => out.textures.push((
+                    binding.binding,
+                    if arrayed {
+                        wgpu::TextureViewDimension::D2Array
+                    } else {
+                        wgpu::TextureViewDimension::D2
+                    },
+                )),
+                ref other => {
+                    return Err(GpuError::Shader {
+                        name,
+                        msg: format!("binding {} has unsupported type {other:?}", binding.binding),
+                    })
+                }
+            },
             other => {
                 return Err(GpuError::Shader {
                     name,
@@ -149,6 +176,7 @@ pub fn reflect_entry(
         }
     }
     out.storage.sort_by_key(|&(b, _)| b);
+    out.textures.sort_by_key(|&(b, _)| b);
     Ok(out)
 }
 
@@ -208,6 +236,7 @@ pub(crate) struct CachedPipeline {
     pub layout: wgpu::BindGroupLayout,
     pub uniform_binding: Option<u32>,
     pub storage_bindings: Vec<u32>,
+    pub texture_bindings: Vec<u32>,
 }
 
 struct ShaderEntry {
@@ -294,6 +323,18 @@ impl PipelineCache {
                 count: None,
             });
         }
+        for &(b, view_dimension) in &bindings.textures {
+            entries.push(wgpu::BindGroupLayoutEntry {
+                binding: b,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Texture {
+                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    view_dimension,
+                    multisampled: false,
+                },
+                count: None,
+            });
+        }
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some(spec.entry),
             entries: &entries,
@@ -319,6 +360,7 @@ impl PipelineCache {
             layout,
             uniform_binding: bindings.uniform,
             storage_bindings: bindings.storage.iter().map(|&(b, _)| b).collect(),
+            texture_bindings: bindings.textures.iter().map(|&(b, _)| b).collect(),
         });
         self.pipelines
             .lock()

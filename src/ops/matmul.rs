@@ -33,6 +33,12 @@ pub static SHADER_VEC4: Shader = Shader {
     source: include_str!("../../shaders/ops/matmul_vec4.wgsl"),
 };
 
+/// `shaders/ops/matmul_texture.wgsl`.
+pub static SHADER_TEXTURE: Shader = Shader {
+    name: "ops/matmul_texture.wgsl",
+    source: include_str!("../../shaders/ops/matmul_texture.wgsl"),
+};
+
 /// `shaders/ops/matmul_subgroup.wgsl`.
 pub static SHADER_SUBGROUP: Shader = Shader {
     name: "ops/matmul_subgroup.wgsl",
@@ -42,6 +48,11 @@ pub static SHADER_SUBGROUP: Shader = Shader {
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
     vec![
         (&SHADER_SUBGROUP, "matmul_sg", size_of::<MatmulParams>()),
+        (
+            &SHADER_TEXTURE,
+            "matmul_sg_texture",
+            size_of::<MatmulParams>(),
+        ),
         (&SHADER_VEC4, "matmul_vec4", size_of::<MatmulParams>()),
         (&SHADER, "matmul_reg", size_of::<MatmulParams>()),
         (&SHADER, "matmul_tiled", size_of::<MatmulParams>()),
@@ -70,6 +81,11 @@ pub enum MatmulKernel {
     /// broadcasts; needs subgroups of exactly 8 and the `Vec4` shape rules,
     /// else falls back to `Vec4`.
     Subgroup8,
+    /// `Subgroup8` reading both operands from array textures (texel fetches
+    /// are vector gathers on llvmpipe, storage loads are not); needs K (and N
+    /// unless `trans_b`) to be multiples of 64 and sizes within the texture
+    /// limits, else falls back to `Subgroup8`.
+    Subgroup8Texture,
     /// Workgroup-memory tiled; tile is (4 wg_y) x (4 wg_x), `bk` deep.
     Tiled {
         /// Workgroup width.
@@ -85,7 +101,7 @@ impl MatmulKernel {
     /// The kernel measured fastest for an adapter class (see BENCHMARKS.md).
     pub fn for_class(class: AdapterClass) -> Self {
         match class {
-            AdapterClass::Cpu => MatmulKernel::Subgroup8,
+            AdapterClass::Cpu => MatmulKernel::Subgroup8Texture,
             AdapterClass::Gpu => MatmulKernel::Tiled {
                 wg_x: 16,
                 wg_y: 16,
@@ -125,6 +141,40 @@ impl Default for Matmul {
             kernel: None,
         }
     }
+}
+
+fn array_view() -> wgpu::TextureViewDescriptor<'static> {
+    wgpu::TextureViewDescriptor {
+        dimension: Some(wgpu::TextureViewDimension::D2Array),
+        ..Default::default()
+    }
+}
+
+/// `t` viewed as `layers` matrices of `rows x cols` in an rgba32float array
+/// texture, 4 consecutive columns per texel (copied in the pending batch).
+fn operand_texture(
+    ctx: &GpuContext,
+    t: &Tensor,
+    rows: usize,
+    cols: usize,
+    layers: usize,
+) -> wgpu::Texture {
+    let texture = ctx.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some("matmul operand"),
+        size: wgpu::Extent3d {
+            width: (cols / 4) as u32,
+            height: rows as u32,
+            depth_or_array_layers: layers as u32,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Float,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    ctx.copy_buffer_to_texture(t.buffer(), &texture, (cols * 4) as u32, rows as u32);
+    texture
 }
 
 fn last_two_swapped(rank: usize) -> super::Permute {
@@ -236,8 +286,26 @@ impl Matmul {
         let sg8 = ctx.features().subgroups
             && ctx.adapter_info().subgroup_min_size == 8
             && ctx.adapter_info().subgroup_max_size == 8;
+        let (a_rows, a_cols, b_rows, b_cols) = if self.trans_b {
+            (d.m, d.k, d.n, d.k)
+        } else {
+            (d.m, d.k, d.k, d.n)
+        };
+        let lim = ctx.limits();
+        // Texture rows must be whole 256-byte copy rows: 64 floats.
+        let texture_ok = a_cols % 64 == 0
+            && b_cols % 64 == 0
+            && a_rows.max(b_rows) <= lim.max_texture_dimension_2d as usize
+            && a_cols.max(b_cols) / 4 <= lim.max_texture_dimension_2d as usize
+            && d.batch <= lim.max_texture_array_layers as usize;
         let kernel = match kernel {
-            MatmulKernel::Subgroup8 if !(sg8 && vec4_ok) => MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
+            MatmulKernel::Subgroup8Texture if !texture_ok => MatmulKernel::Subgroup8,
+            k => k,
+        };
+        let kernel = match kernel {
+            MatmulKernel::Subgroup8 | MatmulKernel::Subgroup8Texture if !(sg8 && vec4_ok) => {
+                MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 }
+            }
             k => k,
         };
         let kernel = match kernel {
@@ -250,6 +318,23 @@ impl Matmul {
         };
         ctx.check_loop_budget("matmul", k_loop as u64)?;
         let (spec, tile_x, tile_y) = match kernel {
+            MatmulKernel::Subgroup8Texture => {
+                let layers = |batched: bool| if batched { d.batch } else { 1 };
+                let ta = operand_texture(ctx, a, a_rows, a_cols, layers(d.a_batched));
+                let tb = operand_texture(ctx, b, b_rows, b_cols, layers(d.b_batched));
+                let spec = KernelSpec::new(&SHADER_TEXTURE, "matmul_sg_texture").with("WG", 8);
+                let groups = [
+                    (d.n as u32).div_ceil(32),
+                    (d.m as u32).div_ceil(32),
+                    d.batch as u32,
+                ];
+                let views = [
+                    &ta.create_view(&array_view()),
+                    &tb.create_view(&array_view()),
+                ];
+                super::launch_with_textures(ctx, &spec, &params, &[bias_t, &c], &views, groups)?;
+                return Ok(c);
+            }
             MatmulKernel::Subgroup8 => (
                 KernelSpec::new(&SHADER_SUBGROUP, "matmul_sg").with("WG", 8),
                 32,

@@ -144,6 +144,31 @@ pub(crate) fn launch<P: Pod>(
     ctx.dispatch(spec, bytemuck::bytes_of(params), &bufs, workgroups)
 }
 
+/// [`launch`] for kernels that also read textures (bound in binding order).
+pub(crate) fn launch_with_textures<P: Pod>(
+    ctx: &GpuContext,
+    spec: &KernelSpec,
+    params: &P,
+    tensors: &[&Tensor],
+    textures: &[&wgpu::TextureView],
+    workgroups: [u32; 3],
+) -> Result<()> {
+    for t in tensors {
+        ctx.check_binding(
+            &format!("{} operand {:?}", spec.entry, t.shape()),
+            t.bytes(),
+        )?;
+    }
+    let bufs: Vec<(&wgpu::Buffer, u64)> = tensors.iter().map(|t| t.binding()).collect();
+    ctx.dispatch_with_textures(
+        spec,
+        bytemuck::bytes_of(params),
+        &bufs,
+        textures,
+        workgroups,
+    )
+}
+
 /// Uniform block sizes the Rust side writes, per shader entry, so a test can
 /// check them against the sizes naga reflects from the WGSL.
 pub fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
