@@ -56,6 +56,7 @@ fn main() {
     let kernels = if std::env::var_os("BENCH_ALL_KERNELS").is_some() {
         vec![
             chosen,
+            MatmulKernel::Subgroup8,
             MatmulKernel::Register { wg_x: 8, wg_y: 8 },
             MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
             MatmulKernel::Tiled {
