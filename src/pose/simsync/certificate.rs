@@ -79,6 +79,18 @@ pub fn certify(
     x: &[DMat3],
     relative_tolerance: f64,
 ) -> Result<Certificate, SimSyncError> {
+    if x.len() != problem.num_frames() {
+        return Err(SimSyncError::InvalidConfig(format!(
+            "certify: {} poses for {} frames",
+            x.len(),
+            problem.num_frames()
+        )));
+    }
+    if !(relative_tolerance.is_finite() && relative_tolerance >= 0.0) {
+        return Err(SimSyncError::InvalidConfig(format!(
+            "certificate tolerance {relative_tolerance} must be finite and >= 0"
+        )));
+    }
     let (s, dual_value, trace_z) = certificate_matrix(problem, x);
     let eig = s
         .self_adjoint_eigenvalues(Side::Lower)

@@ -28,7 +28,10 @@ pub enum GncScope {
     #[default]
     Edges,
     /// Around the global synchronisation, re-solving the weighted problem every iteration
-    /// (warm-started); relies on the least-squares solution as its starting point.
+    /// (warm-started); relies on the least-squares solution as its starting point. When that
+    /// start is far off it can settle on wrong inliers (51° on the chain-like benchmark data,
+    /// BENCHMARKS.md) while the certificate, which covers only the final weighted problem,
+    /// still holds: prefer [`GncScope::Edges`] unless the outlier rate is low.
     Global,
     /// [`GncScope::Edges`], then [`GncScope::Global`] from the per-edge inliers' solution.
     EdgesThenGlobal,

@@ -19,6 +19,13 @@ pub struct Rounded {
 /// then each block is projected to the nearest `s_i R_i` (`R_i` in SO(3), `s_i = <R_i, X_i> / 3`).
 pub fn round_gram(z: MatRef<'_, f64>) -> Result<Rounded, SimSyncError> {
     let m = z.nrows();
+    if m == 0 || m % 3 != 0 || z.ncols() != m {
+        return Err(SimSyncError::InvalidConfig(format!(
+            "round_gram: Z must be square with a multiple of 3 rows, got {}x{}",
+            m,
+            z.ncols()
+        )));
+    }
     let n = m / 3;
     let eig = z
         .self_adjoint_eigen(Side::Lower)

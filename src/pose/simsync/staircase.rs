@@ -62,6 +62,13 @@ pub(crate) fn local_solve(
     options: &StaircaseOptions,
 ) -> Result<(Vec<DMat3>, usize), SimSyncError> {
     let x0 = match init {
+        Some(x) if x.len() != problem.num_frames() => {
+            return Err(SimSyncError::InvalidConfig(format!(
+                "warm start has {} frames, the problem {}",
+                x.len(),
+                problem.num_frames()
+            )))
+        }
         Some(x) => x.to_vec(),
         None => linear_initialisation(problem)?,
     };
@@ -89,22 +96,29 @@ pub(crate) fn solve(
         certificate_time,
     };
     let n = problem.num_frames();
-    let mut y = stack(&best.x);
-    while !best.certificate.certified && y.nrows() < options.max_rank {
+    // Each escape starts from the best rank-3 point found so far, lifted one
+    // rank higher along the eigenvector of S's most negative eigenvalue (a
+    // descent direction at that point), so every step of the staircase
+    // climbs from a point whose certificate failed.
+    for rank in 4..=options.max_rank {
+        if best.certificate.certified {
+            break;
+        }
         let (s, _, _) = certificate_matrix(problem, &best.x);
         let eig = s
             .self_adjoint_eigen(Side::Lower)
             .map_err(|e| SimSyncError::LinearAlgebra(format!("eigenvectors of S: {e:?}")))?;
-        let r = y.nrows();
+        let base = stack(&best.x);
         let alpha = 0.1 * (n as f64).sqrt();
-        let lifted = Mat::from_fn(r + 1, 3 * n, |row, col| {
-            if row < r {
-                y[(row, col)]
-            } else {
+        let mut y = Mat::from_fn(rank, 3 * n, |row, col| {
+            if row < 3 {
+                base[(row, col)]
+            } else if row == rank - 1 {
                 alpha * eig.U()[(col, 0)]
+            } else {
+                0.0
             }
         });
-        y = lifted;
         iterations += bcd(
             problem,
             &mut y,
