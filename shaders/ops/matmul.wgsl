@@ -6,32 +6,14 @@
 // streams A and B straight from storage (best on CPU adapters, where caches
 // do the tiling and barriers are expensive); `matmul_tiled` stages BK-deep
 // slices of both operands in workgroup memory (best on GPUs).
-//#include "common/activation.wgsl"
+//#include "common/matmul.wgsl"
 
 override WG_X: u32 = 8u;
 override WG_Y: u32 = 8u;
 override BK: u32 = 16u;
 
-struct MatmulParams {
-    m: u32,
-    n: u32,
-    k: u32,
-    batch: u32,
-    a_batch_stride: u32,
-    b_batch_stride: u32,
-    trans_b: u32,
-    act: u32,
-    has_bias: u32,
-    alpha: f32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: MatmulParams;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> c: array<f32>;
 
 fn b_index(base: u32, kk: u32, col: u32) -> u32 {
     if p.trans_b != 0u {
@@ -41,22 +23,8 @@ fn b_index(base: u32, kk: u32, col: u32) -> u32 {
 }
 
 fn store_block(batch: u32, m0: u32, n0: u32, acc: array<vec4<f32>, 4>) {
-    let cbase = batch * p.m * p.n;
     for (var i = 0u; i < 4u; i++) {
-        let row = m0 + i;
-        if row >= p.m {
-            break;
-        }
-        for (var j = 0u; j < 4u; j++) {
-            let col = n0 + j;
-            if col < p.n {
-                var v = p.alpha * acc[i][j];
-                if p.has_bias != 0u {
-                    v += bias[col];
-                }
-                c[cbase + row * p.n + col] = activate(v, p.act);
-            }
-        }
+        store_row(batch, m0 + i, n0, acc[i]);
     }
 }
 

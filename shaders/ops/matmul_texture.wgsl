@@ -5,47 +5,12 @@
 // runs about 1.5x faster there (BENCHMARKS.md). A texel holds 4 consecutive
 // values along K of A ([M, K] -> texel (k/4, m)), and of B along N
 // ([K, N] -> texel (n/4, k)) or along K when trans_b ([N, K] -> (k/4, n)).
-//#include "common/activation.wgsl"
+//#include "common/matmul.wgsl"
 
 override WG: u32 = 8u;
 
-struct MatmulParams {
-    m: u32,
-    n: u32,
-    k: u32,
-    batch: u32,
-    a_batch_stride: u32,
-    b_batch_stride: u32,
-    trans_b: u32,
-    act: u32,
-    has_bias: u32,
-    alpha: f32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: MatmulParams;
 @group(0) @binding(1) var a_tex: texture_2d_array<f32>;
 @group(0) @binding(2) var b_tex: texture_2d_array<f32>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> c: array<f32>;
-
-fn store_row(batch: u32, row: u32, n0: u32, acc: vec4<f32>) {
-    if row >= p.m {
-        return;
-    }
-    let base = batch * p.m * p.n + row * p.n;
-    for (var j = 0u; j < 4u; j++) {
-        let col = n0 + j;
-        if col < p.n {
-            var v = p.alpha * acc[j];
-            if p.has_bias != 0u {
-                v += bias[col];
-            }
-            c[base + col] = activate(v, p.act);
-        }
-    }
-}
 
 // One workgroup is one subgroup of 8 lanes; workgroup (x, y, z) covers
 // columns 32x.., rows 32y.., batch z.

@@ -3,48 +3,13 @@
 // storage load is issued per SIMD lane, so a vec4 load costs little more
 // than a scalar one: this kernel does 4x the work per load instruction.
 // Each invocation owns 8 rows x 4 columns of C.
-//#include "common/activation.wgsl"
+//#include "common/matmul.wgsl"
 
 override WG_X: u32 = 8u;
 override WG_Y: u32 = 8u;
 
-struct MatmulParams {
-    m: u32,
-    n: u32,
-    k: u32,
-    batch: u32,
-    a_batch_stride: u32,
-    b_batch_stride: u32,
-    trans_b: u32,
-    act: u32,
-    has_bias: u32,
-    alpha: f32,
-    _pad0: u32,
-    _pad1: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: MatmulParams;
 @group(0) @binding(1) var<storage, read> a: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> b: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> bias: array<f32>;
-@group(0) @binding(4) var<storage, read_write> c: array<f32>;
-
-fn store_row(batch: u32, row: u32, n0: u32, acc: vec4<f32>) {
-    if row >= p.m {
-        return;
-    }
-    let base = batch * p.m * p.n + row * p.n;
-    for (var j = 0u; j < 4u; j++) {
-        let col = n0 + j;
-        if col < p.n {
-            var v = p.alpha * acc[j];
-            if p.has_bias != 0u {
-                v += bias[col];
-            }
-            c[base + col] = activate(v, p.act);
-        }
-    }
-}
 
 @compute @workgroup_size(WG_X, WG_Y, 1)
 fn matmul_vec4(@builtin(global_invocation_id) gid: vec3<u32>) {

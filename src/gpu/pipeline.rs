@@ -20,6 +20,10 @@ pub const COMMON_SHADERS: &[(&str, &str)] = &[
         "common/grid.wgsl",
         include_str!("../../shaders/common/grid.wgsl"),
     ),
+    (
+        "common/matmul.wgsl",
+        include_str!("../../shaders/common/matmul.wgsl"),
+    ),
 ];
 
 /// A WGSL source file under `shaders/`.
@@ -38,26 +42,42 @@ impl Shader {
     }
 }
 
-/// Resolves `//#include "common/<file>"` lines against [`COMMON_SHADERS`].
+/// Resolves `//#include "common/<file>"` lines against [`COMMON_SHADERS`],
+/// recursively; a file included twice is inserted once.
 pub fn resolve_includes(name: &'static str, source: &str) -> Result<String> {
     let mut out = String::with_capacity(source.len() + 1024);
+    let mut seen = Vec::new();
+    include_into(name, source, &mut out, &mut seen)?;
+    Ok(out)
+}
+
+fn include_into(
+    name: &'static str,
+    source: &str,
+    out: &mut String,
+    seen: &mut Vec<&'static str>,
+) -> Result<()> {
     for line in source.lines() {
         if let Some(rest) = line.trim().strip_prefix("//#include") {
             let path = rest.trim().trim_matches('"');
-            let (_, text) = COMMON_SHADERS
-                .iter()
-                .find(|(p, _)| *p == path)
-                .ok_or_else(|| GpuError::Shader {
-                    name,
-                    msg: format!("unknown include '{path}'"),
-                })?;
-            out.push_str(text);
+            let &(file, text) =
+                COMMON_SHADERS
+                    .iter()
+                    .find(|(p, _)| *p == path)
+                    .ok_or_else(|| GpuError::Shader {
+                        name,
+                        msg: format!("unknown include '{path}'"),
+                    })?;
+            if !seen.contains(&file) {
+                seen.push(file);
+                include_into(name, text, out, seen)?;
+            }
         } else {
             out.push_str(line);
+            out.push('\n');
         }
-        out.push('\n');
     }
-    Ok(out)
+    Ok(())
 }
 
 /// Parses and validates WGSL with naga, as a test or a build step does.
