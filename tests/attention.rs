@@ -149,3 +149,16 @@ fn vit_small_self_attention_at_1370_tokens() {
         assert_close(&got_rows, &want, TOL, &format!("1370 tokens {kernel:?}"));
     }
 }
+
+#[test]
+fn score_tiles_split_into_query_blocks() {
+    // 64 heads x 70,000 keys: one query's scores take 17.9 MB, so the
+    // matmul-tile path handles 8 queries in 3 blocks of at most 3 under its
+    // 64 MiB budget; the flash kernel walks 274 key chunks per query.
+    let (nq, nk, heads, d) = (8, 70_000, 64, 4);
+    let w = heads * d;
+    let q = random(&[1, nq, w], 80);
+    let k = random(&[1, nk, w], 81);
+    let v = random(&[1, nk, w], 82);
+    check(Attention::new(heads), &q, &k, &v, "query blocks");
+}
