@@ -6,6 +6,7 @@
 //! reference beside it; [`pose`] holds SIM-Sync, the certifiable Sim(3)
 //! synchronisation that turns lifted tracks into camera poses (CPU).
 
+pub mod camera;
 pub mod gpu;
 pub mod ops;
 pub mod pose;

@@ -2,6 +2,7 @@
 //! module covers one part of the engine.
 
 mod attention;
+mod camera;
 mod common;
 mod context;
 mod conv;

@@ -1,0 +1,164 @@
+//! Pinhole camera with OpenCV's radial-tangential ("plumb bob") distortion:
+//! projection, iterative undistortion, and lifting pixels with depth to 3D.
+//!
+//! Conventions are OpenCV's: pixel (u, v) with u along x (columns), v along y
+//! (rows), the centre of the top-left pixel at (0, 0); camera frame x right,
+//! y down, z forward.
+
+use glam::{DVec2, DVec3};
+
+/// OpenCV distortion coefficients (k1, k2, p1, p2, k3).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Distortion {
+    /// Radial r² coefficient.
+    pub k1: f64,
+    /// Radial r⁴ coefficient.
+    pub k2: f64,
+    /// Tangential coefficient.
+    pub p1: f64,
+    /// Tangential coefficient.
+    pub p2: f64,
+    /// Radial r⁶ coefficient.
+    pub k3: f64,
+}
+
+impl Distortion {
+    /// Whether all coefficients are zero.
+    pub fn is_none(&self) -> bool {
+        *self == Distortion::default()
+    }
+
+    /// Distorts normalised image coordinates (x/z, y/z).
+    pub fn apply(&self, p: DVec2) -> DVec2 {
+        let (x, y) = (p.x, p.y);
+        let r2 = x * x + y * y;
+        let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+        DVec2::new(
+            x * radial + 2.0 * self.p1 * x * y + self.p2 * (r2 + 2.0 * x * x),
+            y * radial + self.p1 * (r2 + 2.0 * y * y) + 2.0 * self.p2 * x * y,
+        )
+    }
+
+    /// Inverts [`Distortion::apply`] by Newton iterations on the 2x2
+    /// Jacobian (OpenCV's fixed-point scheme converges slowly for strong
+    /// distortion). Returns `None` if it does not converge to `tol`.
+    pub fn remove(&self, distorted: DVec2, tol: f64) -> Option<DVec2> {
+        if self.is_none() {
+            return Some(distorted);
+        }
+        let mut p = distorted;
+        for _ in 0..50 {
+            let f = self.apply(p) - distorted;
+            if f.length() < tol {
+                return Some(p);
+            }
+            let (x, y) = (p.x, p.y);
+            let r2 = x * x + y * y;
+            let radial = 1.0 + r2 * (self.k1 + r2 * (self.k2 + r2 * self.k3));
+            let d_radial = self.k1 + r2 * (2.0 * self.k2 + 3.0 * r2 * self.k3); // d radial / d r2
+            let j00 = radial + 2.0 * x * x * d_radial + 2.0 * self.p1 * y + 6.0 * self.p2 * x;
+            let j01 = 2.0 * x * y * d_radial + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
+            let j10 = 2.0 * x * y * d_radial + 2.0 * self.p1 * x + 2.0 * self.p2 * y;
+            let j11 = radial + 2.0 * y * y * d_radial + 6.0 * self.p1 * y + 2.0 * self.p2 * x;
+            let det = j00 * j11 - j01 * j10;
+            if det.abs() < 1e-15 || !det.is_finite() {
+                return None;
+            }
+            p -= DVec2::new(j11 * f.x - j01 * f.y, -j10 * f.x + j00 * f.y) / det;
+        }
+        ((self.apply(p) - distorted).length() < tol).then_some(p)
+    }
+}
+
+/// Pinhole intrinsics and distortion of one camera.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Camera {
+    /// Image width in pixels.
+    pub width: u32,
+    /// Image height in pixels.
+    pub height: u32,
+    /// Focal length along x, pixels.
+    pub fx: f64,
+    /// Focal length along y, pixels.
+    pub fy: f64,
+    /// Principal point x, pixels.
+    pub cx: f64,
+    /// Principal point y, pixels.
+    pub cy: f64,
+    /// Lens distortion.
+    pub distortion: Distortion,
+}
+
+impl Camera {
+    /// A distortion-free camera with horizontal field of view `fov_x_deg`,
+    /// square pixels and the principal point at the image centre: the default
+    /// when nothing better is known (a guess; callers should warn).
+    pub fn from_fov(width: u32, height: u32, fov_x_deg: f64) -> Self {
+        let fx = 0.5 * width as f64 / (0.5 * fov_x_deg.to_radians()).tan();
+        Self {
+            width,
+            height,
+            fx,
+            fy: fx,
+            cx: 0.5 * width as f64 - 0.5,
+            cy: 0.5 * height as f64 - 0.5,
+            distortion: Distortion::default(),
+        }
+    }
+
+    /// Projects a camera-frame point to pixels (distortion applied);
+    /// `None` behind the camera.
+    pub fn project(&self, p: DVec3) -> Option<DVec2> {
+        if p.z <= 0.0 {
+            return None;
+        }
+        let d = self.distortion.apply(DVec2::new(p.x / p.z, p.y / p.z));
+        Some(DVec2::new(self.fx * d.x + self.cx, self.fy * d.y + self.cy))
+    }
+
+    /// Pixel to undistorted normalised coordinates (x/z, y/z), to 1e-12.
+    pub fn normalise(&self, pixel: DVec2) -> Option<DVec2> {
+        let d = DVec2::new((pixel.x - self.cx) / self.fx, (pixel.y - self.cy) / self.fy);
+        self.distortion.remove(d, 1e-12)
+    }
+
+    /// Where a distorted pixel would be seen by the same camera without distortion.
+    pub fn undistort_pixel(&self, pixel: DVec2) -> Option<DVec2> {
+        self.normalise(pixel)
+            .map(|n| DVec2::new(self.fx * n.x + self.cx, self.fy * n.y + self.cy))
+    }
+
+    /// The 3D point at `depth` along the ray of `pixel` (z = depth, the
+    /// convention of depth maps such as TUM's and Depth-Anything's metric output).
+    pub fn lift(&self, pixel: DVec2, depth: f64) -> Option<DVec3> {
+        if !(depth.is_finite() && depth > 0.0) {
+            return None;
+        }
+        let n = self.normalise(pixel)?;
+        Some(DVec3::new(n.x * depth, n.y * depth, depth))
+    }
+}
+
+/// Bilinear sample of a row-major `width x height` depth map at a sub-pixel
+/// position (pixel centres at integers). Returns `None` when any of the four
+/// neighbours is invalid (0, negative, NaN or infinite) or outside the map:
+/// blending a valid depth with a hole would invent a surface.
+pub fn sample_depth(depth: &[f32], width: usize, height: usize, pixel: DVec2) -> Option<f64> {
+    if !(pixel.x.is_finite() && pixel.y.is_finite()) || pixel.x < 0.0 || pixel.y < 0.0 {
+        return None;
+    }
+    let (x0, y0) = (pixel.x.floor() as usize, pixel.y.floor() as usize);
+    let (fx, fy) = (pixel.x - x0 as f64, pixel.y - y0 as f64);
+    // On the last row/column the far neighbour has zero weight; reuse the near one.
+    let x1 = if fx > 0.0 { x0 + 1 } else { x0 };
+    let y1 = if fy > 0.0 { y0 + 1 } else { y0 };
+    if x1 >= width || y1 >= height {
+        return None;
+    }
+    let at = |x: usize, y: usize| -> Option<f64> {
+        let v = depth[y * width + x];
+        (v.is_finite() && v > 0.0).then_some(v as f64)
+    };
+    let (d00, d10, d01, d11) = (at(x0, y0)?, at(x1, y0)?, at(x0, y1)?, at(x1, y1)?);
+    Some((1.0 - fy) * ((1.0 - fx) * d00 + fx * d10) + fy * ((1.0 - fx) * d01 + fx * d11))
+}

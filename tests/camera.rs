@@ -1,0 +1,99 @@
+//! Camera model: distortion round trips, lifting and depth sampling.
+
+use glam::{DVec2, DVec3};
+use splatting_tapir::camera::{sample_depth, Camera, Distortion};
+
+/// TUM RGB-D Freiburg 1 (the benchmark's published calibration): strong
+/// radial distortion, a demanding case for the inverse.
+fn freiburg1() -> Camera {
+    Camera {
+        width: 640,
+        height: 480,
+        fx: 517.3,
+        fy: 516.5,
+        cx: 318.6,
+        cy: 255.3,
+        distortion: Distortion {
+            k1: 0.2624,
+            k2: -0.9531,
+            p1: -0.0054,
+            p2: 0.0026,
+            k3: 1.1633,
+        },
+    }
+}
+
+#[test]
+fn undistort_then_distort_is_identity_across_the_image() {
+    let cam = freiburg1();
+    let mut worst = 0f64;
+    for v in (0..=480).step_by(16) {
+        for u in (0..=640).step_by(16) {
+            let px = DVec2::new(u as f64 - 0.5, v as f64 - 0.5);
+            let ray = cam
+                .lift(px, 1.0)
+                .expect("pixel inside the image undistorts");
+            let back = cam.project(ray).expect("in front of the camera");
+            worst = worst.max((back - px).length());
+        }
+    }
+    assert!(worst < 1e-6, "worst round trip {worst:e} px");
+}
+
+#[test]
+fn distort_then_undistort_is_identity() {
+    let d = freiburg1().distortion;
+    for i in 0..200 {
+        let t = i as f64 / 200.0;
+        let p = DVec2::new(0.6 * (t * 7.1).sin(), 0.45 * (t * 3.3).cos());
+        let q = d.remove(d.apply(p), 1e-12).expect("converges");
+        assert!((q - p).length() < 1e-9, "{p} -> {q}");
+    }
+    let none = Distortion::default();
+    assert_eq!(
+        none.remove(DVec2::new(0.3, -0.2), 1e-12),
+        Some(DVec2::new(0.3, -0.2))
+    );
+}
+
+#[test]
+fn lift_and_project_agree_and_reject_bad_depth() {
+    let cam = freiburg1();
+    let p = DVec3::new(0.3, -0.2, 2.5);
+    let px = cam.project(p).unwrap();
+    let back = cam.lift(px, 2.5).unwrap();
+    assert!((back - p).length() < 1e-9, "{back} vs {p}");
+    assert!(cam.project(DVec3::new(0.0, 0.0, -1.0)).is_none());
+    for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+        assert!(cam.lift(px, bad).is_none(), "depth {bad}");
+    }
+}
+
+#[test]
+fn field_of_view_default() {
+    let cam = Camera::from_fov(640, 480, 90.0);
+    assert!((cam.fx - 320.0).abs() < 1e-9 && cam.fy == cam.fx);
+    assert_eq!((cam.cx, cam.cy), (319.5, 239.5));
+    assert!(cam.distortion.is_none());
+}
+
+#[test]
+fn depth_sampling_is_bilinear_and_rejects_holes() {
+    let (w, h) = (3, 2);
+    let depth = [1.0f32, 2.0, 0.0, 3.0, 4.0, 5.0];
+    assert_eq!(sample_depth(&depth, w, h, DVec2::new(0.0, 0.0)), Some(1.0));
+    assert_eq!(sample_depth(&depth, w, h, DVec2::new(0.5, 0.5)), Some(2.5));
+    assert_eq!(
+        sample_depth(&depth, w, h, DVec2::new(0.25, 0.0)),
+        Some(1.25)
+    );
+    // A neighbour is a hole (0), NaN, or outside the map.
+    assert_eq!(sample_depth(&depth, w, h, DVec2::new(1.5, 0.5)), None);
+    let mut nan = depth;
+    nan[4] = f32::NAN;
+    assert_eq!(sample_depth(&nan, w, h, DVec2::new(0.5, 0.5)), None);
+    assert_eq!(sample_depth(&depth, w, h, DVec2::new(2.5, 0.0)), None);
+    assert_eq!(sample_depth(&depth, w, h, DVec2::new(-0.1, 0.0)), None);
+    // The last row and column are reachable exactly.
+    assert_eq!(sample_depth(&depth, w, h, DVec2::new(2.0, 1.0)), Some(5.0));
+}
