@@ -7,6 +7,7 @@ mod common;
 mod context;
 mod conv;
 mod elementwise;
+mod eval;
 mod layout;
 mod matmul;
 mod reduce;

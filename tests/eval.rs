@@ -1,0 +1,145 @@
+//! Trajectory I/O and metrics against evo's own numbers (fixtures written by
+//! tools/evo_fixtures.py with evo 1.31.0).
+
+use std::path::Path;
+
+use splatting_tapir::eval::{
+    absolute_error, align, relative_error, Alignment, ErrorStats, Trajectory,
+};
+
+fn fixture(name: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/eval")
+        .join(name)
+}
+
+fn evo_stats() -> Vec<(String, [f64; 7])> {
+    let text = std::fs::read_to_string(fixture("evo_stats.txt")).unwrap();
+    text.lines()
+        .filter(|l| !l.starts_with('#'))
+        .map(|l| {
+            let mut f = l.split_whitespace();
+            let key = f.next().unwrap().to_string();
+            let v: Vec<f64> = f.map(|x| x.parse().unwrap()).collect();
+            (key, v.try_into().unwrap())
+        })
+        .collect()
+}
+
+fn as_array(s: &ErrorStats) -> [f64; 7] {
+    [s.rmse, s.mean, s.median, s.std, s.min, s.max, s.sse]
+}
+
+#[test]
+fn ape_and_rpe_match_evo() {
+    let gt = Trajectory::read_tum(fixture("gt.tum")).unwrap();
+    let est = Trajectory::read_tum(fixture("est.tum")).unwrap();
+    assert_eq!(gt.len(), 60);
+    let expected = evo_stats();
+    assert_eq!(expected.len(), 18);
+    for (key, want) in expected {
+        let parts: Vec<&str> = key.split('_').collect();
+        let alignment = match parts[1] {
+            "none" => Alignment::None,
+            "se3" => Alignment::Se3,
+            _ => Alignment::Sim3,
+        };
+        let aligned = align(&gt, &est, alignment).unwrap();
+        let errors = match parts[0] {
+            "ape" => absolute_error(&gt, &est, alignment).unwrap(),
+            "rpe1" => relative_error(&gt, &aligned, 1).unwrap(),
+            _ => relative_error(&gt, &aligned, 4).unwrap(),
+        };
+        let got = if parts[2] == "trans" {
+            as_array(&errors.translation_stats)
+        } else {
+            as_array(&errors.rotation_stats)
+        };
+        for (g, w) in got.iter().zip(want) {
+            assert!(
+                (g - w).abs() <= 1e-6 * w.abs().max(1.0),
+                "{key}: got {got:?}, evo {want:?}"
+            );
+        }
+    }
+}
+
+#[test]
+fn sim3_alignment_recovers_an_exact_similarity() {
+    let gt = Trajectory::read_tum(fixture("gt.tum")).unwrap();
+    let r = glam::DMat3::from_euler(glam::EulerRot::XYZ, 0.3, -0.2, 0.9);
+    let moved = Trajectory {
+        timestamps: gt.timestamps.clone(),
+        poses: gt
+            .poses
+            .iter()
+            .map(|p| splatting_tapir::eval::Pose {
+                rotation: r * p.rotation,
+                translation: 0.4 * (r * p.translation) + glam::DVec3::new(1.0, 2.0, 3.0),
+            })
+            .collect(),
+    };
+    let e = absolute_error(&gt, &moved, Alignment::Sim3).unwrap();
+    assert!(
+        e.translation_stats.max < 1e-9 && e.rotation_stats.max < 1e-6,
+        "{e:?}"
+    );
+    assert!(
+        absolute_error(&gt, &moved, Alignment::Se3)
+            .unwrap()
+            .translation_stats
+            .rmse
+            > 0.1
+    );
+}
+
+#[test]
+fn tum_round_trip_and_atomic_write() {
+    let gt = Trajectory::read_tum(fixture("gt.tum")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("out.tum");
+    gt.write_tum(&path).unwrap();
+    let back = Trajectory::read_tum(&path).unwrap();
+    assert_eq!(back.timestamps, gt.timestamps);
+    for (a, b) in back.poses.iter().zip(&gt.poses) {
+        assert!((a.translation - b.translation).length() < 1e-12);
+        assert!(a.relative_to(b).angle_deg() < 1e-9);
+    }
+    let leftovers: Vec<_> = std::fs::read_dir(dir.path()).unwrap().collect();
+    assert_eq!(leftovers.len(), 1, "temporary file left behind");
+}
+
+#[test]
+fn malformed_tum_lines_name_the_line() {
+    let p = Path::new("traj.txt");
+    let cases = [
+        ("1 0 0 0 0 0 0 1\n2 0 0 0 0 0 1\n", ":2:", "7 fields"),
+        ("# c\n1 0 0 x 0 0 0 1\n", ":2:", "'x' is not a number"),
+        ("1 0 0 0 0 0 0 0\n", ":1:", "zero quaternion"),
+        ("2 0 0 0 0 0 0 1\n1 0 0 0 0 0 0 1\n", ":2:", "not after"),
+        ("1 0 0 nan 0 0 0 1\n", ":1:", "non-finite"),
+    ];
+    for (text, line, what) in cases {
+        let e = Trajectory::parse_tum(text, p).unwrap_err().to_string();
+        assert!(
+            e.contains(line) && e.contains(what) && e.contains("traj.txt"),
+            "{e}"
+        );
+    }
+    let e = Trajectory::read_tum("/nonexistent/traj.tum")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("/nonexistent/traj.tum"), "{e}");
+}
+
+#[test]
+fn length_mismatch_is_an_error() {
+    let gt = Trajectory::read_tum(fixture("gt.tum")).unwrap();
+    let mut short = gt.clone();
+    short.poses.pop();
+    short.timestamps.pop();
+    assert!(absolute_error(&gt, &short, Alignment::None)
+        .unwrap_err()
+        .to_string()
+        .contains("associate"));
+}
