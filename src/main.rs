@@ -2,6 +2,12 @@
 
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
+use std::path::{Path, PathBuf};
+
+use splatting_tapir::eval::trajectory::write_atomically;
+use splatting_tapir::eval::{
+    absolute_error, align, relative_error, Alignment, ErrorStats, Trajectory,
+};
 use splatting_tapir::gpu::{ContextOptions, GpuContext};
 
 /// Video to camera poses, point cloud and 3D Gaussian Splatting on the GPU.
@@ -18,15 +24,100 @@ enum Command {
     Info,
     /// Run every kernel family on the GPU and compare with the CPU reference.
     Selftest,
+    /// Compare an estimated trajectory with ground truth (APE and RPE, as evo computes them).
+    Eval {
+        /// Ground-truth trajectory (TUM, or KITTI poses).
+        #[arg(long)]
+        gt: PathBuf,
+        /// Estimated trajectory, same format rules and the same poses in order.
+        #[arg(long)]
+        est: PathBuf,
+        /// Alignment before comparing: none, se3, or sim3 (monocular estimates).
+        #[arg(long, default_value = "sim3", value_parser = parse_alignment)]
+        align: Alignment,
+        /// Frame distance of the relative pose error.
+        #[arg(long, default_value_t = 1)]
+        delta: usize,
+        /// Where to write the JSON report (default: next to --est, `.eval.json`).
+        #[arg(long)]
+        json: Option<PathBuf>,
+    },
+}
+
+fn parse_alignment(s: &str) -> Result<Alignment, String> {
+    match s {
+        "none" => Ok(Alignment::None),
+        "se3" => Ok(Alignment::Se3),
+        "sim3" => Ok(Alignment::Sim3),
+        other => Err(format!("'{other}': expected none, se3 or sim3")),
+    }
+}
+
+fn stats_json(s: &ErrorStats) -> serde_json::Value {
+    serde_json::json!({
+        "rmse": s.rmse, "mean": s.mean, "median": s.median, "std": s.std,
+        "min": s.min, "max": s.max, "sse": s.sse,
+    })
+}
+
+fn eval(
+    gt: &Path,
+    est: &Path,
+    alignment: Alignment,
+    delta: usize,
+    json: Option<PathBuf>,
+) -> anyhow::Result<()> {
+    let reference = Trajectory::read_any(gt)?;
+    let estimate = Trajectory::read_any(est)?;
+    let ape = absolute_error(&reference, &estimate, alignment)?;
+    let aligned = align(&reference, &estimate, alignment)?;
+    let rpe = relative_error(&reference, &aligned, delta)?;
+    println!("{} poses, alignment {alignment:?}\n", reference.len());
+    println!(
+        "{:<24} {:>10} {:>10} {:>10} {:>10}",
+        "metric", "rmse", "mean", "median", "max"
+    );
+    for (name, s) in [
+        ("ATE translation (m)", &ape.translation_stats),
+        ("ATE rotation (deg)", &ape.rotation_stats),
+        ("RPE translation (m)", &rpe.translation_stats),
+        ("RPE rotation (deg)", &rpe.rotation_stats),
+    ] {
+        println!(
+            "{name:<24} {:>10.5} {:>10.5} {:>10.5} {:>10.5}",
+            s.rmse, s.mean, s.median, s.max
+        );
+    }
+    let report = serde_json::json!({
+        "ground_truth": gt, "estimate": est, "poses": reference.len(),
+        "alignment": format!("{alignment:?}"), "rpe_delta_frames": delta,
+        "ate_translation": stats_json(&ape.translation_stats),
+        "ate_rotation_deg": stats_json(&ape.rotation_stats),
+        "rpe_translation": stats_json(&rpe.translation_stats),
+        "rpe_rotation_deg": stats_json(&rpe.rotation_stats),
+        "ate_translation_per_pose": ape.translation,
+    });
+    let out = json.unwrap_or_else(|| est.with_extension("eval.json"));
+    write_atomically(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    println!("\nreport: {}", out.display());
+    Ok(())
 }
 
 fn main() -> anyhow::Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
-    let ctx = GpuContext::new(&ContextOptions::default()).context("creating the GPU context")?;
+    let gpu = || GpuContext::new(&ContextOptions::default()).context("creating the GPU context");
     match cli.command {
-        Command::Info => println!("{}", ctx.describe()),
+        Command::Info => println!("{}", gpu()?.describe()),
+        Command::Eval {
+            gt,
+            est,
+            align,
+            delta,
+            json,
+        } => eval(&gt, &est, align, delta, json)?,
         Command::Selftest => {
+            let ctx = gpu()?;
             println!("{}\n", ctx.describe());
             let checks = splatting_tapir::selftest::run(&ctx)?;
             println!(

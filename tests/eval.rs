@@ -143,3 +143,61 @@ fn length_mismatch_is_an_error() {
         .to_string()
         .contains("associate"));
 }
+
+#[test]
+fn kitti_round_trip_and_errors() {
+    let gt = Trajectory::read_tum(fixture("gt.tum")).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("00.txt");
+    gt.write_kitti(&path).unwrap();
+    let back = Trajectory::read_any(&path).unwrap();
+    assert_eq!(back.len(), gt.len());
+    assert_eq!(back.timestamps[3], 3.0);
+    for (a, b) in back.poses.iter().zip(&gt.poses) {
+        assert!((a.translation - b.translation).length() < 1e-12);
+        assert!(a.relative_to(b).angle_deg() < 1e-9);
+    }
+    let e = Trajectory::parse_kitti("1 0 0 0 0 1 0 0 0 0 1\n", Path::new("00.txt")).unwrap_err();
+    assert!(
+        e.to_string().contains("00.txt:1") && e.to_string().contains("11 fields"),
+        "{e}"
+    );
+}
+
+#[test]
+fn eval_command_prints_the_table_and_writes_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("report.json");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .args(["eval", "--gt"])
+        .arg(fixture("gt.tum"))
+        .arg("--est")
+        .arg(fixture("est.tum"))
+        .arg("--json")
+        .arg(&json)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        stdout.contains("ATE translation") && stdout.contains("RPE rotation"),
+        "{stdout}"
+    );
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    let evo_sim3 = evo_stats()
+        .into_iter()
+        .find(|(k, _)| k == "ape_sim3_trans")
+        .unwrap()
+        .1;
+    let rmse = report["ate_translation"]["rmse"].as_f64().unwrap();
+    assert!(
+        (rmse - evo_sim3[0]).abs() < 1e-9,
+        "{rmse} vs evo {}",
+        evo_sim3[0]
+    );
+}

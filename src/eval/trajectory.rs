@@ -53,12 +53,12 @@ pub struct Trajectory {
 #[derive(Debug, Error)]
 pub enum TrajectoryError {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}: {error}")]
     Io {
         /// File.
         path: PathBuf,
         /// OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// A line is not `timestamp tx ty tz qx qy qz qw`.
     #[error("{path}:{line}: {msg} (expected 'timestamp tx ty tz qx qy qz qw')")]
@@ -131,9 +131,9 @@ impl Trajectory {
     /// Reads a TUM trajectory file.
     pub fn read_tum(path: impl AsRef<Path>) -> Result<Self, TrajectoryError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|source| TrajectoryError::Io {
+        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Io {
             path: path.to_path_buf(),
-            source,
+            error,
         })?;
         Self::parse_tum(&text, path)
     }
@@ -152,6 +152,98 @@ impl Trajectory {
         s
     }
 
+    /// Parses KITTI odometry poses: one row-major 3x4 `[R | t]` per line
+    /// (camera to world), no timestamps; poses get timestamps 0, 1, 2, ….
+    pub fn parse_kitti(text: &str, path: &Path) -> Result<Self, TrajectoryError> {
+        let mut t = Trajectory::default();
+        for (i, raw) in text.lines().enumerate() {
+            let line = raw.trim();
+            if line.is_empty() {
+                continue;
+            }
+            let err = |msg: String| TrajectoryError::Parse {
+                path: path.to_path_buf(),
+                line: i + 1,
+                msg: format!("{msg} (KITTI poses need 12 numbers: a row-major 3x4 [R|t])"),
+            };
+            let v: Vec<f64> = line
+                .split_whitespace()
+                .map(|f| {
+                    f.parse::<f64>()
+                        .map_err(|_| err(format!("'{f}' is not a number")))
+                })
+                .collect::<Result<_, _>>()?;
+            if v.len() != 12 {
+                return Err(err(format!("{} fields", v.len())));
+            }
+            if v.iter().any(|x| !x.is_finite()) {
+                return Err(err("non-finite value".into()));
+            }
+            let r = DMat3::from_cols(
+                DVec3::new(v[0], v[4], v[8]),
+                DVec3::new(v[1], v[5], v[9]),
+                DVec3::new(v[2], v[6], v[10]),
+            );
+            t.timestamps.push(t.poses.len() as f64);
+            t.poses.push(Pose {
+                rotation: r,
+                translation: DVec3::new(v[3], v[7], v[11]),
+            });
+        }
+        Ok(t)
+    }
+
+    /// Reads a KITTI poses file (`poses/NN.txt`).
+    pub fn read_kitti(path: impl AsRef<Path>) -> Result<Self, TrajectoryError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Io {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        Self::parse_kitti(&text, path)
+    }
+
+    /// The poses as KITTI text (timestamps are dropped, as the format has none).
+    pub fn to_kitti(&self) -> String {
+        let mut s = String::new();
+        for p in &self.poses {
+            let (r, t) = (p.rotation, p.translation);
+            for row in 0..3 {
+                let sep = if row < 2 { " " } else { "\n" };
+                s.push_str(&format!(
+                    "{} {} {} {}{sep}",
+                    r.col(0)[row],
+                    r.col(1)[row],
+                    r.col(2)[row],
+                    t[row]
+                ));
+            }
+        }
+        s
+    }
+
+    /// Writes a KITTI poses file atomically.
+    pub fn write_kitti(&self, path: impl AsRef<Path>) -> Result<(), TrajectoryError> {
+        write_atomically(path.as_ref(), self.to_kitti().as_bytes())
+    }
+
+    /// Reads a trajectory, TUM unless the file holds 12 numbers per line (KITTI).
+    pub fn read_any(path: impl AsRef<Path>) -> Result<Self, TrajectoryError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Io {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        let first = text
+            .lines()
+            .map(str::trim)
+            .find(|l| !l.is_empty() && !l.starts_with('#'));
+        match first.map(|l| l.split_whitespace().count()) {
+            Some(12) => Self::parse_kitti(&text, path),
+            _ => Self::parse_tum(&text, path),
+        }
+    }
+
     /// Writes a TUM file atomically (temporary file, then rename).
     pub fn write_tum(&self, path: impl AsRef<Path>) -> Result<(), TrajectoryError> {
         write_atomically(path.as_ref(), self.to_tum().as_bytes())
@@ -161,9 +253,9 @@ impl Trajectory {
 /// Writes `bytes` to a temporary file beside `path`, then renames it over
 /// `path`, so readers never see a half-written file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), TrajectoryError> {
-    let io = |source| TrajectoryError::Io {
+    let io = |error| TrajectoryError::Io {
         path: path.to_path_buf(),
-        source,
+        error,
     };
     let mut tmp = path.as_os_str().to_owned();
     tmp.push(format!(".tmp{}", std::process::id()));

@@ -16,12 +16,12 @@ use super::tensor::Tensor;
 #[derive(Debug, Error)]
 pub enum WeightError {
     /// The file could not be read.
-    #[error("cannot read weights file {path}: {source}")]
+    #[error("cannot read weights file {path}: {error}")]
     Io {
         /// File.
         path: PathBuf,
         /// OS error.
-        source: std::io::Error,
+        error: std::io::Error,
     },
     /// The file ends before a tensor's data does.
     #[error(
@@ -99,15 +99,15 @@ impl Weights {
     /// Opens and validates a safetensors file.
     pub fn open(path: impl AsRef<Path>) -> Result<Self, WeightError> {
         let path = path.as_ref().to_path_buf();
-        let file = std::fs::File::open(&path).map_err(|source| WeightError::Io {
+        let file = std::fs::File::open(&path).map_err(|error| WeightError::Io {
             path: path.clone(),
-            source,
+            error,
         })?;
         // SAFETY: the map is read-only; the file must not be truncated by
         // another process while it is open, as for any memory-mapped reader.
-        let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(|source| WeightError::Io {
+        let mmap = unsafe { memmap2::Mmap::map(&file) }.map_err(|error| WeightError::Io {
             path: path.clone(),
-            source,
+            error,
         })?;
         match safetensors::SafeTensors::read_metadata(&mmap) {
             Ok((header_len, metadata)) => Ok(Self {
