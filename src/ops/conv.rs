@@ -50,6 +50,32 @@ pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
         .collect()
 }
 
+impl ConvParams {
+    fn out_shape(&self) -> [usize; 4] {
+        [
+            self.n as usize,
+            self.cout as usize,
+            self.oh as usize,
+            self.ow as usize,
+        ]
+    }
+}
+
+/// Launches a kernel with one invocation per element of `y` and bindings
+/// (x, weight, bias or placeholder, y).
+fn launch_per_output(
+    ctx: &GpuContext,
+    entry: &'static str,
+    p: &ConvParams,
+    [x, w]: [&Tensor; 2],
+    bias: Option<&Tensor>,
+    y: &Tensor,
+) -> Result<()> {
+    let spec = KernelSpec::new(&SHADER, entry).with("WG", WG);
+    let bias = bias.unwrap_or(ctx.placeholder());
+    launch(ctx, &spec, p, &[x, w, bias, y], grid_1d(ctx, y.numel(), WG))
+}
+
 fn check_bias(op: &'static str, bias: Option<&[usize]>, c: usize) -> Result<()> {
     match bias {
         Some(s) if s != [c] => Err(GpuError::shape(op, format!("bias {s:?}, expected [{c}]"))),
@@ -151,10 +177,7 @@ impl Conv2d {
         bias: Option<&Tensor>,
     ) -> Result<Tensor> {
         let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
-        let y = Tensor::uninit(
-            ctx,
-            &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
-        )?;
+        let y = Tensor::uninit(ctx, &p.out_shape())?;
         let window = (p.cin / p.groups) as u64 * (p.kh as u64 * (p.kw as u64 + 1) + 1);
         ctx.check_loop_budget("conv2d (direct)", window)?;
         let spec = KernelSpec::new(&SHADER, "conv2d")
@@ -195,10 +218,7 @@ impl Conv2d {
                 "the im2col path needs groups = 1",
             ));
         }
-        let y = Tensor::uninit(
-            ctx,
-            &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
-        )?;
+        let y = Tensor::uninit(ctx, &p.out_shape())?;
         let kdim = (p.cin * p.kh * p.kw) as usize;
         let (cout, pixels) = (p.cout as usize, (p.oh * p.ow) as usize);
         let budget = ctx.max_binding_bytes().min(64 << 20) as usize / 4;
@@ -346,24 +366,13 @@ impl ConvTranspose2d {
         bias: Option<&Tensor>,
     ) -> Result<Tensor> {
         let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
-        let y = Tensor::uninit(
-            ctx,
-            &[p.n as usize, p.cout as usize, p.oh as usize, p.ow as usize],
-        )?;
+        let y = Tensor::uninit(ctx, &p.out_shape())?;
         let taps = p.kh as u64 * p.kw as u64;
         ctx.check_loop_budget(
             "conv_transpose2d",
             taps + p.kh as u64 + taps.div_ceil((p.stride_h * p.stride_w) as u64) * p.cin as u64,
         )?;
-        let spec = KernelSpec::new(&SHADER, "conv_transpose2d").with("WG", WG);
-        let bias = bias.unwrap_or(ctx.placeholder());
-        launch(
-            ctx,
-            &spec,
-            &p,
-            &[x, w, bias, &y],
-            grid_1d(ctx, y.numel(), WG),
-        )?;
+        launch_per_output(ctx, "conv_transpose2d", &p, [x, w], bias, &y)?;
         Ok(y)
     }
 
@@ -489,15 +498,7 @@ impl Conv1dDepthwise {
         let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
         let y = Tensor::uninit(ctx, x.shape())?;
         ctx.check_loop_budget("conv1d_depthwise", p.kw as u64)?;
-        let spec = KernelSpec::new(&SHADER, "conv1d_depthwise").with("WG", WG);
-        let bias = bias.unwrap_or(ctx.placeholder());
-        launch(
-            ctx,
-            &spec,
-            &p,
-            &[x, w, bias, &y],
-            grid_1d(ctx, y.numel(), WG),
-        )?;
+        launch_per_output(ctx, "conv1d_depthwise", &p, [x, w], bias, &y)?;
         Ok(y)
     }
 
