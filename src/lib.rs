@@ -4,11 +4,14 @@
 //! The [`gpu`] module is the compute engine every network and the splat
 //! rasterizer are written on; [`ops`] holds its kernels, each with a CPU
 //! reference beside it; [`pose`] holds SIM-Sync, the certifiable Sim(3)
-//! synchronisation that turns lifted tracks into camera poses (CPU).
+//! synchronisation that turns lifted tracks into camera poses (CPU);
+//! [`depth`] is Depth-Anything on the engine.
 
 pub mod camera;
+pub mod depth;
 pub mod eval;
 pub mod gpu;
+pub mod npy;
 pub mod ops;
 pub mod pose;
 pub mod selftest;

@@ -6,6 +6,7 @@ mod camera;
 mod common;
 mod context;
 mod conv;
+mod depth;
 mod elementwise;
 mod eval;
 mod layout;

@@ -27,6 +27,31 @@ fn bilinear_align_corners_both_ways() {
 }
 
 #[test]
+fn row_bands_equal_the_full_resize() {
+    let c = ctx();
+    let x = random(&[1, 3, 9, 11], 13);
+    let gx = x.to_gpu(c).unwrap();
+    for op in [Resize::bilinear((23, 17), true), Resize::bicubic((23, 17))] {
+        let full = op.reference(&x);
+        for (row0, rows) in [(0, 5), (5, 11), (16, 7), (22, 1)] {
+            let band = gpu(&op.forward_rows(c, &gx, row0, rows).unwrap());
+            let want: Vec<f32> = (0..3)
+                .flat_map(|pl| {
+                    full.data[(pl * 23 + row0) * 17..(pl * 23 + row0 + rows) * 17].to_vec()
+                })
+                .collect();
+            assert_close(
+                &band,
+                &HostTensor::new(&[1, 3, rows, 17], want),
+                TOL,
+                "band",
+            );
+        }
+        assert!(op.forward_rows(c, &gx, 20, 4).is_err(), "band past the end");
+    }
+}
+
+#[test]
 fn bicubic_sizes_and_scale_factor() {
     let c = ctx();
     let x = random(&[1, 4, 37, 37], 11);

@@ -4,6 +4,7 @@ pub mod context;
 pub mod error;
 pub mod pipeline;
 pub mod pool;
+pub mod synthetic;
 pub mod tensor;
 pub mod weights;
 

@@ -26,6 +26,9 @@ struct ResizeParams {
     align_corners: u32,
     scale_h: f32,
     scale_w: f32,
+    row0: u32,
+    rows: u32,
+    _pad: [u32; 2],
 }
 
 #[repr(C)]
@@ -123,15 +126,41 @@ impl Resize {
             align_corners: self.align_corners as u32,
             scale_h: sh as f32,
             scale_w: sw as f32,
+            row0: 0,
+            rows: oh as u32,
+            _pad: [0; 2],
         })
     }
 
     /// Runs on the GPU.
     pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
+        self.forward_rows(ctx, x, 0, self.out.0)
+    }
+
+    /// Output rows `row0 .. row0 + rows` only, `[N, C, rows, out_w]`: the same
+    /// values as those rows of [`Resize::forward`], so a large result can be
+    /// produced (and consumed) in bands under the binding limit.
+    pub fn forward_rows(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        row0: usize,
+        rows: usize,
+    ) -> Result<Tensor> {
         let (planes, h, w) = nchw("resize", x.shape())?;
-        let p = self.params(planes, h, w)?;
+        if rows == 0 || row0 + rows > self.out.0 {
+            return Err(GpuError::shape(
+                "resize",
+                format!("rows {row0}..{} of {} output rows", row0 + rows, self.out.0),
+            ));
+        }
+        let p = ResizeParams {
+            row0: row0 as u32,
+            rows: rows as u32,
+            ..self.params(planes, h, w)?
+        };
         let s = x.shape();
-        let y = Tensor::uninit(ctx, &[s[0], s[1], self.out.0, self.out.1])?;
+        let y = Tensor::uninit(ctx, &[s[0], s[1], rows, self.out.1])?;
         let entry = match self.mode {
             ResizeMode::Bilinear => "bilinear",
             ResizeMode::Bicubic => "bicubic",
@@ -332,6 +361,9 @@ impl AvgPool2 {
             align_corners: 0,
             scale_h: 2.0,
             scale_w: 2.0,
+            row0: 0,
+            rows: (h / 2) as u32,
+            _pad: [0; 2],
         })
     }
 

@@ -1,0 +1,130 @@
+//! Depth maps to files: float32 `.npy`, 16-bit PNG, colour-mapped preview.
+//! Every file is written atomically (temporary file, then rename).
+
+use std::path::Path;
+
+use image::{ImageBuffer, Luma, Rgb, RgbImage};
+
+use super::{DepthError, DepthKind, DepthMap};
+use crate::eval::trajectory::write_atomically;
+
+fn io_error(path: &Path, e: impl std::fmt::Display) -> DepthError {
+    DepthError::Io {
+        path: path.to_path_buf(),
+        error: std::io::Error::other(e.to_string()),
+    }
+}
+
+fn encode_png<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
+    img: &ImageBuffer<P, Vec<S>>,
+    path: &Path,
+) -> Result<(), DepthError>
+where
+    [S]: image::EncodableLayout,
+{
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| io_error(path, e))?;
+    write_atomically(path, &bytes).map_err(|e| io_error(path, e))
+}
+
+/// `H x W` float32 `.npy`.
+pub fn write_npy(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
+    crate::npy::write_f32(path, &[map.height, map.width], &map.data).map_err(|e| io_error(path, e))
+}
+
+/// The finite range of the map (0..1 if empty).
+fn range(data: &[f32]) -> (f32, f32) {
+    let (lo, hi) = data
+        .iter()
+        .filter(|v| v.is_finite())
+        .fold((f32::MAX, f32::MIN), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+    if lo > hi {
+        (0.0, 1.0)
+    } else {
+        (lo, hi)
+    }
+}
+
+/// 16-bit PNG: millimetres for metric maps (saturating at 65.535 m), the
+/// map's own min..max stretched to 0..65535 for relative ones.
+pub fn write_png16(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
+    let (lo, hi) = range(&map.data);
+    let to_u16 = |v: f32| -> u16 {
+        let x = match map.kind {
+            DepthKind::Metric { .. } => v * 1000.0,
+            DepthKind::Relative => (v - lo) / (hi - lo).max(f32::MIN_POSITIVE) * 65535.0,
+        };
+        if x.is_finite() {
+            x.round().clamp(0.0, 65535.0) as u16
+        } else {
+            0
+        }
+    };
+    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(
+        map.width as u32,
+        map.height as u32,
+        map.data.iter().map(|&v| to_u16(v)).collect(),
+    )
+    .expect("buffer of the right size");
+    encode_png(&img, path)
+}
+
+/// Google's Turbo colour map, polynomial approximation (t in 0..1).
+fn turbo(t: f32) -> [u8; 3] {
+    let t = t.clamp(0.0, 1.0) as f64;
+    let poly = |c: [f64; 6]| {
+        let v = c[0] + t * (c[1] + t * (c[2] + t * (c[3] + t * (c[4] + t * c[5]))));
+        (v.clamp(0.0, 1.0) * 255.0).round() as u8
+    };
+    [
+        poly([
+            0.13572138,
+            4.61539260,
+            -42.66032258,
+            132.13108234,
+            -152.94239396,
+            59.28637943,
+        ]),
+        poly([
+            0.09140261,
+            2.19418839,
+            4.84296658,
+            -14.18503333,
+            4.27729857,
+            2.82956604,
+        ]),
+        poly([
+            0.10667330,
+            12.64194608,
+            -60.58204836,
+            110.36276771,
+            -89.90310912,
+            27.34824973,
+        ]),
+    ]
+}
+
+/// A preview a person can read: near is warm, far is cold (relative maps
+/// are disparity-like, so large values are near; metric maps are inverted).
+pub fn preview(map: &DepthMap) -> RgbImage {
+    let (lo, hi) = range(&map.data);
+    let span = (hi - lo).max(f32::MIN_POSITIVE);
+    RgbImage::from_fn(map.width as u32, map.height as u32, |x, y| {
+        let v = map.data[y as usize * map.width + x as usize];
+        let t = (v - lo) / span;
+        let near = match map.kind {
+            DepthKind::Relative => t,
+            DepthKind::Metric { .. } => 1.0 - t,
+        };
+        Rgb(turbo(near))
+    })
+}
+
+/// Writes [`preview`] as a PNG.
+pub fn write_preview(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
+    encode_png(&preview(map), path)
+}

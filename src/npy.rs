@@ -1,0 +1,124 @@
+//! NumPy `.npy` files (format 1.0, little-endian, C order): the arrays the
+//! CLI writes for users' Python tools and reads back (query points).
+
+use std::path::Path;
+
+use crate::eval::trajectory::{write_atomically, TrajectoryError};
+
+/// Element types written here.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dtype {
+    /// `<f4`.
+    F32,
+    /// `|b1`.
+    Bool,
+}
+
+impl Dtype {
+    fn descr(self) -> &'static str {
+        match self {
+            Dtype::F32 => "<f4",
+            Dtype::Bool => "|b1",
+        }
+    }
+}
+
+/// The bytes of a `.npy` file holding `data` (already in the dtype's layout).
+pub fn encode(dtype: Dtype, shape: &[usize], data: &[u8]) -> Vec<u8> {
+    let dims: Vec<String> = shape.iter().map(|d| d.to_string()).collect();
+    let shape_txt = match dims.len() {
+        1 => format!("({},)", dims[0]),
+        _ => format!("({})", dims.join(", ")),
+    };
+    let mut header = format!(
+        "{{'descr': '{}', 'fortran_order': False, 'shape': {shape_txt}, }}",
+        dtype.descr()
+    );
+    // Magic (6) + version (2) + length (2) + header + '\n' is a multiple of 64.
+    let unpadded = 10 + header.len() + 1;
+    header.push_str(&" ".repeat(unpadded.next_multiple_of(64) - unpadded));
+    header.push('\n');
+    let mut out = Vec::with_capacity(10 + header.len() + data.len());
+    out.extend_from_slice(b"\x93NUMPY\x01\x00");
+    out.extend_from_slice(&(header.len() as u16).to_le_bytes());
+    out.extend_from_slice(header.as_bytes());
+    out.extend_from_slice(data);
+    out
+}
+
+/// Writes float32 data atomically.
+pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), TrajectoryError> {
+    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
+    write_atomically(path, &encode(Dtype::F32, shape, bytemuck::cast_slice(data)))
+}
+
+/// Writes booleans atomically.
+pub fn write_bool(path: &Path, shape: &[usize], data: &[bool]) -> Result<(), TrajectoryError> {
+    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
+    let bytes: Vec<u8> = data.iter().map(|&b| b as u8).collect();
+    write_atomically(path, &encode(Dtype::Bool, shape, &bytes))
+}
+
+/// Parses a float32 (or float64, converted) C-order `.npy` file: shape and data.
+pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), String> {
+    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+        return Err("not a .npy file (bad magic)".into());
+    }
+    let (header_len, start) = match bytes[6] {
+        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
+        2 | 3 if bytes.len() >= 12 => (
+            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
+            12,
+        ),
+        v => return Err(format!("unsupported .npy version {v}")),
+    };
+    let header = bytes
+        .get(start..start + header_len)
+        .and_then(|h| std::str::from_utf8(h).ok())
+        .ok_or("truncated .npy header")?;
+    let field = |key: &str| -> Option<&str> {
+        let at = header.find(&format!("'{key}'"))? + key.len() + 2;
+        Some(header[at..].trim_start_matches([':', ' ']))
+    };
+    let descr = field("descr").ok_or("no 'descr' in header")?;
+    let width = if descr.starts_with("'<f4'") {
+        4
+    } else if descr.starts_with("'<f8'") {
+        8
+    } else {
+        return Err(format!(
+            "dtype {} (expected little-endian float32 or float64)",
+            &descr[..descr.find(',').unwrap_or(descr.len())]
+        ));
+    };
+    if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
+        return Err("Fortran-order arrays are not supported".into());
+    }
+    let shape_txt = field("shape").ok_or("no 'shape' in header")?;
+    let inner = &shape_txt[1..shape_txt.find(')').ok_or("bad shape")?];
+    let shape: Vec<usize> = inner
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse().map_err(|_| format!("bad shape entry '{s}'")))
+        .collect::<Result<_, _>>()?;
+    let n: usize = shape.iter().product();
+    let data = &bytes[start + header_len..];
+    if data.len() < n * width {
+        return Err(format!(
+            "truncated: {} data bytes for {n} values",
+            data.len()
+        ));
+    }
+    let values = data[..n * width]
+        .chunks_exact(width)
+        .map(|c| {
+            if width == 4 {
+                f32::from_le_bytes(c.try_into().expect("4 bytes"))
+            } else {
+                f64::from_le_bytes(c.try_into().expect("8 bytes")) as f32
+            }
+        })
+        .collect();
+    Ok((shape, values))
+}
