@@ -16,6 +16,12 @@ struct ResizeParams {
     // when the caller passed scale_factor (transformers' DINOv2 does).
     scale_h: f32,
     scale_w: f32,
+    // Output rows row0 .. row0 + rows of the out_h x out_w result are written
+    // (a band, so large outputs can be produced under the binding limit).
+    row0: u32,
+    rows: u32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 struct GridParams {
@@ -53,12 +59,12 @@ fn source_index(dst_i: u32, out_size: u32, in_size: u32, scale: f32, cubic: bool
 @compute @workgroup_size(WG)
 fn bilinear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg, WG);
-    if i >= rp.planes * rp.out_h * rp.out_w {
+    if i >= rp.planes * rp.rows * rp.out_w {
         return;
     }
     let ox = i % rp.out_w;
-    let oy = (i / rp.out_w) % rp.out_h;
-    let plane = i / (rp.out_w * rp.out_h);
+    let oy = rp.row0 + (i / rp.out_w) % rp.rows;
+    let plane = i / (rp.out_w * rp.rows);
     let sy = source_index(oy, rp.out_h, rp.in_h, rp.scale_h, false);
     let sx = source_index(ox, rp.out_w, rp.in_w, rp.scale_w, false);
     let y0 = min(u32(sy), rp.in_h - 1u);
@@ -93,12 +99,12 @@ fn cubic_weights(t: f32) -> vec4<f32> {
 @compute @workgroup_size(WG)
 fn bicubic(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg, WG);
-    if i >= rp.planes * rp.out_h * rp.out_w {
+    if i >= rp.planes * rp.rows * rp.out_w {
         return;
     }
     let ox = i % rp.out_w;
-    let oy = (i / rp.out_w) % rp.out_h;
-    let plane = i / (rp.out_w * rp.out_h);
+    let oy = rp.row0 + (i / rp.out_w) % rp.rows;
+    let plane = i / (rp.out_w * rp.rows);
     let sy = source_index(oy, rp.out_h, rp.in_h, rp.scale_h, true);
     let sx = source_index(ox, rp.out_w, rp.in_w, rp.scale_w, true);
     let fy = floor(sy);
