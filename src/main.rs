@@ -10,6 +10,8 @@ use splatting_tapir::eval::{
 };
 use splatting_tapir::gpu::{ContextOptions, GpuContext};
 
+mod cli;
+
 /// Video to camera poses, point cloud and 3D Gaussian Splatting on the GPU.
 #[derive(Parser)]
 #[command(version, about)]
@@ -24,6 +26,8 @@ enum Command {
     Info,
     /// Run every kernel family on the GPU and compare with the CPU reference.
     Selftest,
+    /// Depth maps for an image or a folder of frames (Depth-Anything V1/V2).
+    Depth(cli::depth::DepthArgs),
     /// Compare an estimated trajectory with ground truth (APE and RPE, as evo computes them).
     Eval {
         /// Ground-truth trajectory (TUM, or KITTI poses).
@@ -109,6 +113,7 @@ fn main() -> anyhow::Result<()> {
     let gpu = || GpuContext::new(&ContextOptions::default()).context("creating the GPU context");
     match cli.command {
         Command::Info => println!("{}", gpu()?.describe()),
+        Command::Depth(args) => cli::depth::run(&gpu()?, args)?,
         Command::Eval {
             gt,
             est,

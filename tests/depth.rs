@@ -483,3 +483,67 @@ fn small_v2_518x518_matches_transformers() {
 fn small_v2_518x686_matches_transformers() {
     small("small_v2_518x686", (518, 686));
 }
+
+#[test]
+fn depth_command_writes_three_outputs_per_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = "tiny_v2_metric_56x84";
+    let (_, list) = case(name);
+    let weights = dir.path().join("model.safetensors");
+    synthetic::write_checkpoint(&weights, &list, SEED).unwrap();
+    // config.json beside the weights, as in a Hugging Face repository.
+    std::fs::copy(
+        fixture(&format!("{name}.config.json")),
+        dir.path().join("config.json"),
+    )
+    .unwrap();
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    for (i, stem) in ["frame_2", "frame_10", "frame_1"].iter().enumerate() {
+        let img = RgbImage::from_fn(60, 45, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5) as u8, (40 * i) as u8])
+        });
+        img.save(frames.join(format!("{stem}.png"))).unwrap();
+    }
+    let out = dir.path().join("out");
+    let run = |input: &Path| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+            .args(["depth", "--weights"])
+            .arg(&weights)
+            .arg("--size")
+            .arg("56")
+            .arg(input)
+            .arg("--out")
+            .arg(&out)
+            .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+            .output()
+            .unwrap()
+    };
+    let r = run(&frames);
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    for stem in ["frame_1", "frame_2", "frame_10"] {
+        let bytes = std::fs::read(out.join(format!("{stem}.npy"))).unwrap();
+        let (shape, data) = splatting_tapir::npy::decode_f32(&bytes).unwrap();
+        assert_eq!(shape, [45, 60], "{stem}.npy is H x W at the frame's size");
+        assert!(
+            data.iter().all(|d| (0.0..=20.5).contains(d)),
+            "metric depth within max_depth"
+        );
+        let png = image::open(out.join(format!("{stem}.png"))).unwrap();
+        assert!(
+            matches!(png, image::DynamicImage::ImageLuma16(_)),
+            "16-bit PNG"
+        );
+        let mm = png.to_luma16();
+        let (x, y) = (17, 23);
+        let want = (data[y * 60 + x] * 1000.0).round() as u16;
+        assert_eq!(mm.get_pixel(x as u32, y as u32)[0], want, "millimetres");
+        let preview = image::open(out.join(format!("{stem}.preview.png"))).unwrap();
+        assert_eq!((preview.width(), preview.height()), (60, 45));
+    }
+    // A re-run reuses finished frames; an unreadable frame is named.
+    std::fs::write(frames.join("frame_3.png"), b"not a png").unwrap();
+    let r = run(&frames);
+    let err = String::from_utf8_lossy(&r.stderr);
+    assert!(!r.status.success() && err.contains("frame_3.png"), "{err}");
+}

@@ -288,6 +288,7 @@ impl DepthModel {
         }
         let (ph, pw) = (h / c.patch, w / c.patch);
         let n = ph * pw;
+        let mut clock = StageClock::new(ctx);
 
         // Patch embedding: [1, D, ph, pw] -> tokens [1, N, D], plus positions, CLS first.
         let conv =
@@ -324,6 +325,7 @@ impl DepthModel {
             }
         }
         let features: Vec<Tensor> = c.out_indices.iter().map(|i| taps[i].clone()).collect();
+        clock.mark("encoder")?;
 
         // Reassemble: drop CLS, 1x1 projection on the tokens, back to an image, resize.
         let mut reassembled = Vec::with_capacity(features.len());
@@ -347,6 +349,8 @@ impl DepthModel {
             laterals.push(Conv2d::new(1, 1).forward(ctx, &img, &r.conv, None)?);
             reassembled.push(img);
         }
+
+        clock.mark("reassemble")?;
 
         // Fusion, deepest first; each stage upsamples to the next lateral's size.
         let mut fused: Vec<Tensor> = Vec::with_capacity(laterals.len());
@@ -379,7 +383,9 @@ impl DepthModel {
             fused.push(out);
         }
 
+        clock.mark("fusion")?;
         let depth = self.head(ctx, fused.last().expect("at least one stage"), (h, w))?;
+        clock.mark("head")?;
         if !keep {
             return Ok(Stages {
                 embeddings,
@@ -462,6 +468,29 @@ impl DepthModel {
             Concat { axis: 2 }.forward(ctx, &bands.iter().collect::<Vec<_>>())?
         };
         depth.reshape(&[1, h, w])
+    }
+}
+
+/// Per-stage wall times at `debug` log level (each mark waits for the GPU,
+/// so it is off otherwise).
+struct StageClock<'a> {
+    ctx: &'a GpuContext,
+    start: Option<std::time::Instant>,
+}
+
+impl<'a> StageClock<'a> {
+    fn new(ctx: &'a GpuContext) -> Self {
+        let start = log::log_enabled!(log::Level::Debug).then(std::time::Instant::now);
+        Self { ctx, start }
+    }
+
+    fn mark(&mut self, stage: &str) -> GpuResult<()> {
+        if let Some(start) = self.start {
+            self.ctx.sync()?;
+            log::debug!("depth {stage}: {:.3} s", start.elapsed().as_secs_f64());
+            self.start = Some(std::time::Instant::now());
+        }
+        Ok(())
     }
 }
 

@@ -1,0 +1,3 @@
+//! Subcommands with enough logic to deserve their own file.
+
+pub mod depth;
