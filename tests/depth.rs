@@ -232,6 +232,9 @@ fn to_original(list: &[(String, Vec<usize>)], stages: usize) -> Vec<(String, Str
     map
 }
 
+/// (name, shape, values) of one of the q, k, v tensors of a block.
+type Part = (String, Vec<usize>, Vec<f32>);
+
 #[test]
 fn original_checkpoint_names_give_the_same_model() {
     let dir = tempfile::tempdir().unwrap();
@@ -239,7 +242,7 @@ fn original_checkpoint_names_give_the_same_model() {
     let (config, list) = case(name);
     let stages = config.neck_hidden_sizes.len();
     let mut tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)> = BTreeMap::new();
-    let mut qkv: BTreeMap<String, Vec<(String, Vec<usize>, Vec<f32>)>> = BTreeMap::new();
+    let mut qkv: BTreeMap<String, Vec<Part>> = BTreeMap::new();
     for ((hf, shape), (_, orig)) in list.iter().zip(to_original(&list, stages)) {
         let n = shape.iter().product();
         let values = synthetic::Init::standard(hf, shape).values(hf, SEED, n);

@@ -7,20 +7,23 @@ use crate::common::{assert_close, ctx, random, TOL};
 #[test]
 fn unary_activations_match_reference() {
     let c = ctx();
-    // Odd size, values spanning the activations' interesting ranges.
-    let mut x = random(&[3, 1031], 11);
-    for v in &mut x.data {
-        *v *= 8.0;
-    }
-    let gx = x.to_gpu(c).unwrap();
-    for act in Activation::ALL {
-        let op = Unary {
-            act,
-            scale: 1.5,
-            shift: -0.25,
-        };
-        let got = HostTensor::from_gpu(c, &op.forward(c, &gx).unwrap()).unwrap();
-        assert_close(&got, &op.reference(&x), TOL, &format!("{act:?}"));
+    // An odd size (scalar kernel) and a multiple of 4 (vec4 kernel), values
+    // spanning the activations' interesting ranges.
+    for shape in [[3, 1031], [4, 1031]] {
+        let mut x = random(&shape, 11);
+        for v in &mut x.data {
+            *v *= 8.0;
+        }
+        let gx = x.to_gpu(c).unwrap();
+        for act in Activation::ALL {
+            let op = Unary {
+                act,
+                scale: 1.5,
+                shift: -0.25,
+            };
+            let got = HostTensor::from_gpu(c, &op.forward(c, &gx).unwrap()).unwrap();
+            assert_close(&got, &op.reference(&x), TOL, &format!("{act:?} {shape:?}"));
+        }
     }
 }
 
@@ -29,6 +32,7 @@ fn binary_broadcasts_like_numpy() {
     let c = ctx();
     let cases: &[(&[usize], &[usize])] = &[
         (&[4, 5, 6], &[4, 5, 6]),
+        (&[3, 5, 7], &[3, 5, 7]),
         (&[4, 5, 6], &[6]),
         (&[4, 1, 6], &[1, 5, 1]),
         (&[7], &[3, 1]),

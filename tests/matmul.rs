@@ -23,7 +23,9 @@ fn check(mm: Matmul, a_shape: &[usize], b_shape: &[usize], bias: bool, seed: u64
     let c = ctx();
     let a = random(a_shape, seed);
     let b = random(b_shape, seed + 1);
-    let n = if mm.trans_b {
+    let n = if mm.bias_per_row {
+        a_shape[a_shape.len() - 2]
+    } else if mm.trans_b {
         b_shape[b_shape.len() - 2]
     } else {
         b_shape[b_shape.len() - 1]
@@ -99,6 +101,23 @@ fn linear_layout_bias_and_activations() {
         };
         check(mm, &[37, 45], &[19, 45], true, 50 + i as u64);
     }
+}
+
+#[test]
+fn bias_per_row() {
+    let mm = Matmul {
+        bias_per_row: true,
+        ..Matmul::default()
+    };
+    check(mm, &[37, 64], &[64, 128], true, 130);
+    check(mm, &[2, 19, 12], &[2, 12, 33], true, 131);
+    let wrong = random(&[128], 5).to_gpu(ctx()).unwrap();
+    let (a, b) = (random(&[37, 64], 6), random(&[64, 128], 7));
+    let (a, b) = (a.to_gpu(ctx()).unwrap(), b.to_gpu(ctx()).unwrap());
+    assert!(
+        mm.forward(ctx(), &a, &b, Some(&wrong)).is_err(),
+        "per-row bias is [M]"
+    );
 }
 
 #[test]

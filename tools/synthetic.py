@@ -53,5 +53,7 @@ def values(name: str, shape, seed: int) -> np.ndarray:
 
 
 if __name__ == "__main__":
-    print(hex(fnv1a("a")), uniform("backbone.embeddings.cls_token", 7, 4).tolist())
-    print(values("x.weight", (3, 4), 1).ravel()[:4].tolist())
+    # The bit patterns `src/gpu/synthetic.rs`'s unit test checks.
+    print(hex(fnv1a("a")))
+    print([hex(x) for x in uniform("backbone.embeddings.cls_token", 7, 4).view(np.uint32)])
+    print([hex(x) for x in values("x.weight", (3, 4), 1).ravel()[:4].view(np.uint32)])

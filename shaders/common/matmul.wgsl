@@ -32,8 +32,11 @@ fn store_row(batch: u32, row: u32, n0: u32, acc: vec4<f32>) {
         let col = n0 + j;
         if col < p.n {
             var v = p.alpha * acc[j];
-            if p.has_bias != 0u {
+            // has_bias: 0 none, 1 per column ([N]), 2 per row ([M]).
+            if p.has_bias == 1u {
                 v += bias[col];
+            } else if p.has_bias == 2u {
+                v += bias[row];
             }
             c[base + col] = activate(v, p.act);
         }

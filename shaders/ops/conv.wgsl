@@ -114,23 +114,28 @@ fn conv2d(@builtin(global_invocation_id) gid: vec3<u32>) {
 // Transposed im2col of one batch item (groups = 1): col[pc, (ci, ky, kx)]
 // for output pixels p0 .. p0 + pcount, zero where the window leaves the
 // padded image. Rows are contiguous in K, the layout the NT matmul reads.
+// One invocation writes the kh x kw window of one (pixel, channel): on
+// llvmpipe the per-invocation cost dominates such copies.
 @compute @workgroup_size(WG)
 fn im2col(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg, WG);
-    let kdim = p.cin * p.kh * p.kw;
-    if i >= p.pcount * kdim {
+    if i >= p.pcount * p.cin {
         return;
     }
-    let r = i % kdim;
-    let pix = p.p0 + i / kdim;
-    let kx = r % p.kw;
-    let ky = (r / p.kw) % p.kh;
-    let ci = r / (p.kw * p.kh);
+    let ci = i % p.cin;
+    let pix = p.p0 + i / p.cin;
+    let taps = p.kh * p.kw;
+    let out = i * taps;
     let oy = pix / p.ow;
     let ox = pix % p.ow;
-    let iy = i32(oy * p.stride_h + ky) - i32(p.pad_top);
-    let ix = i32(ox * p.stride_w + kx) - i32(p.pad_left);
-    y[i] = input_at((p.batch_index * p.cin + ci) * p.h * p.w, iy, ix);
+    let base = (p.batch_index * p.cin + ci) * p.h * p.w;
+    for (var ky = 0u; ky < p.kh; ky++) {
+        let iy = i32(oy * p.stride_h + ky) - i32(p.pad_top);
+        for (var kx = 0u; kx < p.kw; kx++) {
+            let ix = i32(ox * p.stride_w + kx) - i32(p.pad_left);
+            y[out + ky * p.kw + kx] = input_at(base, iy, ix);
+        }
+    }
 }
 
 // Gather form: each output pixel sums the input pixels whose kernel

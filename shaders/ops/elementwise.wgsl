@@ -85,3 +85,43 @@ fn binary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     }
     binary_out[i] = activate(r, binary_p.act);
 }
+
+// vec4 forms for contiguous data whose length is a multiple of 4 (n counts
+// vec4s): a quarter of the invocations, whose fixed cost dominates on CPU
+// adapters, and 16-byte accesses.
+@group(0) @binding(1) var<storage, read> x4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read_write> unary_out4: array<vec4<f32>>;
+@group(0) @binding(1) var<storage, read> a4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> b4: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> binary_out4: array<vec4<f32>>;
+
+fn activate4(v: vec4<f32>, act: u32) -> vec4<f32> {
+    return vec4<f32>(activate(v.x, act), activate(v.y, act), activate(v.z, act), activate(v.w, act));
+}
+
+@compute @workgroup_size(WG)
+fn unary4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i < unary_p.n {
+        unary_out4[i] = activate4(x4[i] * unary_p.scale + unary_p.shift, unary_p.act);
+    }
+}
+
+// Same-shape operands only (no broadcasting).
+@compute @workgroup_size(WG)
+fn binary4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= binary_p.n {
+        return;
+    }
+    let va = a4[i];
+    let vb = b4[i];
+    var r: vec4<f32>;
+    switch binary_p.op {
+        case 0u: { r = va + vb; }
+        case 1u: { r = va - vb; }
+        case 2u: { r = va * vb; }
+        default: { r = va / vb; }
+    }
+    binary_out4[i] = activate4(r, binary_p.act);
+}

@@ -148,15 +148,12 @@ mod tests {
 
     #[test]
     fn matches_the_python_generator() {
-        // Printed by `python tools/synthetic.py`.
+        // Bit patterns printed by tools/synthetic.py for the same names and seeds.
         assert_eq!(fnv1a("a"), 0xaf63_dc4c_8601_ec8c);
+        let bits = |v: Vec<f32>| v.into_iter().map(f32::to_bits).collect::<Vec<_>>();
         let u = uniform("backbone.embeddings.cls_token", 7, 4);
-        let want = [0.855_736_37f32, -0.728_953_3, -0.791_226_5, 0.973_685_15];
-        assert_eq!(u, want);
+        assert_eq!(bits(u), [0x3f5b118a, 0xbf3a9cb0, 0xbf4a8dd2, 0x3f79436e]);
         let v = Init::standard("x.weight", &[3, 4]).values("x.weight", 1, 4);
-        assert_eq!(
-            v,
-            [0.259_051_86f32, -0.344_069_84, -0.679_014_2, 0.661_726_36]
-        );
+        assert_eq!(bits(v), [0x3e84a272, 0xbeb029ec, 0xbf2dd3e0, 0x3f2966e6]);
     }
 }

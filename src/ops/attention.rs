@@ -147,7 +147,9 @@ impl Attention {
         let per_query = b * self.heads * chunks * (d / 4 + 1) * 16;
         let budget = ctx.max_binding_bytes().min(64 << 20) as usize;
         let block = (budget / per_query).clamp(1, nq.max(1));
-        let partial_spec = KernelSpec::new(&SHADER, "attention_partial").with("WG", WG);
+        let partial_spec = KernelSpec::new(&SHADER, "attention_partial")
+            .with("WG", WG)
+            .with("D4", (d / 4) as u32);
         let combine_spec = KernelSpec::new(&SHADER, "attention_combine").with("WG", WG);
         for q0 in (0..nq).step_by(block) {
             let nqb = block.min(nq - q0);

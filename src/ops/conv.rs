@@ -165,6 +165,12 @@ impl Conv2d {
         if p.groups != 1 {
             return self.forward_direct(ctx, x, w, bias);
         }
+        let pointwise =
+            (p.kh, p.kw, p.stride_h, p.stride_w) == (1, 1, 1, 1) && self.padding == (0, 0, 0, 0);
+        let out_bytes = 4 * (p.n * p.cout * p.oh * p.ow) as u64;
+        if pointwise && out_bytes <= ctx.max_binding_bytes() {
+            return pointwise_conv(ctx, x, w, bias);
+        }
         self.forward_im2col(ctx, x, w, bias, None)
     }
 
@@ -225,6 +231,7 @@ impl Conv2d {
         let fits = (budget / kdim.max(cout)).max(1);
         let chunk = chunk_pixels.unwrap_or(fits).clamp(1, fits).min(pixels);
         let w2 = w.reshape(&[cout, kdim])?;
+        ctx.check_loop_budget("im2col", (p.kh * (p.kw + 1)) as u64)?;
         let col_spec = KernelSpec::new(&SHADER, "im2col").with("WG", WG);
         let mm = super::Matmul::linear();
         for b in 0..p.n {
@@ -238,7 +245,8 @@ impl Conv2d {
                 };
                 let col = Tensor::uninit(ctx, &[pcount, kdim])?;
                 let bound = [x, &col];
-                launch(ctx, &col_spec, &cp, &bound, grid_1d(ctx, pcount * kdim, WG))?;
+                let windows = pcount * p.cin as usize;
+                launch(ctx, &col_spec, &cp, &bound, grid_1d(ctx, windows, WG))?;
                 let out = mm.forward(ctx, &col, &w2, bias)?;
                 // out[pc, co] -> y[b, co, p0 + pc]
                 let offset = b as usize * cout * pixels + p0;
@@ -366,6 +374,9 @@ impl ConvTranspose2d {
         bias: Option<&Tensor>,
     ) -> Result<Tensor> {
         let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
+        if (p.kh, p.kw) == (p.stride_h, p.stride_w) && self.padding == (0, 0) {
+            return patch_expand(ctx, x, w, bias, &p);
+        }
         let y = Tensor::uninit(ctx, &p.out_shape())?;
         let taps = p.kh as u64 * p.kw as u64;
         ctx.check_loop_budget(
@@ -429,6 +440,71 @@ impl ConvTranspose2d {
             out.into_iter().map(|v| v as f32).collect(),
         )
     }
+}
+
+/// y[n, co] += bias[co] for NCHW `y` (a broadcast add; no-op without bias).
+fn add_channel_bias(ctx: &GpuContext, y: Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
+    match bias {
+        None => Ok(y),
+        Some(b) => {
+            let b = b.reshape(&[b.numel(), 1, 1])?;
+            super::Binary::new(super::BinaryOp::Add).forward(ctx, &y, &b)
+        }
+    }
+}
+
+/// A 1x1 convolution is W [Cout, Cin] times the image viewed as [Cin, H·W]:
+/// one matmul straight into NCHW, no im2col.
+fn pointwise_conv(
+    ctx: &GpuContext,
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+) -> Result<Tensor> {
+    let (&[n, cin, h, wd], cout) = (x.shape(), w.dim(0)) else {
+        unreachable!("shapes checked by Conv2d::params")
+    };
+    let mm = super::Matmul {
+        bias_per_row: true,
+        ..super::Matmul::default()
+    };
+    let y = mm.forward(
+        ctx,
+        &w.reshape(&[cout, cin])?,
+        &x.reshape(&[n, cin, h * wd])?,
+        bias,
+    )?;
+    y.reshape(&[n, cout, h, wd])
+}
+
+/// A transposed convolution whose kernel equals its stride places one
+/// kernel-sized patch per input pixel: Wᵀ [Cout·KH·KW, Cin] times the image
+/// [Cin, H·W], then the patches are shuffled into place.
+fn patch_expand(
+    ctx: &GpuContext,
+    x: &Tensor,
+    w: &Tensor,
+    bias: Option<&Tensor>,
+    p: &ConvParams,
+) -> Result<Tensor> {
+    let (n, cin, h, wd) = (p.n as usize, p.cin as usize, p.h as usize, p.w as usize);
+    let (cout, kh, kw) = (p.cout as usize, p.kh as usize, p.kw as usize);
+    let mm = super::Matmul {
+        trans_a: true,
+        ..super::Matmul::default()
+    };
+    let patches = mm.forward(
+        ctx,
+        &w.reshape(&[cin, cout * kh * kw])?,
+        &x.reshape(&[n, cin, h * wd])?,
+        None,
+    )?;
+    // [n, cout, kh, kw, h, w] -> [n, cout, h, kh, w, kw]
+    let shuffled = super::Permute {
+        perm: vec![0, 1, 4, 2, 5, 3],
+    }
+    .forward(ctx, &patches.reshape(&[n, cout, kh, kw, h, wd])?)?;
+    add_channel_bias(ctx, shuffled.reshape(&[n, cout, h * kh, wd * kw])?, bias)
 }
 
 /// Padding of [`Conv1dDepthwise`].

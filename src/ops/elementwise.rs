@@ -48,6 +48,8 @@ pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
         (&SHADER, "fill", size_of::<FillParams>()),
         (&SHADER, "unary", size_of::<UnaryParams>()),
         (&SHADER, "binary", size_of::<BinaryParams>()),
+        (&SHADER, "unary4", size_of::<UnaryParams>()),
+        (&SHADER, "binary4", size_of::<BinaryParams>()),
     ]
 }
 
@@ -103,21 +105,20 @@ impl Unary {
 
     /// Runs on the GPU.
     pub fn forward(&self, ctx: &GpuContext, x: &Tensor) -> Result<Tensor> {
-        let n = check_u32("unary", x.numel())?;
+        check_u32("unary", x.numel())?;
         let y = Tensor::uninit(ctx, x.shape())?;
+        let (entry, n) = if x.numel() % 4 == 0 {
+            ("unary4", x.numel() / 4)
+        } else {
+            ("unary", x.numel())
+        };
         let params = UnaryParams {
-            n,
+            n: n as u32,
             act: self.act as u32,
             scale: self.scale,
             shift: self.shift,
         };
-        launch(
-            ctx,
-            &spec("unary"),
-            &params,
-            &[x, &y],
-            grid_1d(ctx, x.numel(), WG),
-        )?;
+        launch(ctx, &spec(entry), &params, &[x, &y], grid_1d(ctx, n, WG))?;
         Ok(y)
     }
 
@@ -229,13 +230,13 @@ impl Binary {
             params.stride_a[d] = sa[d] as u32;
             params.stride_b[d] = sb[d] as u32;
         }
-        launch(
-            ctx,
-            &spec("binary"),
-            &params,
-            &[a, b, &y],
-            grid_1d(ctx, y.numel(), WG),
-        )?;
+        let (entry, n) = if a.shape() == b.shape() && y.numel() % 4 == 0 {
+            params.n /= 4;
+            ("binary4", y.numel() / 4)
+        } else {
+            ("binary", y.numel())
+        };
+        launch(ctx, &spec(entry), &params, &[a, b, &y], grid_1d(ctx, n, WG))?;
         Ok(y)
     }
 

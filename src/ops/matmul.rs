@@ -129,6 +129,9 @@ pub struct Matmul {
     pub act: Activation,
     /// Kernel override; `None` picks by adapter class.
     pub kernel: Option<MatmulKernel>,
+    /// The bias is `[M]`, one value per row of C (a conv's per-channel bias
+    /// when C is `[Cout, pixels]`), instead of `[N]`.
+    pub bias_per_row: bool,
 }
 
 impl Default for Matmul {
@@ -139,6 +142,7 @@ impl Default for Matmul {
             alpha: 1.0,
             act: Activation::None,
             kernel: None,
+            bias_per_row: false,
         }
     }
 }
@@ -230,8 +234,9 @@ impl Matmul {
             _ => return Err(err(format!("batch dimensions differ: A {a:?}, B {b:?}"))),
         };
         if let Some(bs) = bias {
-            if bs != [n] {
-                return Err(err(format!("bias shape {bs:?}, expected [{n}]")));
+            let want = if self.bias_per_row { m } else { n };
+            if bs != [want] {
+                return Err(err(format!("bias shape {bs:?}, expected [{want}]")));
             }
         }
         let mut out_shape = batch_shape.to_vec();
@@ -274,7 +279,12 @@ impl Matmul {
             b_batch_stride: if d.b_batched { (d.k * d.n) as u32 } else { 0 },
             trans_b: self.trans_b as u32,
             act: self.act as u32,
-            has_bias: bias.is_some() as u32,
+            // 0: none, 1: per column, 2: per row (shaders/common/matmul.wgsl).
+            has_bias: match (bias.is_some(), self.bias_per_row) {
+                (false, _) => 0,
+                (true, false) => 1,
+                (true, true) => 2,
+            },
             alpha: self.alpha,
             _pad: [0; 2],
         };
@@ -407,7 +417,7 @@ impl Matmul {
                     }
                     let mut v = self.alpha * s as f32;
                     if let Some(bias) = bias {
-                        v += bias.data[j];
+                        v += bias.data[if self.bias_per_row { i } else { j }];
                     }
                     out[bt * d.m * d.n + i * d.n + j] = self.act.apply(v);
                 }
