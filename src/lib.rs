@@ -8,6 +8,8 @@
 
 pub mod camera;
 pub mod eval;
+pub mod fileio;
+pub mod frames;
 pub mod gpu;
 pub mod ops;
 pub mod pose;

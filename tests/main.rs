@@ -8,6 +8,7 @@ mod context;
 mod conv;
 mod elementwise;
 mod eval;
+mod frames;
 mod layout;
 mod matmul;
 mod reduce;

@@ -1,7 +1,6 @@
 //! Timestamped camera-to-world poses and the TUM trajectory format
 //! (`timestamp tx ty tz qx qy qz qw`, one pose per line, `#` comments).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DQuat, DVec3};
@@ -253,14 +252,8 @@ impl Trajectory {
 /// Writes `bytes` to a temporary file beside `path`, then renames it over
 /// `path`, so readers never see a half-written file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), TrajectoryError> {
-    let io = |error| TrajectoryError::Io {
+    crate::fileio::replace_file(path, bytes).map_err(|error| TrajectoryError::Io {
         path: path.to_path_buf(),
         error,
-    };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    })
 }

@@ -1,0 +1,587 @@
+//! Frame sources: a folder of images in natural order, or a video decoded by
+//! the `ffmpeg`/`ffprobe` executables, behind one interface with frame
+//! selection (stride, range, maximum count) and resizing.
+
+use std::cmp::Ordering;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, ChildStdout, Command, Stdio};
+
+use image::RgbImage;
+use thiserror::Error;
+
+/// Problems opening a source or decoding a frame, naming the file.
+#[derive(Debug, Error)]
+pub enum FrameError {
+    /// A file or folder could not be read.
+    #[error("{path}: {error}")]
+    Io {
+        /// File or folder.
+        path: PathBuf,
+        /// OS error.
+        error: std::io::Error,
+    },
+    /// An image file could not be decoded.
+    #[error("{path}: cannot decode image: {msg}")]
+    Decode {
+        /// Image file.
+        path: PathBuf,
+        /// Decoder message.
+        msg: String,
+    },
+    /// A frame's size differs from the first frame's.
+    #[error("{path}: frame is {got:?} pixels but the first frame ({first}) is {expected:?}")]
+    SizeMismatch {
+        /// The offending frame.
+        path: PathBuf,
+        /// Its width and height.
+        got: (u32, u32),
+        /// The first frame's width and height.
+        expected: (u32, u32),
+        /// The first frame.
+        first: PathBuf,
+    },
+    /// The folder holds no png/jpg/jpeg image, or the selection is empty.
+    #[error("{path}: no frames ({why})")]
+    NoFrames {
+        /// Folder or video.
+        path: PathBuf,
+        /// Why.
+        why: String,
+    },
+    /// `ffmpeg` or `ffprobe` is not installed (or not at the configured path).
+    #[error("cannot run '{exe}' to decode {video}: {error}; install ffmpeg (e.g. `apt-get install ffmpeg`) or pass a folder of frames instead")]
+    MissingTool {
+        /// The executable that could not be started.
+        exe: PathBuf,
+        /// The video.
+        video: PathBuf,
+        /// OS error.
+        error: std::io::Error,
+    },
+    /// `ffprobe` or `ffmpeg` ran but failed or said something unexpected.
+    #[error("{video}: {msg}")]
+    Video {
+        /// The video.
+        video: PathBuf,
+        /// What went wrong (with the tool's stderr where there is one).
+        msg: String,
+    },
+    /// The options are inconsistent.
+    #[error("frame options: {0}")]
+    Options(String),
+}
+
+/// How frames are resized after decoding (bilinear filter).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Resize {
+    /// Scale so the longer side is at most this many pixels (never upscales).
+    MaxSide(u32),
+    /// Exactly this width and height.
+    Exact(u32, u32),
+}
+
+impl Resize {
+    /// The output size for an input of `width x height`.
+    pub fn target(&self, width: u32, height: u32) -> (u32, u32) {
+        match *self {
+            Resize::Exact(w, h) => (w, h),
+            Resize::MaxSide(m) => {
+                let long = width.max(height);
+                if long <= m {
+                    (width, height)
+                } else {
+                    let s = m as f64 / long as f64;
+                    (
+                        ((width as f64 * s).round() as u32).max(1),
+                        ((height as f64 * s).round() as u32).max(1),
+                    )
+                }
+            }
+        }
+    }
+}
+
+/// Which frames to take and how to deliver them.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct FrameOptions {
+    /// Take every `stride`-th frame (1 = all).
+    pub stride: usize,
+    /// First frame index (in source order) to consider.
+    pub start: usize,
+    /// One past the last frame index to consider (`None`: to the end).
+    pub end: Option<usize>,
+    /// At most this many frames in total.
+    pub max_frames: Option<usize>,
+    /// Resize after decoding.
+    pub resize: Option<Resize>,
+}
+
+impl Default for FrameOptions {
+    fn default() -> Self {
+        Self {
+            stride: 1,
+            start: 0,
+            end: None,
+            max_frames: None,
+            resize: None,
+        }
+    }
+}
+
+impl FrameOptions {
+    /// The source indices selected out of `count` frames.
+    pub fn select(&self, count: usize) -> Result<Vec<usize>, FrameError> {
+        if self.stride == 0 {
+            return Err(FrameError::Options("stride must be at least 1".into()));
+        }
+        let end = self.end.unwrap_or(count).min(count);
+        if let Some(e) = self.end {
+            if e <= self.start {
+                return Err(FrameError::Options(format!(
+                    "empty range {}..{e}",
+                    self.start
+                )));
+            }
+        }
+        Ok((self.start..end)
+            .step_by(self.stride)
+            .take(self.max_frames.unwrap_or(usize::MAX))
+            .collect())
+    }
+}
+
+/// Paths of the video tools (defaults: `ffmpeg` and `ffprobe` on `PATH`).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct VideoTools {
+    /// The `ffmpeg` executable.
+    pub ffmpeg: PathBuf,
+    /// The `ffprobe` executable.
+    pub ffprobe: PathBuf,
+}
+
+impl Default for VideoTools {
+    fn default() -> Self {
+        Self {
+            ffmpeg: "ffmpeg".into(),
+            ffprobe: "ffprobe".into(),
+        }
+    }
+}
+
+/// What `ffprobe` reports about a video's first stream.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VideoInfo {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Frames per second.
+    pub fps: f64,
+    /// Number of frames.
+    pub frames: usize,
+}
+
+/// One decoded frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Frame {
+    /// Index in source order (before stride/range selection).
+    pub index: usize,
+    /// File name of the image, or `video.mp4#index` for a video frame.
+    pub name: String,
+    /// The pixels.
+    pub image: RgbImage,
+}
+
+/// Where frames come from.
+#[derive(Clone, Debug, PartialEq)]
+pub enum FrameSource {
+    /// Image files of a folder, in natural order.
+    Folder {
+        /// The folder.
+        dir: PathBuf,
+        /// Its images, sorted naturally.
+        files: Vec<PathBuf>,
+    },
+    /// A video file.
+    Video {
+        /// The video.
+        path: PathBuf,
+        /// Its stream properties.
+        info: VideoInfo,
+        /// The decoder executables.
+        tools: VideoTools,
+    },
+}
+
+impl FrameSource {
+    /// A folder of images, or a video file (decoded with `tools`).
+    pub fn open(path: impl AsRef<Path>, tools: &VideoTools) -> Result<Self, FrameError> {
+        let path = path.as_ref();
+        let meta = std::fs::metadata(path).map_err(|error| FrameError::Io {
+            path: path.to_path_buf(),
+            error,
+        })?;
+        if meta.is_dir() {
+            Self::folder(path)
+        } else {
+            Self::video(path, tools)
+        }
+    }
+
+    /// The png/jpg/jpeg files (any case) of `dir`, in natural order.
+    pub fn folder(dir: impl AsRef<Path>) -> Result<Self, FrameError> {
+        let dir = dir.as_ref();
+        let io = |error| FrameError::Io {
+            path: dir.to_path_buf(),
+            error,
+        };
+        let mut files = Vec::new();
+        for entry in std::fs::read_dir(dir).map_err(io)? {
+            let p = entry.map_err(io)?.path();
+            let ext = p
+                .extension()
+                .and_then(|e| e.to_str())
+                .map(str::to_ascii_lowercase);
+            if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) && p.is_file() {
+                files.push(p);
+            }
+        }
+        if files.is_empty() {
+            return Err(FrameError::NoFrames {
+                path: dir.to_path_buf(),
+                why: "no .png, .jpg or .jpeg file".into(),
+            });
+        }
+        files.sort_by(|a, b| {
+            let name = |p: &Path| {
+                p.file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned()
+            };
+            natural_cmp(&name(a), &name(b))
+        });
+        Ok(FrameSource::Folder {
+            dir: dir.to_path_buf(),
+            files,
+        })
+    }
+
+    /// A video file, probed with `ffprobe`.
+    pub fn video(path: impl AsRef<Path>, tools: &VideoTools) -> Result<Self, FrameError> {
+        let path = path.as_ref();
+        let info = probe(path, tools)?;
+        Ok(FrameSource::Video {
+            path: path.to_path_buf(),
+            info,
+            tools: tools.clone(),
+        })
+    }
+
+    /// Number of frames in the source (before selection).
+    pub fn len(&self) -> usize {
+        match self {
+            FrameSource::Folder { files, .. } => files.len(),
+            FrameSource::Video { info, .. } => info.frames,
+        }
+    }
+
+    /// Whether the source has no frames.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// The selected frames, decoded one at a time in order.
+    pub fn frames(&self, options: &FrameOptions) -> Result<Frames, FrameError> {
+        let selected = options.select(self.len())?;
+        if selected.is_empty() {
+            let path = match self {
+                FrameSource::Folder { dir, .. } => dir,
+                FrameSource::Video { path, .. } => path,
+            };
+            return Err(FrameError::NoFrames {
+                path: path.clone(),
+                why: format!("the selection {options:?} is empty"),
+            });
+        }
+        let decoder = match self {
+            FrameSource::Folder { files, .. } => Decoder::Folder {
+                files: files.clone(),
+                first: None,
+            },
+            FrameSource::Video { path, info, tools } => {
+                let mut child = Command::new(&tools.ffmpeg)
+                    .args(["-v", "error", "-nostdin", "-i"])
+                    .arg(path)
+                    .args(["-f", "rawvideo", "-pix_fmt", "rgb24", "-"])
+                    .stdin(Stdio::null())
+                    .stdout(Stdio::piped())
+                    .stderr(Stdio::piped())
+                    .spawn()
+                    .map_err(|error| FrameError::MissingTool {
+                        exe: tools.ffmpeg.clone(),
+                        video: path.clone(),
+                        error,
+                    })?;
+                let stdout = child.stdout.take().expect("stdout is piped");
+                Decoder::Video {
+                    path: path.clone(),
+                    info: *info,
+                    child,
+                    stdout,
+                    next: 0,
+                }
+            }
+        };
+        Ok(Frames {
+            selected: selected.into_iter(),
+            resize: options.resize,
+            decoder,
+        })
+    }
+}
+
+/// Iterator over selected frames (see [`FrameSource::frames`]).
+pub struct Frames {
+    selected: std::vec::IntoIter<usize>,
+    resize: Option<Resize>,
+    decoder: Decoder,
+}
+
+enum Decoder {
+    Folder {
+        files: Vec<PathBuf>,
+        first: Option<(PathBuf, (u32, u32))>,
+    },
+    Video {
+        path: PathBuf,
+        info: VideoInfo,
+        child: Child,
+        stdout: ChildStdout,
+        next: usize,
+    },
+}
+
+impl Decoder {
+    fn decode(&mut self, index: usize) -> Result<Frame, FrameError> {
+        match self {
+            Decoder::Folder { files, first } => {
+                let path = &files[index];
+                let image = image::ImageReader::open(path)
+                    .map_err(|error| FrameError::Io {
+                        path: path.clone(),
+                        error,
+                    })?
+                    .with_guessed_format()
+                    .map_err(|error| FrameError::Io {
+                        path: path.clone(),
+                        error,
+                    })?
+                    .decode()
+                    .map_err(|e| FrameError::Decode {
+                        path: path.clone(),
+                        msg: e.to_string(),
+                    })?
+                    .into_rgb8();
+                let size = image.dimensions();
+                match first {
+                    None => *first = Some((path.clone(), size)),
+                    Some((first_path, expected)) if *expected != size => {
+                        return Err(FrameError::SizeMismatch {
+                            path: path.clone(),
+                            got: size,
+                            expected: *expected,
+                            first: first_path.clone(),
+                        })
+                    }
+                    Some(_) => {}
+                }
+                Ok(Frame {
+                    index,
+                    name: path
+                        .file_name()
+                        .unwrap_or_default()
+                        .to_string_lossy()
+                        .into_owned(),
+                    image,
+                })
+            }
+            Decoder::Video {
+                path,
+                info,
+                child,
+                stdout,
+                next,
+            } => {
+                let mut buf = vec![0u8; info.width as usize * info.height as usize * 3];
+                while *next <= index {
+                    if let Err(e) = stdout.read_exact(&mut buf) {
+                        let mut stderr = String::new();
+                        if let Some(mut s) = child.stderr.take() {
+                            let _ = s.read_to_string(&mut stderr);
+                        }
+                        return Err(FrameError::Video {
+                            video: path.clone(),
+                            msg: format!(
+                                "ffmpeg stopped before frame {next} of {} ({e}) {}",
+                                info.frames,
+                                stderr.trim()
+                            ),
+                        });
+                    }
+                    *next += 1;
+                }
+                let name = path
+                    .file_name()
+                    .unwrap_or_default()
+                    .to_string_lossy()
+                    .into_owned();
+                Ok(Frame {
+                    index,
+                    name: format!("{name}#{index}"),
+                    image: RgbImage::from_raw(info.width, info.height, buf)
+                        .expect("buffer has width*height*3 bytes"),
+                })
+            }
+        }
+    }
+}
+
+impl Iterator for Frames {
+    type Item = Result<Frame, FrameError>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        let index = self.selected.next()?;
+        let frame = self.decoder.decode(index).map(|mut f| {
+            if let Some(r) = self.resize {
+                let (w, h) = r.target(f.image.width(), f.image.height());
+                if (w, h) != f.image.dimensions() {
+                    f.image = image::imageops::resize(
+                        &f.image,
+                        w,
+                        h,
+                        image::imageops::FilterType::Triangle,
+                    );
+                }
+            }
+            f
+        });
+        if frame.is_err() {
+            // No frame after a failed one: the caller sees the error and the end.
+            self.selected = Vec::new().into_iter();
+        }
+        Some(frame)
+    }
+}
+
+impl Drop for Frames {
+    fn drop(&mut self) {
+        if let Decoder::Video { child, .. } = &mut self.decoder {
+            // ffmpeg may still be writing frames nobody will read.
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
+}
+
+/// Asks `ffprobe` for the first video stream's size, frame rate and frame count.
+pub fn probe(video: &Path, tools: &VideoTools) -> Result<VideoInfo, FrameError> {
+    let out = Command::new(&tools.ffprobe)
+        .args([
+            "-v",
+            "error",
+            "-select_streams",
+            "v:0",
+            "-count_packets",
+            "-show_entries",
+            "stream=width,height,r_frame_rate,nb_read_packets",
+            "-of",
+            "default=noprint_wrappers=1",
+        ])
+        .arg(video)
+        .stdin(Stdio::null())
+        .output()
+        .map_err(|error| FrameError::MissingTool {
+            exe: tools.ffprobe.clone(),
+            video: video.to_path_buf(),
+            error,
+        })?;
+    let err = |msg: String| FrameError::Video {
+        video: video.to_path_buf(),
+        msg,
+    };
+    if !out.status.success() {
+        return Err(err(format!(
+            "ffprobe failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        )));
+    }
+    let text = String::from_utf8_lossy(&out.stdout);
+    let field = |key: &str| -> Result<&str, FrameError> {
+        text.lines()
+            .find_map(|l| l.trim().strip_prefix(key)?.strip_prefix('='))
+            .ok_or_else(|| {
+                err(format!(
+                    "ffprobe reported no {key} (is there a video stream?)"
+                ))
+            })
+    };
+    let int = |key: &str| -> Result<u64, FrameError> {
+        let v = field(key)?;
+        v.parse()
+            .map_err(|_| err(format!("ffprobe {key}='{v}' is not a whole number")))
+    };
+    let rate = field("r_frame_rate")?;
+    let fps = match rate.split_once('/') {
+        Some((n, d)) => n
+            .parse::<f64>()
+            .ok()
+            .zip(d.parse::<f64>().ok())
+            .map(|(n, d)| n / d),
+        None => rate.parse().ok(),
+    }
+    .filter(|f| f.is_finite() && *f > 0.0)
+    .ok_or_else(|| err(format!("ffprobe r_frame_rate='{rate}' is not a rate")))?;
+    let (width, height) = (int("width")?, int("height")?);
+    if width == 0 || height == 0 || width > 1 << 15 || height > 1 << 15 {
+        return Err(err(format!("unusable frame size {width}x{height}")));
+    }
+    Ok(VideoInfo {
+        width: width as u32,
+        height: height as u32,
+        fps,
+        frames: int("nb_read_packets")? as usize,
+    })
+}
+
+/// Natural order: digit runs compare as numbers (`frame_2` < `frame_10`),
+/// the rest case-insensitively; ties fall back to plain byte order.
+pub fn natural_cmp(a: &str, b: &str) -> Ordering {
+    fn chunks(s: &str) -> Vec<(bool, String)> {
+        let mut out: Vec<(bool, String)> = Vec::new();
+        for c in s.chars() {
+            let digit = c.is_ascii_digit();
+            match out.last_mut() {
+                Some((d, text)) if *d == digit => text.push(c),
+                _ => out.push((digit, c.to_string())),
+            }
+        }
+        out
+    }
+    let (ca, cb) = (chunks(a), chunks(b));
+    for ((da, ta), (db, tb)) in ca.iter().zip(&cb) {
+        let ord = match (da, db) {
+            (true, true) => {
+                let (na, nb) = (ta.trim_start_matches('0'), tb.trim_start_matches('0'));
+                na.len().cmp(&nb.len()).then_with(|| na.cmp(nb))
+            }
+            _ => ta.to_lowercase().cmp(&tb.to_lowercase()),
+        };
+        if ord != Ordering::Equal {
+            return ord;
+        }
+    }
+    ca.len().cmp(&cb.len()).then_with(|| a.cmp(b))
+}
