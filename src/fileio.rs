@@ -6,6 +6,8 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
+use crate::eval::TrajectoryError;
+
 /// A problem with one file.
 #[derive(Debug, Error)]
 pub enum FileError {
@@ -60,6 +62,19 @@ impl FileError {
         FileError::Io {
             path: path.to_path_buf(),
             error,
+        }
+    }
+}
+
+impl From<TrajectoryError> for FileError {
+    fn from(e: TrajectoryError) -> Self {
+        match e {
+            TrajectoryError::Io { path, error } => FileError::Io { path, error },
+            TrajectoryError::Parse { path, line, msg } => FileError::Parse {
+                path,
+                line,
+                msg: format!("{msg} (expected 'timestamp tx ty tz qx qy qz qw')"),
+            },
         }
     }
 }

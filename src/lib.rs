@@ -7,6 +7,7 @@
 //! synchronisation that turns lifted tracks into camera poses (CPU).
 
 pub mod camera;
+pub mod datasets;
 pub mod eval;
 pub mod fileio;
 pub mod frames;

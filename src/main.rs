@@ -29,9 +29,13 @@ enum Command {
         /// Ground-truth trajectory (TUM, or KITTI poses).
         #[arg(long)]
         gt: PathBuf,
-        /// Estimated trajectory, same format rules and the same poses in order.
+        /// Estimated trajectory, same format rules; poses are associated to
+        /// the ground truth by timestamp.
         #[arg(long)]
         est: PathBuf,
+        /// Largest timestamp difference (seconds) for associating poses.
+        #[arg(long, default_value_t = splatting_tapir::datasets::tum::DEFAULT_MAX_DIFFERENCE)]
+        max_diff: f64,
         /// Alignment before comparing: none, se3, or sim3 (monocular estimates).
         #[arg(long, default_value = "sim3", value_parser = parse_alignment)]
         align: Alignment,
@@ -64,15 +68,30 @@ fn eval(
     gt: &Path,
     est: &Path,
     alignment: Alignment,
+    max_diff: f64,
     delta: usize,
     json: Option<PathBuf>,
 ) -> anyhow::Result<()> {
-    let reference = Trajectory::read_any(gt)?;
-    let estimate = Trajectory::read_any(est)?;
+    let full_reference = Trajectory::read_any(gt)?;
+    let full_estimate = Trajectory::read_any(est)?;
+    let (reference, estimate) = full_reference.associate(&full_estimate, max_diff);
+    if reference.len() < 3 {
+        bail!(
+            "only {} of {} ground-truth and {} estimated poses have timestamps within {max_diff} s of each other; check the files or raise --max-diff",
+            reference.len(),
+            full_reference.len(),
+            full_estimate.len()
+        );
+    }
     let ape = absolute_error(&reference, &estimate, alignment)?;
     let aligned = align(&reference, &estimate, alignment)?;
     let rpe = relative_error(&reference, &aligned, delta)?;
-    println!("{} poses, alignment {alignment:?}\n", reference.len());
+    println!(
+        "{} poses associated ({} in ground truth, {} estimated, max difference {max_diff} s), alignment {alignment:?}\n",
+        reference.len(),
+        full_reference.len(),
+        full_estimate.len()
+    );
     println!(
         "{:<24} {:>10} {:>10} {:>10} {:>10}",
         "metric", "rmse", "mean", "median", "max"
@@ -91,6 +110,8 @@ fn eval(
     let report = serde_json::json!({
         "ground_truth": gt, "estimate": est, "poses": reference.len(),
         "alignment": format!("{alignment:?}"), "rpe_delta_frames": delta,
+        "max_diff_s": max_diff, "ground_truth_poses": full_reference.len(),
+        "estimated_poses": full_estimate.len(),
         "ate_translation": stats_json(&ape.translation_stats),
         "ate_rotation_deg": stats_json(&ape.rotation_stats),
         "rpe_translation": stats_json(&rpe.translation_stats),
@@ -113,9 +134,10 @@ fn main() -> anyhow::Result<()> {
             gt,
             est,
             align,
+            max_diff,
             delta,
             json,
-        } => eval(&gt, &est, align, delta, json)?,
+        } => eval(&gt, &est, align, max_diff, delta, json)?,
         Command::Selftest => {
             let ctx = gpu()?;
             println!("{}\n", ctx.describe());

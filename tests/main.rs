@@ -6,6 +6,7 @@ mod camera;
 mod common;
 mod context;
 mod conv;
+mod datasets;
 mod elementwise;
 mod eval;
 mod frames;

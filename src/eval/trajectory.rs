@@ -82,6 +82,27 @@ impl Trajectory {
         self.poses.is_empty()
     }
 
+    /// The poses at `indices`, in that order.
+    pub fn select(&self, indices: impl IntoIterator<Item = usize>) -> Trajectory {
+        let mut t = Trajectory::default();
+        for i in indices {
+            t.timestamps.push(self.timestamps[i]);
+            t.poses.push(self.poses[i]);
+        }
+        t
+    }
+
+    /// The poses of `self` and `other` whose timestamps associate within
+    /// `max_difference` seconds (the TUM benchmark's greedy association,
+    /// [`crate::datasets::associate`]), as two trajectories of equal length.
+    pub fn associate(&self, other: &Trajectory, max_difference: f64) -> (Trajectory, Trajectory) {
+        let pairs = crate::datasets::associate(&self.timestamps, &other.timestamps, max_difference);
+        (
+            self.select(pairs.iter().map(|p| p.0)),
+            other.select(pairs.iter().map(|p| p.1)),
+        )
+    }
+
     /// Parses TUM text; `path` only labels errors.
     pub fn parse_tum(text: &str, path: &Path) -> Result<Self, TrajectoryError> {
         let mut t = Trajectory::default();
