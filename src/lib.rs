@@ -9,6 +9,7 @@
 pub mod camera;
 pub mod datasets;
 pub mod eval;
+pub mod export;
 pub mod fileio;
 pub mod frames;
 pub mod gpu;

@@ -9,6 +9,7 @@ mod conv;
 mod datasets;
 mod elementwise;
 mod eval;
+mod export;
 mod frames;
 mod layout;
 mod matmul;

@@ -16,6 +16,17 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// A camera at `eye` looking at `target` (OpenCV axes: x right, y down,
+    /// z forward), with image "up" (−y) towards `up`.
+    pub fn look_at(eye: DVec3, target: DVec3, up: DVec3) -> Pose {
+        let z = (target - eye).normalize();
+        let x = z.cross(up).normalize();
+        Pose {
+            rotation: DMat3::from_cols(x, z.cross(x), z),
+            translation: eye,
+        }
+    }
+
     /// `self⁻¹ · other`: `other` expressed in `self`'s frame.
     pub fn relative_to(&self, other: &Pose) -> Pose {
         let rt = self.rotation.transpose();

@@ -1,0 +1,359 @@
+//! COLMAP's text model (`cameras.txt`, `images.txt`, `points3D.txt`) as
+//! COLMAP, brush and nerfstudio read it. Poses in `images.txt` are
+//! world-to-camera (`qw qx qy qz tx ty tz`), OpenCV camera axes.
+
+use std::fmt::Write as _;
+use std::path::Path;
+
+use glam::{DMat3, DQuat, DVec3};
+
+use crate::camera::{Camera, Distortion};
+use crate::eval::Pose;
+use crate::fileio::{data_lines, parse_numbers, read_text, write_atomically, FileError};
+
+/// One registered image.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColmapImage {
+    /// Image id (1-based in COLMAP's own output).
+    pub id: u32,
+    /// Id of its camera in [`ColmapModel::cameras`].
+    pub camera_id: u32,
+    /// File name relative to the image folder.
+    pub name: String,
+    /// Camera-to-world pose (written inverted, as COLMAP stores it).
+    pub pose: Pose,
+    /// Keypoints `(x, y, point3D id or -1)`; may be empty.
+    pub points2d: Vec<(f64, f64, i64)>,
+}
+
+/// One 3D point.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ColmapPoint {
+    /// Point id.
+    pub id: u64,
+    /// Position in the world.
+    pub position: DVec3,
+    /// Colour.
+    pub color: [u8; 3],
+    /// Mean reprojection error, pixels.
+    pub error: f64,
+    /// Observations `(image id, index into that image's points2d)`; may be empty.
+    pub track: Vec<(u32, u32)>,
+}
+
+/// A COLMAP sparse model.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct ColmapModel {
+    /// `(camera id, camera)`: written as PINHOLE without distortion, OPENCV
+    /// with k1 k2 p1 p2, FULL_OPENCV when k3 is non-zero.
+    pub cameras: Vec<(u32, Camera)>,
+    /// Registered images.
+    pub images: Vec<ColmapImage>,
+    /// Sparse points.
+    pub points: Vec<ColmapPoint>,
+}
+
+fn camera_line(id: u32, c: &Camera) -> String {
+    let d = c.distortion;
+    let (model, params) = if d.is_none() {
+        ("PINHOLE", vec![c.fx, c.fy, c.cx, c.cy])
+    } else if d.k3 == 0.0 {
+        (
+            "OPENCV",
+            vec![c.fx, c.fy, c.cx, c.cy, d.k1, d.k2, d.p1, d.p2],
+        )
+    } else {
+        (
+            "FULL_OPENCV",
+            vec![
+                c.fx, c.fy, c.cx, c.cy, d.k1, d.k2, d.p1, d.p2, d.k3, 0.0, 0.0, 0.0,
+            ],
+        )
+    };
+    let params: Vec<String> = params.iter().map(f64::to_string).collect();
+    format!(
+        "{id} {model} {} {} {}\n",
+        c.width,
+        c.height,
+        params.join(" ")
+    )
+}
+
+/// World-to-camera quaternion (w, x, y, z) and translation of a camera-to-world pose.
+pub fn world_to_camera(pose: &Pose) -> (DQuat, DVec3) {
+    let r = pose.rotation.transpose();
+    let q = DQuat::from_mat3(&r).normalize();
+    // COLMAP writes qw >= 0; q and -q are the same rotation.
+    let q = if q.w < 0.0 { -q } else { q };
+    (q, -(r * pose.translation))
+}
+
+/// The camera-to-world pose of a world-to-camera quaternion and translation.
+pub fn camera_to_world(q: DQuat, t: DVec3) -> Pose {
+    let r = DMat3::from_quat(q.normalize()).transpose();
+    Pose {
+        rotation: r,
+        translation: -(r * t),
+    }
+}
+
+impl ColmapModel {
+    /// `cameras.txt`.
+    pub fn cameras_txt(&self) -> String {
+        let mut s = format!(
+            "# Camera list with one line of data per camera:\n#   CAMERA_ID, MODEL, WIDTH, HEIGHT, PARAMS[]\n# Number of cameras: {}\n",
+            self.cameras.len()
+        );
+        for (id, c) in &self.cameras {
+            s.push_str(&camera_line(*id, c));
+        }
+        s
+    }
+
+    /// `images.txt`: two lines per image, the second (keypoints) possibly empty.
+    pub fn images_txt(&self) -> String {
+        let observations: usize = self.images.iter().map(|i| i.points2d.len()).sum();
+        let mean = if self.images.is_empty() {
+            0.0
+        } else {
+            observations as f64 / self.images.len() as f64
+        };
+        let mut s = format!(
+            "# Image list with two lines of data per image:\n#   IMAGE_ID, QW, QX, QY, QZ, TX, TY, TZ, CAMERA_ID, NAME\n#   POINTS2D[] as (X, Y, POINT3D_ID)\n# Number of images: {}, mean observations per image: {mean}\n",
+            self.images.len()
+        );
+        for im in &self.images {
+            let (q, t) = world_to_camera(&im.pose);
+            let _ = writeln!(
+                s,
+                "{} {} {} {} {} {} {} {} {} {}",
+                im.id, q.w, q.x, q.y, q.z, t.x, t.y, t.z, im.camera_id, im.name
+            );
+            let pts: Vec<String> = im
+                .points2d
+                .iter()
+                .map(|(x, y, id)| format!("{x} {y} {id}"))
+                .collect();
+            s.push_str(&pts.join(" "));
+            s.push('\n');
+        }
+        s
+    }
+
+    /// `points3D.txt`.
+    pub fn points3d_txt(&self) -> String {
+        let tracks: usize = self.points.iter().map(|p| p.track.len()).sum();
+        let mean = if self.points.is_empty() {
+            0.0
+        } else {
+            tracks as f64 / self.points.len() as f64
+        };
+        let mut s = format!(
+            "# 3D point list with one line of data per point:\n#   POINT3D_ID, X, Y, Z, R, G, B, ERROR, TRACK[] as (IMAGE_ID, POINT2D_IDX)\n# Number of points: {}, mean track length: {mean}\n",
+            self.points.len()
+        );
+        for p in &self.points {
+            let v = p.position;
+            let _ = write!(
+                s,
+                "{} {} {} {} {} {} {} {}",
+                p.id, v.x, v.y, v.z, p.color[0], p.color[1], p.color[2], p.error
+            );
+            for (image, idx) in &p.track {
+                let _ = write!(s, " {image} {idx}");
+            }
+            s.push('\n');
+        }
+        s
+    }
+
+    /// Writes the three files into `dir` (created if missing), each atomically.
+    pub fn write(&self, dir: &Path) -> Result<(), FileError> {
+        std::fs::create_dir_all(dir).map_err(|e| FileError::io(dir, e))?;
+        write_atomically(&dir.join("cameras.txt"), self.cameras_txt().as_bytes())?;
+        write_atomically(&dir.join("images.txt"), self.images_txt().as_bytes())?;
+        write_atomically(&dir.join("points3D.txt"), self.points3d_txt().as_bytes())
+    }
+
+    /// Reads a text model from `dir` (the camera models this crate writes).
+    pub fn read(dir: &Path) -> Result<Self, FileError> {
+        Ok(Self {
+            cameras: read_cameras(&dir.join("cameras.txt"))?,
+            images: read_images(&dir.join("images.txt"))?,
+            points: read_points(&dir.join("points3D.txt"))?,
+        })
+    }
+}
+
+fn int<T: std::str::FromStr>(
+    path: &Path,
+    line: usize,
+    field: &str,
+    what: &str,
+) -> Result<T, FileError> {
+    field.parse().map_err(|_| {
+        FileError::parse(
+            path,
+            line,
+            format!("{what} '{field}' is not a valid integer"),
+        )
+    })
+}
+
+fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    for (line, l) in data_lines(&text) {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        if f.len() < 4 {
+            return Err(FileError::parse(
+                path,
+                line,
+                "expected 'CAMERA_ID MODEL WIDTH HEIGHT PARAMS[]'",
+            ));
+        }
+        let id = int(path, line, f[0], "camera id")?;
+        let (width, height) = (
+            int(path, line, f[2], "width")?,
+            int(path, line, f[3], "height")?,
+        );
+        let p = parse_numbers(path, line, &f[4..].join(" "))?;
+        let want = match f[1] {
+            "PINHOLE" => 4,
+            "OPENCV" => 8,
+            "FULL_OPENCV" => 12,
+            other => {
+                return Err(FileError::parse(
+                    path,
+                    line,
+                    format!(
+                        "camera model {other} (this reader knows PINHOLE, OPENCV, FULL_OPENCV)"
+                    ),
+                ))
+            }
+        };
+        if p.len() != want {
+            return Err(FileError::parse(
+                path,
+                line,
+                format!("{} takes {want} parameters, found {}", f[1], p.len()),
+            ));
+        }
+        if want == 12 && p[9..].iter().any(|&k| k != 0.0) {
+            return Err(FileError::parse(
+                path,
+                line,
+                "FULL_OPENCV with k4..k6 is not representable (rational model)",
+            ));
+        }
+        let d = |i: usize| p.get(i).copied().unwrap_or(0.0);
+        out.push((
+            id,
+            Camera {
+                width,
+                height,
+                fx: p[0],
+                fy: p[1],
+                cx: p[2],
+                cy: p[3],
+                distortion: Distortion {
+                    k1: d(4),
+                    k2: d(5),
+                    p1: d(6),
+                    p2: d(7),
+                    k3: d(8),
+                },
+            },
+        ));
+    }
+    Ok(out)
+}
+
+fn read_images(path: &Path) -> Result<Vec<ColmapImage>, FileError> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    let mut lines = text.lines().enumerate();
+    while let Some((i, raw)) = lines.next() {
+        let l = raw.trim();
+        if l.is_empty() || l.starts_with('#') {
+            continue;
+        }
+        let line = i + 1;
+        let f: Vec<&str> = l.split_whitespace().collect();
+        if f.len() < 10 {
+            return Err(FileError::parse(
+                path,
+                line,
+                "expected 'IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME'",
+            ));
+        }
+        let v = parse_numbers(path, line, &f[1..8].join(" "))?;
+        let q = DQuat::from_xyzw(v[1], v[2], v[3], v[0]);
+        if q.length() < 1e-9 {
+            return Err(FileError::parse(path, line, "zero quaternion"));
+        }
+        // The keypoint line always follows, even when empty.
+        let (pi, pts) = lines
+            .next()
+            .map(|(j, l)| (j + 1, l.trim()))
+            .unwrap_or((line + 1, ""));
+        let nums: Vec<&str> = pts.split_whitespace().collect();
+        if nums.len() % 3 != 0 {
+            return Err(FileError::parse(
+                path,
+                pi,
+                "keypoints must be 'X Y POINT3D_ID' triples",
+            ));
+        }
+        let mut points2d = Vec::new();
+        for c in nums.chunks(3) {
+            let xy = parse_numbers(path, pi, &c[..2].join(" "))?;
+            points2d.push((xy[0], xy[1], int(path, pi, c[2], "point3D id")?));
+        }
+        out.push(ColmapImage {
+            id: int(path, line, f[0], "image id")?,
+            camera_id: int(path, line, f[8], "camera id")?,
+            name: f[9..].join(" "),
+            pose: camera_to_world(q, DVec3::new(v[4], v[5], v[6])),
+            points2d,
+        });
+    }
+    Ok(out)
+}
+
+fn read_points(path: &Path) -> Result<Vec<ColmapPoint>, FileError> {
+    let text = read_text(path)?;
+    let mut out = Vec::new();
+    for (line, l) in data_lines(&text) {
+        let f: Vec<&str> = l.split_whitespace().collect();
+        if f.len() < 8 || (f.len() - 8) % 2 != 0 {
+            return Err(FileError::parse(
+                path,
+                line,
+                "expected 'POINT3D_ID X Y Z R G B ERROR [IMAGE_ID POINT2D_IDX]...'",
+            ));
+        }
+        let xyz = parse_numbers(path, line, &f[1..4].join(" "))?;
+        let mut color = [0u8; 3];
+        for (c, s) in color.iter_mut().zip(&f[4..7]) {
+            *c = int(path, line, s, "colour")?;
+        }
+        let track = f[8..]
+            .chunks(2)
+            .map(|c| {
+                Ok((
+                    int(path, line, c[0], "image id")?,
+                    int(path, line, c[1], "point2D index")?,
+                ))
+            })
+            .collect::<Result<_, FileError>>()?;
+        out.push(ColmapPoint {
+            id: int(path, line, f[0], "point id")?,
+            position: DVec3::new(xyz[0], xyz[1], xyz[2]),
+            color,
+            error: parse_numbers(path, line, f[7])?[0],
+            track,
+        });
+    }
+    Ok(out)
+}

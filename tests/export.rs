@@ -1,0 +1,251 @@
+//! COLMAP text, nerfstudio transforms.json and binary PLY: round trips,
+//! the exact text layout readers expect, and the OpenCV↔OpenGL convention.
+
+use glam::{DMat3, DVec3, Vec3};
+use splatting_tapir::camera::{Camera, Distortion};
+use splatting_tapir::eval::Pose;
+use splatting_tapir::export::colmap::{camera_to_world, world_to_camera};
+use splatting_tapir::export::nerfstudio::{opencv_to_opengl, opengl_to_opencv};
+use splatting_tapir::export::{
+    ply, ColmapImage, ColmapModel, ColmapPoint, ColoredPoint, NerfstudioFrame, NerfstudioTransforms,
+};
+
+fn camera(distortion: Distortion) -> Camera {
+    Camera {
+        width: 640,
+        height: 480,
+        fx: 517.3,
+        fy: 516.5,
+        cx: 318.6,
+        cy: 255.3,
+        distortion,
+    }
+}
+
+fn poses() -> Vec<Pose> {
+    (0..4)
+        .map(|i| {
+            let a = i as f64 * 0.7;
+            Pose {
+                rotation: DMat3::from_euler(glam::EulerRot::YXZ, a, 0.3 - 0.2 * a, 0.1 * a),
+                translation: DVec3::new(a.sin(), 0.2 * a, -1.0 + a.cos()),
+            }
+        })
+        .collect()
+}
+
+fn same_pose(a: &Pose, b: &Pose) -> bool {
+    (a.translation - b.translation).length() < 1e-12 && a.relative_to(b).angle_deg() < 1e-9
+}
+
+#[test]
+fn colmap_text_model_round_trips() {
+    let d = Distortion {
+        k1: 0.1,
+        k2: -0.05,
+        p1: 0.001,
+        p2: -0.002,
+        k3: 0.0,
+    };
+    let model = ColmapModel {
+        cameras: vec![
+            (1, camera(d)),
+            (2, camera(Distortion::default())),
+            (3, camera(Distortion { k3: 0.3, ..d })),
+        ],
+        images: poses()
+            .into_iter()
+            .enumerate()
+            .map(|(i, pose)| ColmapImage {
+                id: i as u32 + 1,
+                camera_id: 1 + (i as u32 % 3),
+                name: format!("frame_{i:04}.png"),
+                pose,
+                points2d: if i == 0 {
+                    vec![(10.5, 20.25, 1), (30.0, 40.0, -1)]
+                } else {
+                    Vec::new()
+                },
+            })
+            .collect(),
+        points: vec![
+            ColmapPoint {
+                id: 1,
+                position: DVec3::new(0.1, -0.2, 3.0),
+                color: [255, 128, 0],
+                error: 0.5,
+                track: vec![(1, 0)],
+            },
+            ColmapPoint {
+                id: 2,
+                position: DVec3::new(1.0, 2.0, 3.0),
+                color: [1, 2, 3],
+                error: 0.0,
+                track: Vec::new(),
+            },
+        ],
+    };
+    let dir = tempfile::tempdir().unwrap();
+    model.write(dir.path()).unwrap();
+    let cams = std::fs::read_to_string(dir.path().join("cameras.txt")).unwrap();
+    assert!(
+        cams.contains("\n1 OPENCV 640 480 517.3 516.5 318.6 255.3 0.1 -0.05 0.001 -0.002\n"),
+        "{cams}"
+    );
+    assert!(
+        cams.contains("\n2 PINHOLE 640 480 517.3 516.5 318.6 255.3\n"),
+        "{cams}"
+    );
+    assert!(cams.contains("\n3 FULL_OPENCV 640 480 "), "{cams}");
+    let images = std::fs::read_to_string(dir.path().join("images.txt")).unwrap();
+    let lines: Vec<&str> = images.lines().filter(|l| !l.starts_with('#')).collect();
+    assert_eq!(lines.len(), 8, "two lines per image:\n{images}");
+    assert_eq!(lines[1], "10.5 20.25 1 30 40 -1");
+    assert_eq!(lines[3], "", "empty keypoint line");
+    let points = std::fs::read_to_string(dir.path().join("points3D.txt")).unwrap();
+    assert!(
+        points.contains("\n1 0.1 -0.2 3 255 128 0 0.5 1 0\n2 1 2 3 1 2 3 0\n"),
+        "{points}"
+    );
+
+    let back = ColmapModel::read(dir.path()).unwrap();
+    assert_eq!(back.cameras, model.cameras);
+    assert_eq!(back.points, model.points);
+    for (a, b) in back.images.iter().zip(&model.images) {
+        assert_eq!(
+            (a.id, a.camera_id, &a.name, &a.points2d),
+            (b.id, b.camera_id, &b.name, &b.points2d)
+        );
+        assert!(same_pose(&a.pose, &b.pose));
+    }
+    let leftovers = std::fs::read_dir(dir.path()).unwrap().count();
+    assert_eq!(leftovers, 3, "temporary files left behind");
+}
+
+#[test]
+fn colmap_pose_is_world_to_camera() {
+    // A camera at (1, 2, 3) looking along world +x: world x is its z axis.
+    let pose = Pose::look_at(
+        DVec3::new(1.0, 2.0, 3.0),
+        DVec3::new(5.0, 2.0, 3.0),
+        DVec3::Z,
+    );
+    let (q, t) = world_to_camera(&pose);
+    assert!(q.w >= 0.0);
+    let world_point = DVec3::new(4.0, 2.0, 3.0);
+    let in_camera = q * world_point + t;
+    assert!(
+        (in_camera - DVec3::new(0.0, 0.0, 3.0)).length() < 1e-12,
+        "{in_camera}"
+    );
+    assert!(same_pose(&camera_to_world(q, t), &pose));
+}
+
+#[test]
+fn colmap_reader_names_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(
+        dir.path().join("cameras.txt"),
+        "# c\n1 SIMPLE_RADIAL 640 480 500 320 240 0.1\n",
+    )
+    .unwrap();
+    let e = ColmapModel::read(dir.path()).unwrap_err().to_string();
+    assert!(
+        e.contains("cameras.txt:2") && e.contains("SIMPLE_RADIAL"),
+        "{e}"
+    );
+}
+
+#[test]
+fn nerfstudio_uses_opengl_axes() {
+    // Identity OpenCV pose: the OpenGL camera looks down −z with y up, so
+    // the y and z columns flip sign.
+    let id = Pose {
+        rotation: DMat3::IDENTITY,
+        translation: DVec3::new(0.5, 0.0, 0.0),
+    };
+    let m = opencv_to_opengl(&id);
+    let expect = [
+        [1.0, 0.0, 0.0, 0.5],
+        [0.0, -1.0, 0.0, 0.0],
+        [0.0, 0.0, -1.0, 0.0],
+        [0.0, 0.0, 0.0, 1.0],
+    ];
+    for (r, row) in expect.iter().enumerate() {
+        assert_eq!(m.row(r).to_array(), *row);
+    }
+    // A camera looking at the origin from +x: in OpenGL its −z axis points
+    // at the target and +y is world up.
+    let pose = Pose::look_at(DVec3::new(3.0, 0.0, 0.0), DVec3::ZERO, DVec3::Z);
+    let m = opencv_to_opengl(&pose);
+    assert!((-m.z_axis.truncate() - DVec3::new(-1.0, 0.0, 0.0)).length() < 1e-12);
+    assert!((m.y_axis.truncate() - DVec3::Z).length() < 1e-12);
+    assert!(same_pose(&opengl_to_opencv(&m), &pose));
+}
+
+#[test]
+fn nerfstudio_transforms_round_trip() {
+    let t = NerfstudioTransforms {
+        camera: camera(Distortion {
+            k1: 0.2,
+            k2: -0.1,
+            p1: 0.01,
+            p2: 0.02,
+            k3: 0.0,
+        }),
+        frames: poses()
+            .into_iter()
+            .enumerate()
+            .map(|(i, pose)| NerfstudioFrame {
+                file_path: format!("images/frame_{i:05}.png"),
+                pose,
+            })
+            .collect(),
+        ply_file_path: Some("points.ply".into()),
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("transforms.json");
+    t.write(&path).unwrap();
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for key in ["fl_x", "fl_y", "cx", "cy", "w", "h", "k1", "k2", "p1", "p2"] {
+        assert!(doc[key].is_number(), "{key} missing");
+    }
+    assert_eq!(doc["camera_model"], "OPENCV");
+    assert_eq!(doc["frames"][2]["file_path"], "images/frame_00002.png");
+    assert_eq!(
+        doc["frames"][0]["transform_matrix"][3],
+        serde_json::json!([0.0, 0.0, 0.0, 1.0])
+    );
+    let back = NerfstudioTransforms::read(&path).unwrap();
+    assert_eq!(back.camera, t.camera);
+    assert_eq!(back.ply_file_path, t.ply_file_path);
+    for (a, b) in back.frames.iter().zip(&t.frames) {
+        assert_eq!(a.file_path, b.file_path);
+        assert!(same_pose(&a.pose, &b.pose));
+    }
+}
+
+#[test]
+fn ply_round_trip_and_layout() {
+    let points: Vec<ColoredPoint> = (0..50)
+        .map(|i| ColoredPoint {
+            position: Vec3::new(i as f32 * 0.1, -(i as f32), 1e-3 * i as f32),
+            color: [i as u8, 255 - i as u8, 7],
+        })
+        .collect();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("points.ply");
+    ply::write(&path, &points).unwrap();
+    let bytes = std::fs::read(&path).unwrap();
+    let header = "ply\nformat binary_little_endian 1.0\nelement vertex 50\nproperty float x\nproperty float y\nproperty float z\nproperty uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";
+    assert!(bytes.starts_with(header.as_bytes()));
+    assert_eq!(bytes.len(), header.len() + 50 * 15);
+    assert_eq!(ply::read(&path).unwrap(), points);
+    std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
+    let e = ply::read(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("points.ply") && e.contains("749 data bytes"),
+        "{e}"
+    );
+}
