@@ -1,11 +1,13 @@
 //! Pinhole camera with OpenCV's radial-tangential ("plumb bob") distortion:
-//! projection, iterative undistortion, and lifting pixels with depth to 3D.
+//! projection, iterative undistortion, lifting pixels with depth to 3D, and
+//! resampling whole images to a distortion-free camera.
 //!
 //! Conventions are OpenCV's: pixel (u, v) with u along x (columns), v along y
 //! (rows), the centre of the top-left pixel at (0, 0); camera frame x right,
 //! y down, z forward.
 
 use glam::{DVec2, DVec3};
+use image::RgbImage;
 
 /// OpenCV distortion coefficients (k1, k2, p1, p2, k3).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -106,6 +108,14 @@ impl Camera {
         }
     }
 
+    /// The same intrinsics and size without distortion.
+    pub fn pinhole(&self) -> Camera {
+        Camera {
+            distortion: Distortion::default(),
+            ..*self
+        }
+    }
+
     /// Projects a camera-frame point to pixels (distortion applied);
     /// `None` behind the camera.
     pub fn project(&self, p: DVec3) -> Option<DVec2> {
@@ -161,4 +171,47 @@ pub fn sample_depth(depth: &[f32], width: usize, height: usize, pixel: DVec2) ->
     };
     let (d00, d10, d01, d11) = (at(x0, y0)?, at(x1, y0)?, at(x0, y1)?, at(x1, y1)?);
     Some((1.0 - fy) * ((1.0 - fx) * d00 + fx * d10) + fy * ((1.0 - fx) * d01 + fx * d11))
+}
+
+/// Bilinear sample of an RGB image at a sub-pixel position (pixel centres at
+/// integers); `None` outside the image.
+pub fn sample_rgb(image: &RgbImage, pixel: DVec2) -> Option<[f64; 3]> {
+    let (w, h) = (image.width() as f64, image.height() as f64);
+    if !(pixel.x >= 0.0 && pixel.y >= 0.0 && pixel.x <= w - 1.0 && pixel.y <= h - 1.0) {
+        return None;
+    }
+    let (x0, y0) = (pixel.x.floor() as u32, pixel.y.floor() as u32);
+    let (x1, y1) = (
+        (x0 + 1).min(image.width() - 1),
+        (y0 + 1).min(image.height() - 1),
+    );
+    let (fx, fy) = (pixel.x - x0 as f64, pixel.y - y0 as f64);
+    let mut out = [0.0; 3];
+    for (c, o) in out.iter_mut().enumerate() {
+        let at = |x: u32, y: u32| image.get_pixel(x, y)[c] as f64;
+        *o = (1.0 - fy) * ((1.0 - fx) * at(x0, y0) + fx * at(x1, y0))
+            + fy * ((1.0 - fx) * at(x0, y1) + fx * at(x1, y1));
+    }
+    Some(out)
+}
+
+/// Resamples `image`, taken with `camera` (distortion included), as the
+/// distortion-free `target` camera would see it: each target pixel's ray is
+/// projected through `camera` and the source is sampled bilinearly. Target
+/// pixels whose ray lands outside the source are black. Pass
+/// `camera.pinhole()` to keep K, or another K to zoom out and keep the corners.
+pub fn undistort_image(image: &RgbImage, camera: &Camera, target: &Camera) -> RgbImage {
+    let mut out = RgbImage::new(target.width, target.height);
+    for (u, v, px) in out.enumerate_pixels_mut() {
+        let n = DVec3::new(
+            (u as f64 - target.cx) / target.fx,
+            (v as f64 - target.cy) / target.fy,
+            1.0,
+        );
+        let sample = camera.project(n).and_then(|p| sample_rgb(image, p));
+        if let Some(c) = sample {
+            *px = image::Rgb(c.map(|x| x.round().clamp(0.0, 255.0) as u8));
+        }
+    }
+    out
 }

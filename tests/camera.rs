@@ -1,7 +1,7 @@
 //! Camera model: distortion round trips, lifting and depth sampling.
 
 use glam::{DVec2, DVec3};
-use splatting_tapir::camera::{sample_depth, Camera, Distortion};
+use splatting_tapir::camera::{sample_depth, undistort_image, Camera, Distortion};
 
 /// TUM RGB-D Freiburg 1 (the benchmark's published calibration): strong
 /// radial distortion, a demanding case for the inverse.
@@ -96,4 +96,77 @@ fn depth_sampling_is_bilinear_and_rejects_holes() {
     assert_eq!(sample_depth(&depth, w, h, DVec2::new(-0.1, 0.0)), None);
     // The last row and column are reachable exactly.
     assert_eq!(sample_depth(&depth, w, h, DVec2::new(2.0, 1.0)), Some(5.0));
+}
+
+/// A distorted image whose colour is a smooth function of the *undistorted*
+/// pixel position (sinusoids steep enough that 0.1 px shows), built with
+/// point undistortion; whole-image undistortion must give back that
+/// function at every target pixel.
+#[test]
+fn whole_image_undistortion_agrees_with_point_undistortion() {
+    let cam = freiburg1();
+    let tau = std::f64::consts::TAU;
+    let colour = |p: DVec2| {
+        [
+            128.0 + 100.0 * (tau * p.x / 64.0).sin(),
+            128.0 + 100.0 * (tau * p.y / 48.0).sin(),
+            128.0,
+        ]
+    };
+    let mut src = image::RgbImage::new(cam.width, cam.height);
+    for (u, v, px) in src.enumerate_pixels_mut() {
+        let und = cam.undistort_pixel(DVec2::new(u as f64, v as f64)).unwrap();
+        *px = image::Rgb(colour(und).map(|c| c.round() as u8));
+    }
+    // Same K, and a zoomed-out K that keeps the corners.
+    let zoomed = Camera {
+        fx: 0.8 * cam.fx,
+        fy: 0.8 * cam.fy,
+        ..cam.pinhole()
+    };
+    for target in [cam.pinhole(), zoomed] {
+        let out = undistort_image(&src, &cam, &target);
+        let (mut errors, mut black) = (Vec::new(), 0);
+        for (u, v, px) in out.enumerate_pixels() {
+            let n = DVec2::new(
+                (u as f64 - target.cx) / target.fx,
+                (v as f64 - target.cy) / target.fy,
+            );
+            let und = DVec2::new(cam.fx * n.x + cam.cx, cam.fy * n.y + cam.cy);
+            let inside = cam
+                .project(DVec3::new(n.x, n.y, 1.0))
+                .is_some_and(|p| p.x >= 0.0 && p.y >= 0.0 && p.x <= 639.0 && p.y <= 479.0);
+            if !inside {
+                assert_eq!(px.0, [0, 0, 0]);
+                black += 1;
+                continue;
+            }
+            let want = colour(und);
+            for c in 0..3 {
+                errors.push((px[c] as f64 - want[c]).abs());
+            }
+        }
+        errors.sort_by(f64::total_cmp);
+        let median = errors[errors.len() / 2];
+        let p99 = errors[errors.len() * 99 / 100];
+        assert!(median <= 0.3 && p99 <= 1.2, "median {median}, p99 {p99}");
+        assert!(
+            errors.len() > 3 * 150_000,
+            "too few pixels compared: {}",
+            errors.len() / 3
+        );
+        if target.fx < cam.fx {
+            assert!(black > 0, "a zoomed-out view shows the source's border");
+        }
+    }
+    // Sanity: not undistorting (identity resampling) is clearly wrong somewhere.
+    let same = undistort_image(&src, &cam.pinhole(), &cam.pinhole());
+    let worst = same
+        .enumerate_pixels()
+        .map(|(u, v, px)| (px[0] as f64 - colour(DVec2::new(u as f64, v as f64))[0]).abs())
+        .fold(0.0, f64::max);
+    assert!(
+        worst > 50.0,
+        "distortion too weak for the test to mean anything: {worst}"
+    );
 }
