@@ -4,6 +4,7 @@ use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
 
+use splatting_tapir::eval::plot::write_plot;
 use splatting_tapir::eval::trajectory::write_atomically;
 use splatting_tapir::eval::{
     absolute_error, align, relative_error, Alignment, ErrorStats, Trajectory,
@@ -45,6 +46,9 @@ enum Command {
         /// Where to write the JSON report (default: next to --est, `.eval.json`).
         #[arg(long)]
         json: Option<PathBuf>,
+        /// Where to write the figure (default: next to --est, `.eval.png`).
+        #[arg(long)]
+        plot: Option<PathBuf>,
     },
 }
 
@@ -71,6 +75,7 @@ fn eval(
     max_diff: f64,
     delta: usize,
     json: Option<PathBuf>,
+    plot: Option<PathBuf>,
 ) -> anyhow::Result<()> {
     let full_reference = Trajectory::read_any(gt)?;
     let full_estimate = Trajectory::read_any(est)?;
@@ -121,6 +126,15 @@ fn eval(
     let out = json.unwrap_or_else(|| est.with_extension("eval.json"));
     write_atomically(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
     println!("\nreport: {}", out.display());
+    let figure = plot.unwrap_or_else(|| est.with_extension("eval.png"));
+    let title = format!(
+        "{} vs {} ({alignment:?} alignment): ATE rmse {:.4} m",
+        est.file_name().unwrap_or_default().to_string_lossy(),
+        gt.file_name().unwrap_or_default().to_string_lossy(),
+        ape.translation_stats.rmse
+    );
+    write_plot(&figure, &reference, &aligned, &ape.translation, &title)?;
+    println!("figure: {}", figure.display());
     Ok(())
 }
 
@@ -137,7 +151,8 @@ fn main() -> anyhow::Result<()> {
             max_diff,
             delta,
             json,
-        } => eval(&gt, &est, align, max_diff, delta, json)?,
+            plot,
+        } => eval(&gt, &est, align, max_diff, delta, json, plot)?,
         Command::Selftest => {
             let ctx = gpu()?;
             println!("{}\n", ctx.describe());

@@ -168,6 +168,7 @@ fn kitti_round_trip_and_errors() {
 fn eval_command_prints_the_table_and_writes_json() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("report.json");
+    let png = dir.path().join("figure.png");
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
         .args(["eval", "--gt"])
         .arg(fixture("gt.tum"))
@@ -175,6 +176,8 @@ fn eval_command_prints_the_table_and_writes_json() {
         .arg(fixture("est.tum"))
         .arg("--json")
         .arg(&json)
+        .arg("--plot")
+        .arg(&png)
         .output()
         .unwrap();
     assert!(
@@ -200,4 +203,11 @@ fn eval_command_prints_the_table_and_writes_json() {
         "{rmse} vs evo {}",
         evo_sim3[0]
     );
+    // The figure: both paths (dark, blue) and the error curve (red) are drawn.
+    let figure = image::open(&png).unwrap().into_rgb8();
+    assert_eq!(figure.dimensions(), (1400, 640));
+    let count = |want: [u8; 3]| figure.pixels().filter(|p| p.0 == want).count();
+    for colour in [[40, 40, 40], [30, 110, 220], [210, 50, 40]] {
+        assert!(count(colour) > 500, "{colour:?}: {}", count(colour));
+    }
 }

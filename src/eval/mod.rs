@@ -3,6 +3,7 @@
 //! against `evo` fixtures in the tests).
 
 pub mod metrics;
+pub mod plot;
 pub mod trajectory;
 
 pub use metrics::{
