@@ -16,5 +16,6 @@ pub mod gpu;
 pub mod ops;
 pub mod pose;
 pub mod selftest;
+pub mod synth;
 
 pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

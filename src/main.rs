@@ -3,6 +3,7 @@
 use anyhow::{bail, Context};
 use clap::{Parser, Subcommand};
 use std::path::{Path, PathBuf};
+use std::str::FromStr;
 
 use splatting_tapir::eval::plot::write_plot;
 use splatting_tapir::eval::trajectory::write_atomically;
@@ -10,6 +11,7 @@ use splatting_tapir::eval::{
     absolute_error, align, relative_error, Alignment, ErrorStats, Trajectory,
 };
 use splatting_tapir::gpu::{ContextOptions, GpuContext};
+use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
 
 /// Video to camera poses, point cloud and 3D Gaussian Splatting on the GPU.
 #[derive(Parser)]
@@ -25,6 +27,30 @@ enum Command {
     Info,
     /// Run every kernel family on the GPU and compare with the CPU reference.
     Selftest,
+    /// Render a synthetic RGB-D sequence with known poses (TUM layout).
+    Synth {
+        /// textured-room, textureless-room, forward or orbit.
+        #[arg(long, value_parser = SceneKind::from_str)]
+        scene: SceneKind,
+        /// Number of frames.
+        #[arg(long, default_value_t = 60)]
+        frames: usize,
+        /// Image width.
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        /// Image height.
+        #[arg(long, default_value_t = 480)]
+        height: u32,
+        /// Output folder.
+        #[arg(long)]
+        out: PathBuf,
+        /// Render through a distorting lens (recorded in calibration.txt).
+        #[arg(long)]
+        distortion: bool,
+        /// Also write depth_corrupted/ (scale error, smooth bias, noise).
+        #[arg(long)]
+        corrupt_depth: bool,
+    },
     /// Compare an estimated trajectory with ground truth (APE and RPE, as evo computes them).
     Eval {
         /// Ground-truth trajectory (TUM, or KITTI poses).
@@ -153,6 +179,31 @@ fn main() -> anyhow::Result<()> {
             json,
             plot,
         } => eval(&gt, &est, align, max_diff, delta, json, plot)?,
+        Command::Synth {
+            scene,
+            frames,
+            width,
+            height,
+            out,
+            distortion,
+            corrupt_depth,
+        } => {
+            let options = SynthOptions {
+                scene,
+                frames,
+                width,
+                height,
+                distortion,
+                corrupt_depth,
+            };
+            let start = std::time::Instant::now();
+            let summary = write_sequence(&out, &options)?;
+            println!(
+                "{frames} frames {width}x{height} of {scene:?} written to {} in {:.1} s",
+                summary.root.display(),
+                start.elapsed().as_secs_f64()
+            );
+        }
         Command::Selftest => {
             let ctx = gpu()?;
             println!("{}\n", ctx.describe());

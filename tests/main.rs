@@ -17,4 +17,5 @@ mod reduce;
 mod resample;
 mod shaders;
 mod simsync;
+mod synth;
 mod weights;
