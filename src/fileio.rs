@@ -70,11 +70,7 @@ impl From<TrajectoryError> for FileError {
     fn from(e: TrajectoryError) -> Self {
         match e {
             TrajectoryError::Io { path, error } => FileError::Io { path, error },
-            TrajectoryError::Parse { path, line, msg } => FileError::Parse {
-                path,
-                line,
-                msg: format!("{msg} (expected 'timestamp tx ty tz qx qy qz qw')"),
-            },
+            TrajectoryError::Parse { path, line, msg } => FileError::Parse { path, line, msg },
         }
     }
 }

@@ -208,3 +208,34 @@ fn eval_associates_trajectories_by_timestamp() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("--max-diff"), "{err}");
 }
+
+#[test]
+fn malformed_kitti_poses_name_file_and_line() {
+    let dir = tempfile::tempdir().unwrap();
+    let seq = dir.path().join("sequences/02");
+    std::fs::create_dir_all(seq.join("image_0")).unwrap();
+    std::fs::create_dir_all(dir.path().join("poses")).unwrap();
+    let src = fixture("kitti/sequences/00");
+    std::fs::copy(src.join("calib.txt"), seq.join("calib.txt")).unwrap();
+    for i in 0..2 {
+        let name = format!("image_0/{i:06}.png");
+        std::fs::copy(src.join(&name), seq.join(&name)).unwrap();
+    }
+    std::fs::write(
+        dir.path().join("poses/02.txt"),
+        "1 0 0 0 0 1 0 0 0 0 1 0\n1 0 0 0 0 1 0 0 0 0 1\n",
+    )
+    .unwrap();
+    let e = KittiSequence::open(dir.path(), "02", KittiCamera::Gray)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("poses/02.txt:2:") && e.contains("11 fields") && !e.contains("qw"),
+        "{e}"
+    );
+    std::fs::write(dir.path().join("poses/02.txt"), "1 0 0 0 0 1 0 0 0 0 1 0\n").unwrap();
+    let e = KittiSequence::open(dir.path(), "02", KittiCamera::Gray)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("1 poses for 2 images"), "{e}");
+}

@@ -296,7 +296,16 @@ impl TumDataset {
         };
         let gt_path = root.join("groundtruth.txt");
         let groundtruth = if gt_path.exists() {
-            Some(Trajectory::read_tum(&gt_path)?)
+            Some(
+                Trajectory::read_tum(&gt_path).map_err(|e| match FileError::from(e) {
+                    FileError::Parse { path, line, msg } => FileError::Parse {
+                        path,
+                        line,
+                        msg: format!("{msg} (expected 'timestamp tx ty tz qx qy qz qw')"),
+                    },
+                    other => other,
+                })?,
+            )
         } else {
             None
         };
