@@ -246,6 +246,36 @@ fn real_ffmpeg_decodes_a_generated_video() {
         .unwrap()
         .map(Result::unwrap)
         .collect();
-    assert_eq!(frames.len(), 3);
+    assert_eq!(
+        frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+        [0, 4, 8]
+    );
     assert_eq!(frames[0].image.dimensions(), (64, 48));
+    // ffmpeg's own PNG export of the same video (frame_1 .. frame_10, so
+    // natural order matters) must match the rawvideo pipe pixel for pixel.
+    let pngs = dir.path().join("pngs");
+    std::fs::create_dir(&pngs).unwrap();
+    let status = std::process::Command::new(&tools.ffmpeg)
+        .args(["-v", "error", "-i"])
+        .arg(&video)
+        .arg(pngs.join("frame_%d.png"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let folder = FrameSource::folder(&pngs).unwrap();
+    let all = FrameOptions::default();
+    for (a, b) in src.frames(&all).unwrap().zip(folder.frames(&all).unwrap()) {
+        let (a, b) = (a.unwrap(), b.unwrap());
+        assert_eq!(b.name, format!("frame_{}.png", a.index + 1));
+        assert!(
+            a.image == b.image,
+            "frame {} differs from {}",
+            a.index,
+            b.name
+        );
+    }
+    assert_ne!(
+        frames[0].image, frames[1].image,
+        "testsrc changes over time"
+    );
 }
