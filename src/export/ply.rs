@@ -48,7 +48,7 @@ pub fn write(path: &Path, points: &[ColoredPoint]) -> Result<(), FileError> {
     write_atomically(path, &encode(points))
 }
 
-/// Reads a file with exactly the layout [`write`] produces.
+/// Reads a file with exactly the layout [`write()`] produces.
 pub fn read(path: &Path) -> Result<Vec<ColoredPoint>, FileError> {
     let bytes = std::fs::read(path).map_err(|e| FileError::io(path, e))?;
     let end = b"end_header\n";
