@@ -8,12 +8,17 @@
 //! [`depth`] is Depth-Anything on the engine.
 
 pub mod camera;
+pub mod datasets;
 pub mod depth;
 pub mod eval;
+pub mod export;
+pub mod fileio;
+pub mod frames;
 pub mod gpu;
 pub mod npy;
 pub mod ops;
 pub mod pose;
 pub mod selftest;
+pub mod synth;
 
 pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

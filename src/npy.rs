@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use crate::eval::trajectory::{write_atomically, TrajectoryError};
+use crate::fileio::{write_atomically, FileError};
 
 /// Element types written here.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -47,13 +47,13 @@ pub fn encode(dtype: Dtype, shape: &[usize], data: &[u8]) -> Vec<u8> {
 }
 
 /// Writes float32 data atomically.
-pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), TrajectoryError> {
+pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), FileError> {
     assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
     write_atomically(path, &encode(Dtype::F32, shape, bytemuck::cast_slice(data)))
 }
 
 /// Writes booleans atomically.
-pub fn write_bool(path: &Path, shape: &[usize], data: &[bool]) -> Result<(), TrajectoryError> {
+pub fn write_bool(path: &Path, shape: &[usize], data: &[bool]) -> Result<(), FileError> {
     assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
     let bytes: Vec<u8> = data.iter().map(|&b| b as u8).collect();
     write_atomically(path, &encode(Dtype::Bool, shape, &bytes))

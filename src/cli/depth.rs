@@ -8,6 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use splatting_tapir::depth::{
     output, ConfigSource, DepthEstimator, DepthKind, Preprocess, SizeRule, Version,
 };
+use splatting_tapir::frames::{FrameOptions, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 
 /// Options of the `depth` command.
@@ -33,8 +34,14 @@ pub struct DepthArgs {
     /// Target side of the network input.
     #[arg(long, default_value_t = 518)]
     size: usize,
-    /// An image, or a folder of images (processed in natural order).
+    /// An image, a folder of images (natural order), or a video (needs ffmpeg).
     input: PathBuf,
+    /// Take every k-th frame.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// At most this many frames.
+    #[arg(long)]
+    max_frames: Option<usize>,
     /// Output folder: <stem>.npy, <stem>.png (16-bit), <stem>.preview.png per frame.
     #[arg(long)]
     out: PathBuf,
@@ -49,49 +56,57 @@ fn is_image(p: &Path) -> bool {
         .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
 }
 
-/// Splits a name into text and number runs so `frame_2` sorts before `frame_10`.
-fn natural_key(name: &str) -> Vec<(String, u128)> {
-    let mut key = Vec::new();
-    let mut chars = name.chars().peekable();
-    while let Some(&c) = chars.peek() {
-        let digit = c.is_ascii_digit();
-        let mut run = String::new();
-        while let Some(&c) = chars.peek() {
-            if c.is_ascii_digit() != digit {
-                break;
-            }
-            run.push(c);
-            chars.next();
-        }
-        key.push(if digit {
-            (String::new(), run.parse().unwrap_or(u128::MAX))
-        } else {
-            (run, 0)
-        });
+/// How many frames will come, and the frames with the output stem of each.
+fn frames(input: &Path, a: &DepthArgs) -> anyhow::Result<(usize, Frames)> {
+    if input.is_file() && is_image(input) {
+        let image = image::open(input)
+            .with_context(|| format!("cannot read frame {}", input.display()))?
+            .to_rgb8();
+        let stem = input.file_stem().unwrap_or_default().to_string_lossy();
+        return Ok((1, Frames::One(Some((stem.into_owned(), image)))));
     }
-    key
+    let source = FrameSource::open(input, &VideoTools::default())?;
+    let options = FrameOptions {
+        stride: a.stride,
+        max_frames: a.max_frames,
+        ..FrameOptions::default()
+    };
+    let count = options.select(source.len())?.len();
+    Ok((count, Frames::Source(source.frames(&options)?)))
 }
 
-fn inputs(input: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    if input.is_file() {
-        return Ok(vec![input.to_path_buf()]);
+/// A single image or a frame source; yields (output stem, pixels).
+enum Frames {
+    One(Option<(String, image::RgbImage)>),
+    Source(splatting_tapir::frames::Frames),
+}
+
+impl Iterator for Frames {
+    type Item = anyhow::Result<(String, image::RgbImage)>;
+
+    fn next(&mut self) -> Option<Self::Item> {
+        match self {
+            Frames::One(one) => one.take().map(Ok),
+            Frames::Source(frames) => frames.next().map(|f| {
+                let f = f?;
+                // Folder frames keep their file stem; video frames are numbered.
+                let stem = match f.name.split_once('#') {
+                    Some(_) => format!("frame_{:06}", f.index),
+                    None => Path::new(&f.name)
+                        .file_stem()
+                        .unwrap_or_default()
+                        .to_string_lossy()
+                        .into_owned(),
+                };
+                Ok((stem, f.image))
+            }),
+        }
     }
-    let entries =
-        std::fs::read_dir(input).with_context(|| format!("cannot read {}", input.display()))?;
-    let mut files: Vec<PathBuf> = entries
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_file() && is_image(p))
-        .collect();
-    files.sort_by_key(|p| natural_key(&p.file_name().unwrap_or_default().to_string_lossy()));
-    if files.is_empty() {
-        bail!("{} holds no .png/.jpg images", input.display());
-    }
-    Ok(files)
 }
 
 /// Runs the command.
 pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
-    let files = inputs(&a.input)?;
+    let (count, inputs) = frames(&a.input, &a)?;
     let source = match &a.config {
         Some(p) => ConfigSource::HfJson(p),
         None => ConfigSource::Infer(
@@ -115,38 +130,35 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
         ..estimator.preprocess
     };
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
-    let bar = ProgressBar::new(files.len() as u64).with_style(
+    let bar = ProgressBar::new(count as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {elapsed} (eta {eta}) {msg}")
             .expect("valid template"),
     );
-    let mut skipped = 0;
-    for file in &files {
-        let stem = file.file_stem().unwrap_or_default().to_string_lossy();
+    let (mut done, mut skipped) = (0, 0);
+    for frame in inputs {
+        let (stem, image) = frame?;
         let npy = a.out.join(format!("{stem}.npy"));
         let png = a.out.join(format!("{stem}.png"));
         let preview = a.out.join(format!("{stem}.preview.png"));
+        bar.inc(1);
         if !a.overwrite && npy.exists() && png.exists() && preview.exists() {
             skipped += 1;
-            bar.inc(1);
             continue;
         }
-        bar.set_message(stem.to_string());
-        let image = image::open(file)
-            .with_context(|| format!("cannot read frame {}", file.display()))?
-            .to_rgb8();
+        bar.set_message(stem.clone());
         let map = estimator.predict(ctx, &image)?;
         output::write_npy(&map, &npy)?;
         output::write_png16(&map, &png)?;
         output::write_preview(&map, &preview)?;
-        bar.inc(1);
+        done += 1;
     }
-    bar.finish_with_message("done");
+    bar.finish_and_clear();
     if skipped > 0 {
         println!(
             "{skipped} frames already done in {} (--overwrite recomputes them)",
             a.out.display()
         );
     }
-    println!("{} depth maps in {}", files.len(), a.out.display());
+    println!("{done} depth maps written to {}", a.out.display());
     Ok(())
 }

@@ -48,6 +48,9 @@ pub enum DepthError {
         /// OS error.
         error: std::io::Error,
     },
+    /// An output could not be written.
+    #[error(transparent)]
+    File(#[from] crate::fileio::FileError),
     /// An input has the wrong shape or size.
     #[error("depth input: {0}")]
     Input(String),

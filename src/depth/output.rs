@@ -6,34 +6,15 @@ use std::path::Path;
 use image::{ImageBuffer, Luma, Rgb, RgbImage};
 
 use super::{DepthError, DepthKind, DepthMap};
-use crate::eval::trajectory::write_atomically;
+use crate::fileio::write_png;
 
-fn io_error(path: &Path, e: impl std::fmt::Display) -> DepthError {
-    DepthError::Io {
-        path: path.to_path_buf(),
-        error: std::io::Error::other(e.to_string()),
-    }
-}
-
-fn encode_png<P: image::Pixel<Subpixel = S> + image::PixelWithColorType, S: image::Primitive>(
-    img: &ImageBuffer<P, Vec<S>>,
-    path: &Path,
-) -> Result<(), DepthError>
-where
-    [S]: image::EncodableLayout,
-{
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| io_error(path, e))?;
-    write_atomically(path, &bytes).map_err(|e| io_error(path, e))
+fn file_error(e: crate::fileio::FileError) -> DepthError {
+    DepthError::File(e)
 }
 
 /// `H x W` float32 `.npy`.
 pub fn write_npy(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
-    crate::npy::write_f32(path, &[map.height, map.width], &map.data).map_err(|e| io_error(path, e))
+    crate::npy::write_f32(path, &[map.height, map.width], &map.data).map_err(file_error)
 }
 
 /// The finite range of the map (0..1 if empty).
@@ -70,7 +51,7 @@ pub fn write_png16(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
         map.data.iter().map(|&v| to_u16(v)).collect(),
     )
     .expect("buffer of the right size");
-    encode_png(&img, path)
+    write_png(path, &img).map_err(file_error)
 }
 
 /// Google's Turbo colour map, polynomial approximation (t in 0..1).
@@ -126,5 +107,5 @@ pub fn preview(map: &DepthMap) -> RgbImage {
 
 /// Writes [`preview`] as a PNG.
 pub fn write_preview(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
-    encode_png(&preview(map), path)
+    write_png(path, &preview(map)).map_err(file_error)
 }

@@ -1,7 +1,6 @@
 //! Timestamped camera-to-world poses and the TUM trajectory format
 //! (`timestamp tx ty tz qx qy qz qw`, one pose per line, `#` comments).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DQuat, DVec3};
@@ -17,6 +16,17 @@ pub struct Pose {
 }
 
 impl Pose {
+    /// A camera at `eye` looking at `target` (OpenCV axes: x right, y down,
+    /// z forward), with image "up" (−y) towards `up`.
+    pub fn look_at(eye: DVec3, target: DVec3, up: DVec3) -> Pose {
+        let z = (target - eye).normalize();
+        let x = z.cross(up).normalize();
+        Pose {
+            rotation: DMat3::from_cols(x, z.cross(x), z),
+            translation: eye,
+        }
+    }
+
     /// `self⁻¹ · other`: `other` expressed in `self`'s frame.
     pub fn relative_to(&self, other: &Pose) -> Pose {
         let rt = self.rotation.transpose();
@@ -81,6 +91,27 @@ impl Trajectory {
     /// Whether there are no poses.
     pub fn is_empty(&self) -> bool {
         self.poses.is_empty()
+    }
+
+    /// The poses at `indices`, in that order.
+    pub fn select(&self, indices: impl IntoIterator<Item = usize>) -> Trajectory {
+        let mut t = Trajectory::default();
+        for i in indices {
+            t.timestamps.push(self.timestamps[i]);
+            t.poses.push(self.poses[i]);
+        }
+        t
+    }
+
+    /// The poses of `self` and `other` whose timestamps associate within
+    /// `max_difference` seconds (the TUM benchmark's greedy association,
+    /// [`crate::datasets::associate`]), as two trajectories of equal length.
+    pub fn associate(&self, other: &Trajectory, max_difference: f64) -> (Trajectory, Trajectory) {
+        let pairs = crate::datasets::associate(&self.timestamps, &other.timestamps, max_difference);
+        (
+            self.select(pairs.iter().map(|p| p.0)),
+            other.select(pairs.iter().map(|p| p.1)),
+        )
     }
 
     /// Parses TUM text; `path` only labels errors.
@@ -253,14 +284,8 @@ impl Trajectory {
 /// Writes `bytes` to a temporary file beside `path`, then renames it over
 /// `path`, so readers never see a half-written file.
 pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), TrajectoryError> {
-    let io = |error| TrajectoryError::Io {
+    crate::fileio::replace_file(path, bytes).map_err(|error| TrajectoryError::Io {
         path: path.to_path_buf(),
         error,
-    };
-    let mut tmp = path.as_os_str().to_owned();
-    tmp.push(format!(".tmp{}", std::process::id()));
-    let tmp = PathBuf::from(tmp);
-    let mut f = std::fs::File::create(&tmp).map_err(io)?;
-    f.write_all(bytes).and_then(|_| f.sync_all()).map_err(io)?;
-    std::fs::rename(&tmp, path).map_err(io)
+    })
 }
