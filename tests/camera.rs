@@ -75,6 +75,13 @@ fn field_of_view_default() {
     assert!((cam.fx - 320.0).abs() < 1e-9 && cam.fy == cam.fx);
     assert_eq!((cam.cx, cam.cy), (319.5, 239.5));
     assert!(cam.distortion.is_none());
+    // The documented guess for uncalibrated video: f = 1.2 x the longer side.
+    let g = Camera::guess(1920, 1080);
+    assert!(
+        (g.fx - 2304.0).abs() < 1e-9 && (g.fy - 2304.0).abs() < 1e-9,
+        "{g:?}"
+    );
+    assert_eq!((g.cx, g.cy), (959.5, 539.5));
 }
 
 #[test]

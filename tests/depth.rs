@@ -544,7 +544,23 @@ fn depth_command_writes_three_outputs_per_frame() {
         let preview = image::open(out.join(format!("{stem}.preview.png"))).unwrap();
         assert_eq!((preview.width(), preview.height()), (60, 45));
     }
-    // A re-run reuses finished frames; an unreadable frame is named.
+    // A re-run reuses finished frames.
+    let before = std::fs::metadata(out.join("frame_2.npy"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    let r = run(&frames);
+    let stdout = String::from_utf8_lossy(&r.stdout);
+    assert!(
+        r.status.success() && stdout.contains("3 frames already done"),
+        "{stdout}"
+    );
+    let after = std::fs::metadata(out.join("frame_2.npy"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert_eq!(before, after, "finished frames are not rewritten");
+    // An unreadable frame is named.
     std::fs::write(frames.join("frame_3.png"), b"not a png").unwrap();
     let r = run(&frames);
     let err = String::from_utf8_lossy(&r.stderr);

@@ -6,7 +6,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use splatting_tapir::depth::{
-    output, ConfigSource, DepthEstimator, DepthKind, Preprocess, SizeRule, Version,
+    output, ConfigSource, DepthEstimator, DepthKind, DepthMap, Preprocess, SizeRule, Version,
 };
 use splatting_tapir::frames::{FrameOptions, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
@@ -134,24 +134,59 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {elapsed} (eta {eta}) {msg}")
             .expect("valid template"),
     );
+    // Three stages so the GPU is not idle while frames are decoded and
+    // prepared, or while results are encoded and written: a reader thread, the
+    // GPU on this thread, a writer thread, joined by short queues.
+    let outputs =
+        |stem: &str| ["npy", "png", "preview.png"].map(|ext| a.out.join(format!("{stem}.{ext}")));
+    let preprocess = estimator.preprocess;
     let (mut done, mut skipped) = (0, 0);
-    for frame in inputs {
-        let (stem, image) = frame?;
-        let npy = a.out.join(format!("{stem}.npy"));
-        let png = a.out.join(format!("{stem}.png"));
-        let preview = a.out.join(format!("{stem}.preview.png"));
-        bar.inc(1);
-        if !a.overwrite && npy.exists() && png.exists() && preview.exists() {
-            skipped += 1;
-            continue;
-        }
-        bar.set_message(stem.clone());
-        let map = estimator.predict(ctx, &image)?;
-        output::write_npy(&map, &npy)?;
-        output::write_png16(&map, &png)?;
-        output::write_preview(&map, &preview)?;
-        done += 1;
-    }
+    std::thread::scope(|scope| -> anyhow::Result<()> {
+        let (to_gpu, from_reader) = std::sync::mpsc::sync_channel(2);
+        let (to_writer, from_gpu) = std::sync::mpsc::sync_channel::<(String, DepthMap)>(2);
+        scope.spawn(move || {
+            for frame in inputs {
+                let job = frame.map(|(stem, image)| {
+                    let exists = outputs(&stem).iter().all(|p| p.exists());
+                    let prepared = (a.overwrite || !exists).then(|| preprocess.prepare(&image));
+                    (stem, prepared)
+                });
+                let failed = job.is_err();
+                if to_gpu.send(job).is_err() || failed {
+                    break;
+                }
+            }
+        });
+        let writer = scope.spawn(move || -> anyhow::Result<()> {
+            for (stem, map) in from_gpu {
+                let [npy, png, preview] = outputs(&stem);
+                output::write_npy(&map, &npy)?;
+                output::write_png16(&map, &png)?;
+                output::write_preview(&map, &preview)?;
+            }
+            Ok(())
+        });
+        let gpu = (|| -> anyhow::Result<()> {
+            for job in from_reader {
+                let (stem, prepared) = job?;
+                bar.inc(1);
+                let Some(prepared) = prepared else {
+                    skipped += 1;
+                    continue;
+                };
+                bar.set_message(stem.clone());
+                let map = estimator.infer(ctx, &prepared)?;
+                done += 1;
+                if to_writer.send((stem, map)).is_err() {
+                    break; // the writer failed; its error is reported below
+                }
+            }
+            Ok(())
+        })();
+        drop(to_writer);
+        let written = writer.join().expect("writer thread panicked");
+        gpu.and(written)
+    })?;
     bar.finish_and_clear();
     if skipped > 0 {
         println!(

@@ -21,7 +21,7 @@ use thiserror::Error;
 pub use config::{DepthConfig, DepthKind, EncoderSize, Version};
 pub use model::{DepthModel, PosInterpolation, Stages};
 pub use naming::Naming;
-pub use preprocess::{Preprocess, SizeRule};
+pub use preprocess::{Prepared, Preprocess, SizeRule};
 
 use crate::gpu::{GpuContext, GpuError, Tensor, WeightError, Weights};
 use crate::ops::Resize;
@@ -156,10 +156,16 @@ impl DepthEstimator {
 
     /// Depth for one frame, at the frame's resolution.
     pub fn predict(&self, ctx: &GpuContext, image: &RgbImage) -> Result<DepthMap, DepthError> {
-        let (pixels, (h, w)) = self.preprocess.pixels(image);
-        let input = Tensor::from_slice(ctx, &pixels, &[1, 3, h, w])?;
+        self.infer(ctx, &self.preprocess.prepare(image))
+    }
+
+    /// The GPU part of [`DepthEstimator::predict`], for frame loops that
+    /// prepare the next frame on another thread ([`Preprocess::prepare`]).
+    pub fn infer(&self, ctx: &GpuContext, frame: &Prepared) -> Result<DepthMap, DepthError> {
+        let (h, w) = frame.input_size;
+        let input = Tensor::from_slice(ctx, &frame.pixels, &[1, 3, h, w])?;
         let raw = self.model.forward(ctx, &input)?;
-        let (fw, fh) = (image.width() as usize, image.height() as usize);
+        let (fh, fw) = frame.frame_size;
         let resize = match self.postprocess {
             Postprocess::Bicubic => Resize::bicubic((fh, fw)),
             Postprocess::Bilinear => Resize::bilinear((fh, fw), true),

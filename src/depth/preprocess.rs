@@ -91,6 +91,28 @@ impl Preprocess {
         let resized = resize_bicubic_pil(image, ow as u32, oh as u32);
         (normalise(&resized), (oh, ow))
     }
+
+    /// [`Preprocess::pixels`] plus the frame's size: the CPU half of a
+    /// prediction, independent of the GPU so it can run on another thread.
+    pub fn prepare(&self, image: &RgbImage) -> Prepared {
+        let (pixels, input_size) = self.pixels(image);
+        Prepared {
+            pixels,
+            input_size,
+            frame_size: (image.height() as usize, image.width() as usize),
+        }
+    }
+}
+
+/// A frame ready for the network.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Prepared {
+    /// Normalised planar pixels `[3, H, W]`.
+    pub pixels: Vec<f32>,
+    /// Network input `(H, W)`.
+    pub input_size: (usize, usize),
+    /// The frame's `(height, width)`, the size of the returned depth.
+    pub frame_size: (usize, usize),
 }
 
 /// `(x / 255 - mean) / std`, planar `[3, H, W]`.
