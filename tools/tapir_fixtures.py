@@ -1,0 +1,119 @@
+#!/usr/bin/env python3
+"""Writes the TAPIR / BootsTAPIR parity fixtures in tests/fixtures/tapir/.
+
+The reference is Google DeepMind's PyTorch TAPIR (tapnet/torch/tapir_model.py). Every parameter
+is filled from the seeded generator in tools/synthetic.py (the Rust tests implement the same one
+and regenerate the identical checkpoint, torch state_dict names and shapes, in a temp dir), the
+model runs on small rendered videos (committed PNGs from `splatting-tapir synth`), and queries,
+outputs and intermediates are saved.
+
+Pinned: torch 2.5.1, numpy 2.4.6, safetensors 0.8.0, dm-tree 0.1.10, einshape 1.0, tapnet at
+c2cbab81 (pass the checkout: only tapnet/torch is imported).
+
+    git clone https://github.com/google-deepmind/tapnet /tmp/tapnet-src
+    python3 tools/tapir_fixtures.py --tapnet /tmp/tapnet-src
+
+Per case `<name>.safetensors` (+ `<name>.tensors.json`, the state_dict names and shapes):
+  query_points [1,N,3] (t, y, x) input pixels; tracks [1,N,T,2]; occlusion, expected_dist [1,N,T]
+  unrefined_tracks.i, unrefined_occlusion.i, unrefined_expected_dist.i: the cost-volume estimate
+    (i = 0) and each refinement iteration before the last
+  query_lowres.r, query_hires.r [1,N,C]: query features per resolution r
+  lowres_sub.r, hires_sub.r: feature grids of frame 0, every 4th cell, first 8 channels
+and `<name>.json` with the variant, the frames folder, the refinement resolutions used.
+"""
+import argparse
+import json
+import os
+import sys
+
+import numpy as np
+import torch
+from PIL import Image
+from safetensors.numpy import save_file
+
+sys.path.insert(0, os.path.dirname(__file__))
+import synthetic  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+OUT = os.path.join(HERE, "..", "tests", "fixtures", "tapir")
+SEED = 20241215
+
+
+def load_video(folder):
+    names = sorted(os.listdir(folder))
+    frames = [np.asarray(Image.open(os.path.join(folder, n)).convert("RGB")) for n in names]
+    return np.stack(frames)  # [T, H, W, 3] uint8
+
+
+def queries(t, h, w, n, seed):
+    """(t, y, x) in pixels on several frames, from the shared generator."""
+    u = (synthetic.uniform(f"queries{seed}", SEED, 3 * n).reshape(n, 3) + 1.0) / 2.0
+    q = np.stack([np.floor(u[:, 0] * t), u[:, 1] * (h - 1), u[:, 2] * (w - 1)], axis=1)
+    return q.astype(np.float32)
+
+
+def case(tapir_model, name, variant, frames_dir, n_queries):
+    extra = variant == "bootstapir"
+    model = tapir_model.TAPIR(pyramid_level=1 if extra else 0, extra_convs=extra).eval()
+    names = []
+    with torch.no_grad():
+        for k, p in model.state_dict().items():
+            p.copy_(torch.from_numpy(synthetic.values(k, tuple(p.shape), SEED)))
+            names.append([k, list(p.shape)])
+    video_u8 = load_video(frames_dir)
+    t, h, w, _ = video_u8.shape
+    video = torch.from_numpy(video_u8.astype(np.float32) / 255.0 * 2.0 - 1.0)[None]
+    q = torch.from_numpy(queries(t, h, w, n_queries, len(name)))[None]
+    with torch.no_grad():
+        grids = model.get_feature_grids(video, False, None)
+        qf = model.get_query_features(video, False, q, grids, None)
+        out = model(video, q, query_chunk_size=64)
+        out7 = model(video, q, query_chunk_size=7)
+    for key in ("tracks", "occlusion", "expected_dist"):
+        diff = (out[key] - out7[key]).abs().max().item()
+        assert diff < 1e-4, f"chunk size changes {key} by {diff}"
+    t_ = {"query_points": q, "tracks": out["tracks"], "occlusion": out["occlusion"],
+          "expected_dist": out["expected_dist"]}
+    for i, (tr, oc, ed) in enumerate(zip(out["unrefined_tracks"], out["unrefined_occlusion"],
+                                         out["unrefined_expected_dist"])):
+        t_[f"unrefined_tracks.{i}"] = tr
+        t_[f"unrefined_occlusion.{i}"] = oc
+        t_[f"unrefined_expected_dist.{i}"] = ed
+    for r in range(len(qf.lowres)):
+        t_[f"query_lowres.{r}"] = qf.lowres[r]
+        t_[f"query_hires.{r}"] = qf.hires[r]
+        t_[f"lowres_sub.{r}"] = grids.lowres[r][:, 0, ::4, ::4, :8]
+        t_[f"hires_sub.{r}"] = grids.hires[r][:, 0, ::4, ::4, :8]
+    save_file({k: np.ascontiguousarray(v.numpy().astype(np.float32)) for k, v in t_.items()},
+              os.path.join(OUT, f"{name}.safetensors"))
+    with open(os.path.join(OUT, f"{name}.tensors.json"), "w") as f:
+        json.dump(names, f)
+    meta = {"variant": variant, "frames": os.path.relpath(frames_dir, OUT), "seed": SEED,
+            "softmax_temperature": model.softmax_temperature,
+            "resolutions": [list(r) for r in grids.resolutions],
+            "parameters": int(sum(p.numel() for p in model.parameters()))}
+    with open(os.path.join(OUT, f"{name}.json"), "w") as f:
+        json.dump(meta, f, indent=1)
+    print(name, meta, {k: tuple(v.shape) for k, v in t_.items() if "." not in k})
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--tapnet", required=True, help="path of a google-deepmind/tapnet checkout")
+    args = ap.parse_args()
+    sys.path.insert(0, args.tapnet)
+    from tapnet.torch import tapir_model  # noqa: E402
+
+    torch.manual_seed(0)
+    torch.set_num_threads(2)
+    for name, variant, frames, n in [
+        ("tapir_256x256", "tapir", "orbit_256x256", 24),
+        ("bootstapir_256x256", "bootstapir", "orbit_256x256", 24),
+        ("tapir_192x320", "tapir", "forward_192x320", 16),
+        ("bootstapir_192x320", "bootstapir", "forward_192x320", 16),
+    ]:
+        case(tapir_model, name, variant, os.path.join(OUT, frames), n)
+
+
+if __name__ == "__main__":
+    main()
