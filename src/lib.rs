@@ -20,5 +20,6 @@ pub mod ops;
 pub mod pose;
 pub mod selftest;
 pub mod synth;
+pub mod track;
 
 pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

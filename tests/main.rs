@@ -19,4 +19,5 @@ mod resample;
 mod shaders;
 mod simsync;
 mod synth;
+mod track;
 mod weights;
