@@ -4,7 +4,10 @@
 use std::path::Path;
 
 use splatting_tapir::gpu::{synthetic, WeightError, Weights};
-use splatting_tapir::track::{TapirConfig, TapirVariant, TrackError};
+use splatting_tapir::ops::HostTensor;
+use splatting_tapir::track::{Backbone, TapirConfig, TapirVariant, TrackError};
+
+use crate::common::{assert_close, ctx};
 
 /// The seed of tools/tapir_fixtures.py.
 const SEED: u64 = 20241215;
@@ -106,4 +109,76 @@ fn variant_is_detected_and_mismatches_are_refused() {
         msg.contains(conv) && msg.contains("[256, 128, 3, 3]") && msg.contains("[256, 128, 1, 1]"),
         "{msg}"
     );
+}
+
+/// Frame 0 of a fixture video, `[1, 3, H, W]` in [-1, 1] as tapnet scales it.
+fn first_frame(folder: &str) -> HostTensor {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/tapir")
+        .join(folder)
+        .join("frame_0.png");
+    let img = image::open(&path).unwrap().to_rgb8();
+    let (w, h) = (img.width() as usize, img.height() as usize);
+    let mut data = vec![0f32; 3 * h * w];
+    for (i, p) in img.pixels().enumerate() {
+        for c in 0..3 {
+            data[c * h * w + i] = p[c] as f32 / 255.0 * 2.0 - 1.0;
+        }
+    }
+    HostTensor::new(&[1, 3, h, w], data)
+}
+
+/// `[1, H, W, C]` grid -> every 4th cell, first 8 channels (the fixture's sampling).
+fn sub4(x: &HostTensor) -> HostTensor {
+    let (h, w, c) = (x.shape[1], x.shape[2], x.shape[3]);
+    let mut data = Vec::new();
+    for y in (0..h).step_by(4) {
+        for xx in (0..w).step_by(4) {
+            data.extend_from_slice(&x.data[(y * w + xx) * c..(y * w + xx) * c + 8]);
+        }
+    }
+    HostTensor::new(&[1, h.div_ceil(4), w.div_ceil(4), 8], data)
+}
+
+#[test]
+fn feature_grids_match_tapnet() {
+    let dir = tempfile::tempdir().unwrap();
+    // TAPIR at 256x256 and BootsTAPIR (extra convs) at its native 192x320.
+    for (fixture, variant, folder, resolution, level) in [
+        (
+            "tapir_256x256",
+            TapirVariant::Tapir,
+            "orbit_256x256",
+            (256, 256),
+            0,
+        ),
+        (
+            "bootstapir_192x320",
+            TapirVariant::BootsTapir,
+            "forward_192x320",
+            (192, 320),
+            2,
+        ),
+    ] {
+        let config = TapirConfig::new(variant, false);
+        let path = dir.path().join(format!("{fixture}.safetensors"));
+        synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
+        let weights = Weights::open(&path).unwrap();
+        let backbone = Backbone::load(ctx(), &weights, &config).unwrap();
+        let frame = first_frame(folder).to_gpu(ctx()).unwrap();
+        let grids = backbone.forward(ctx(), &frame, resolution).unwrap();
+        let fx = Weights::open(
+            Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("tests/fixtures/tapir")
+                .join(format!("{fixture}.safetensors")),
+        )
+        .unwrap();
+        for (name, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
+            let key = format!("{name}_sub.{level}");
+            let shape = fx.shape_of(&key).unwrap();
+            let want = HostTensor::new(&shape, fx.host(&key, &shape).unwrap());
+            let got = sub4(&HostTensor::from_gpu(ctx(), got).unwrap());
+            assert_close(&got, &want, 1e-4, &format!("{fixture} {name}"));
+        }
+    }
 }

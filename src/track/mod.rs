@@ -1,11 +1,14 @@
 //! Point tracking with TAPIR / BootsTAPIR (Google DeepMind's tapnet).
 //!
-//! So far: the checkpoint side — which variant a file is, every tensor it
-//! must hold, and the errors for files that do not fit. The WGSL inference
-//! is the rest of issue 6.
+//! So far: the checkpoint side (which variant a file is, every tensor it
+//! must hold, the errors for files that do not fit) and the per-frame
+//! feature extractor. Query features, the cost volume and the PIPs
+//! refinement are the rest of issue 6.
 
 #![deny(missing_docs)]
 
+pub mod backbone;
 pub mod config;
 
+pub use backbone::{Backbone, FeatureGrids};
 pub use config::{TapirConfig, TapirVariant, TrackError};
