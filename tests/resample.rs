@@ -1,6 +1,6 @@
 //! Bilinear/bicubic resize, grid_sample and average pooling.
 
-use splatting_tapir::ops::{AvgPool2, GridPadding, GridSample, HostTensor, Resize};
+use splatting_tapir::ops::{AvgPool2, GridPadding, GridSample, HostTensor, Resize, SamplePoints};
 
 use crate::common::{assert_close, ctx, random, TOL};
 
@@ -123,4 +123,36 @@ fn avg_pool_floor_mode() {
     let got = gpu(&AvgPool2.forward(c, &x.to_gpu(c).unwrap()).unwrap());
     assert_eq!(got.shape, vec![2, 3, 4, 4]);
     assert_close(&got, &AvgPool2.reference(&x), TOL, "avg pool");
+}
+
+#[test]
+fn sample_points_trilinear_both_paddings() {
+    let c = ctx();
+    let volume = random(&[2, 3, 5, 7, 8], 14);
+    // In range, fractional t, exactly on cells, past every edge.
+    let mut pts = vec![
+        0.0, 0.0, 0.0, 1.25, 2.5, 3.75, 2.0, 4.0, 6.0, 0.5, -0.4, 6.3, -1.0, 5.2, -2.0, 2.7, 1.1,
+        0.2,
+    ];
+    pts.extend(pts.clone());
+    let points = HostTensor::new(&[2, 6, 3], pts);
+    let (gv, gp) = (volume.to_gpu(c).unwrap(), points.to_gpu(c).unwrap());
+    for padding in [GridPadding::Border, GridPadding::Zeros] {
+        let op = SamplePoints { padding };
+        let got = gpu(&op.forward(c, &gv, &gp).unwrap());
+        assert_close(
+            &got,
+            &op.reference(&volume, &points),
+            TOL,
+            &format!("{padding:?}"),
+        );
+    }
+    // On a cell centre the sample is that cell.
+    let want = &volume.data[..8];
+    let got = gpu(&SamplePoints {
+        padding: GridPadding::Zeros,
+    }
+    .forward(c, &gv, &gp)
+    .unwrap());
+    assert_eq!(&got.data[..8], want);
 }

@@ -111,24 +111,31 @@ fn variant_is_detected_and_mismatches_are_refused() {
     );
 }
 
-/// Frame 0 of a fixture video, `[1, 3, H, W]` in [-1, 1] as tapnet scales it.
-fn first_frame(folder: &str) -> HostTensor {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+/// Frames of a fixture video, `[F, 3, H, W]` in [-1, 1] as tapnet scales them.
+fn video(folder: &str, frames: usize) -> HostTensor {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
         .join("tests/fixtures/tapir")
-        .join(folder)
-        .join("frame_0.png");
-    let img = image::open(&path).unwrap().to_rgb8();
-    let (w, h) = (img.width() as usize, img.height() as usize);
-    let mut data = vec![0f32; 3 * h * w];
-    for (i, p) in img.pixels().enumerate() {
-        for c in 0..3 {
-            data[c * h * w + i] = p[c] as f32 / 255.0 * 2.0 - 1.0;
+        .join(folder);
+    let mut data = Vec::new();
+    let mut size = (0, 0);
+    for f in 0..frames {
+        let img = image::open(dir.join(format!("frame_{f}.png")))
+            .unwrap()
+            .to_rgb8();
+        let (w, h) = (img.width() as usize, img.height() as usize);
+        size = (h, w);
+        let mut planes = vec![0f32; 3 * h * w];
+        for (i, p) in img.pixels().enumerate() {
+            for c in 0..3 {
+                planes[c * h * w + i] = p[c] as f32 / 255.0 * 2.0 - 1.0;
+            }
         }
+        data.extend(planes);
     }
-    HostTensor::new(&[1, 3, h, w], data)
+    HostTensor::new(&[frames, 3, size.0, size.1], data)
 }
 
-/// `[1, H, W, C]` grid -> every 4th cell, first 8 channels (the fixture's sampling).
+/// Frame 0 of a `[F, H, W, C]` grid, every 4th cell, first 8 channels (the fixture's sampling).
 fn sub4(x: &HostTensor) -> HostTensor {
     let (h, w, c) = (x.shape[1], x.shape[2], x.shape[3]);
     let mut data = Vec::new();
@@ -140,15 +147,34 @@ fn sub4(x: &HostTensor) -> HostTensor {
     HostTensor::new(&[1, h.div_ceil(4), w.div_ceil(4), 8], data)
 }
 
+fn fixture(name: &str) -> Weights {
+    Weights::open(
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures/tapir")
+            .join(format!("{name}.safetensors")),
+    )
+    .unwrap()
+}
+
+fn read(w: &Weights, key: &str) -> HostTensor {
+    let shape = w
+        .shape_of(key)
+        .unwrap_or_else(|| panic!("fixture has no {key}"));
+    HostTensor::new(&shape, w.host(key, &shape).unwrap())
+}
+
 #[test]
-fn feature_grids_match_tapnet() {
+fn feature_grids_and_query_features_match_tapnet() {
     let dir = tempfile::tempdir().unwrap();
-    // TAPIR at 256x256 and BootsTAPIR (extra convs) at its native 192x320.
-    for (fixture, variant, folder, resolution, level) in [
+    // TAPIR at 256x256 on two frames (and the queries on them); BootsTAPIR
+    // (extra convs) at its native 192x320 size, the first frame. A frame
+    // costs tens of GFLOP, so the test stays short on lavapipe.
+    for (name, variant, folder, frames, resolution, level) in [
         (
             "tapir_256x256",
             TapirVariant::Tapir,
             "orbit_256x256",
+            2,
             (256, 256),
             0,
         ),
@@ -156,29 +182,49 @@ fn feature_grids_match_tapnet() {
             "bootstapir_192x320",
             TapirVariant::BootsTapir,
             "forward_192x320",
+            1,
             (192, 320),
             2,
         ),
     ] {
         let config = TapirConfig::new(variant, false);
-        let path = dir.path().join(format!("{fixture}.safetensors"));
+        let path = dir.path().join(format!("{name}.safetensors"));
         synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
         let weights = Weights::open(&path).unwrap();
         let backbone = Backbone::load(ctx(), &weights, &config).unwrap();
-        let frame = first_frame(folder).to_gpu(ctx()).unwrap();
-        let grids = backbone.forward(ctx(), &frame, resolution).unwrap();
-        let fx = Weights::open(
-            Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("tests/fixtures/tapir")
-                .join(format!("{fixture}.safetensors")),
-        )
-        .unwrap();
-        for (name, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
-            let key = format!("{name}_sub.{level}");
-            let shape = fx.shape_of(&key).unwrap();
-            let want = HostTensor::new(&shape, fx.host(&key, &shape).unwrap());
+        let clip = video(folder, frames);
+        let grids = backbone
+            .forward(ctx(), &clip.to_gpu(ctx()).unwrap(), resolution)
+            .unwrap();
+        let fx = fixture(name);
+        for (grid, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
+            let want = read(&fx, &format!("{grid}_sub.{level}"));
             let got = sub4(&HostTensor::from_gpu(ctx(), got).unwrap());
-            assert_close(&got, &want, 1e-4, &format!("{fixture} {name}"));
+            assert_close(&got, &want, 1e-4, &format!("{name} {grid} grid"));
+        }
+        if frames > 1 {
+            let q = read(&fx, "query_points");
+            let rows: Vec<usize> = (0..q.shape[1])
+                .filter(|&i| q.data[3 * i] < frames as f32)
+                .collect();
+            assert!(rows.len() >= 4, "queries on the computed frames");
+            let queries: Vec<[f32; 3]> = rows
+                .iter()
+                .map(|&i| [q.data[3 * i], q.data[3 * i + 1], q.data[3 * i + 2]])
+                .collect();
+            let (h, w) = (clip.shape[2], clip.shape[3]);
+            let (lo, hi) = grids.sample(ctx(), &queries, (h, w)).unwrap();
+            for (key, got) in [("query_lowres.0", lo), ("query_hires.0", hi)] {
+                let all = read(&fx, key);
+                let c = all.shape[2];
+                let want: Vec<f32> = rows
+                    .iter()
+                    .flat_map(|&i| all.data[i * c..(i + 1) * c].to_vec())
+                    .collect();
+                let want = HostTensor::new(&[1, rows.len(), c], want);
+                let got = HostTensor::from_gpu(ctx(), &got).unwrap();
+                assert_close(&got, &want, 1e-4, &format!("{name} {key}"));
+            }
         }
     }
 }

@@ -183,3 +183,74 @@ fn avg_pool2(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     let base = plane * rp.in_h * rp.in_w + 2u * oy * rp.in_w + 2u * ox;
     dst[i] = 0.25 * (src[base] + src[base + 1u] + src[base + rp.in_w] + src[base + rp.in_w + 1u]);
 }
+
+struct PointParams {
+    batch: u32,
+    frames: u32,
+    h: u32,
+    w: u32,
+    // Channels / 4.
+    c4: u32,
+    points: u32,
+    // 0 = zeros, 1 = border.
+    padding: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> pp: PointParams;
+@group(0) @binding(1) var<storage, read> volume: array<vec4<f32>>;
+@group(0) @binding(3) var<storage, read_write> sampled4: array<vec4<f32>>;
+
+fn clamp_border(v: f32, size: u32) -> f32 {
+    return select(v, clamp(v, 0.0, f32(size - 1u)), pp.padding == 1u);
+}
+
+// Trilinear samples of a channels-last volume [B, T, H, W, C] at points
+// [B, N, 3] given as (t, y, x) in cell-centre coordinates (what grid_sample
+// with align_corners=False unnormalises to): out [B, N, C], 4 channels per
+// invocation. With 'border' coordinates are clamped into the volume.
+@compute @workgroup_size(WG)
+fn sample_points(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= pp.batch * pp.points * pp.c4 {
+        return;
+    }
+    let c = i % pp.c4;
+    let pt = i / pp.c4;
+    let b = pt / pp.points;
+    let t = clamp_border(grid[pt * 3u], pp.frames);
+    let y = clamp_border(grid[pt * 3u + 1u], pp.h);
+    let x = clamp_border(grid[pt * 3u + 2u], pp.w);
+    let f = floor(vec3<f32>(t, y, x));
+    let l = vec3<f32>(t, y, x) - f;
+    let t0 = i32(f.x);
+    let y0 = i32(f.y);
+    let x0 = i32(f.z);
+    var acc = vec4<f32>();
+    for (var k = 0; k < 8; k++) {
+        let dt = k >> 2u;
+        let dy = (k >> 1u) & 1;
+        let dx = k & 1;
+        let wt = select(1.0 - l.x, l.x, dt == 1);
+        let wy = select(1.0 - l.y, l.y, dy == 1);
+        let wx = select(1.0 - l.z, l.z, dx == 1);
+        let weight = wt * wy * wx;
+        if weight != 0.0 {
+            let tt = t0 + dt;
+            let yy = y0 + dy;
+            let xx = x0 + dx;
+            // Border: a zero-weight neighbour past the edge is never read.
+            acc += weight * corner_at(b, tt, yy, xx, c);
+        }
+    }
+    sampled4[i] = acc;
+}
+
+// One corner of the trilinear stencil: zero outside the volume.
+fn corner_at(b: u32, t: i32, y: i32, x: i32, c: u32) -> vec4<f32> {
+    if t < 0 || y < 0 || x < 0 || t >= i32(pp.frames) || y >= i32(pp.h) || x >= i32(pp.w) {
+        return vec4<f32>();
+    }
+    let cell = ((b * pp.frames + u32(t)) * pp.h + u32(y)) * pp.w + u32(x);
+    return volume[cell * pp.c4 + c];
+}

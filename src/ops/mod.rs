@@ -20,7 +20,7 @@ pub use elementwise::{Binary, BinaryOp, Unary};
 pub use layout::{narrow, Concat, Permute};
 pub use matmul::Matmul;
 pub use reduce::{InstanceNorm, L2Normalize, LayerNorm, Mean, Softmax};
-pub use resample::{AvgPool2, GridPadding, GridSample, Resize, ResizeMode};
+pub use resample::{AvgPool2, GridPadding, GridSample, Resize, ResizeMode, SamplePoints};
 
 /// A CPU tensor: the reference side of every op.
 #[derive(Clone, Debug, PartialEq)]

@@ -50,6 +50,7 @@ pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
         (&SHADER, "bicubic", size_of::<ResizeParams>()),
         (&SHADER, "avg_pool2", size_of::<ResizeParams>()),
         (&SHADER, "grid_sample", size_of::<GridParams>()),
+        (&SHADER, "sample_points", size_of::<PointParams>()),
     ]
 }
 
@@ -342,6 +343,113 @@ impl GridSample {
             }
         }
         HostTensor::new(&out, data)
+    }
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct PointParams {
+    batch: u32,
+    frames: u32,
+    h: u32,
+    w: u32,
+    c4: u32,
+    points: u32,
+    padding: u32,
+    _pad: u32,
+}
+
+/// Trilinear point samples of a channels-last volume `[B, T, H, W, C]` at
+/// points `[B, N, 3]` of (t, y, x) in cell-centre coordinates (cell i spans
+/// i - 0.5 .. i + 0.5), giving `[B, N, C]`: a 5-D `F.grid_sample`
+/// (align_corners=False) with the unnormalisation done by the caller, as
+/// trackers sample feature grids at query points. C must be a multiple of 4.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct SamplePoints {
+    /// Out-of-volume handling.
+    pub padding: GridPadding,
+}
+
+impl SamplePoints {
+    fn params(&self, volume: &[usize], points: &[usize]) -> Result<PointParams> {
+        let (&[b, t, h, w, c], &[pb, n, 3]) = (volume, points) else {
+            return Err(GpuError::shape(
+                "sample_points",
+                format!(
+                    "expects volume [B,T,H,W,C] and points [B,N,3], got {volume:?} and {points:?}"
+                ),
+            ));
+        };
+        if pb != b || c % 4 != 0 || t * h * w == 0 {
+            return Err(GpuError::shape(
+                "sample_points",
+                format!("volume {volume:?} and points {points:?}: same batch, C a multiple of 4"),
+            ));
+        }
+        check_u32("sample_points", b * n * c)?;
+        check_u32("sample_points", b * t * h * w * c)?;
+        Ok(PointParams {
+            batch: b as u32,
+            frames: t as u32,
+            h: h as u32,
+            w: w as u32,
+            c4: (c / 4) as u32,
+            points: n as u32,
+            padding: (self.padding == GridPadding::Border) as u32,
+            _pad: 0,
+        })
+    }
+
+    /// Runs on the GPU.
+    pub fn forward(&self, ctx: &GpuContext, volume: &Tensor, points: &Tensor) -> Result<Tensor> {
+        let p = self.params(volume.shape(), points.shape())?;
+        let c = volume.dim(-1);
+        let y = Tensor::uninit(ctx, &[p.batch as usize, p.points as usize, c])?;
+        let spec = KernelSpec::new(&SHADER, "sample_points").with("WG", WG);
+        let n = (p.batch * p.points * p.c4) as usize;
+        launch(ctx, &spec, &p, &[volume, points, &y], grid_1d(ctx, n, WG))?;
+        Ok(y)
+    }
+
+    /// CPU reference (f64).
+    pub fn reference(&self, volume: &HostTensor, points: &HostTensor) -> HostTensor {
+        let p = self
+            .params(&volume.shape, &points.shape)
+            .expect("valid shapes");
+        let (t, h, w) = (p.frames as usize, p.h as usize, p.w as usize);
+        let c = p.c4 as usize * 4;
+        let mut out = Vec::with_capacity(p.batch as usize * p.points as usize * c);
+        for b in 0..p.batch as usize {
+            for n in 0..p.points as usize {
+                let q = &points.data[(b * p.points as usize + n) * 3..][..3];
+                let coord = |v: f32, size: usize| -> f64 {
+                    match self.padding {
+                        GridPadding::Border => (v as f64).clamp(0.0, (size - 1) as f64),
+                        GridPadding::Zeros => v as f64,
+                    }
+                };
+                let (ct, cy, cx) = (coord(q[0], t), coord(q[1], h), coord(q[2], w));
+                let (ft, fy, fx) = (ct.floor(), cy.floor(), cx.floor());
+                for ch in 0..c {
+                    let mut acc = 0.0;
+                    for (dt, dy, dx) in (0..8).map(|k| (k >> 2, (k >> 1) & 1, k & 1)) {
+                        let (tt, yy, xx) = (ft as i64 + dt, fy as i64 + dy, fx as i64 + dx);
+                        let wgt = (1.0 - (ct - tt as f64).abs())
+                            * (1.0 - (cy - yy as f64).abs())
+                            * (1.0 - (cx - xx as f64).abs());
+                        let inside = (0..t as i64).contains(&tt)
+                            && (0..h as i64).contains(&yy)
+                            && (0..w as i64).contains(&xx);
+                        if inside && wgt != 0.0 {
+                            let cell = ((b * t + tt as usize) * h + yy as usize) * w + xx as usize;
+                            acc += wgt * volume.data[cell * c + ch] as f64;
+                        }
+                    }
+                    out.push(acc as f32);
+                }
+            }
+        }
+        HostTensor::new(&[p.batch as usize, p.points as usize, c], out)
     }
 }
 

@@ -5,8 +5,8 @@
 use super::config::{TapirConfig, TapirVariant, TrackError};
 use crate::gpu::{GpuContext, Result as GpuResult, Tensor, Weights};
 use crate::ops::{
-    Activation, Binary, BinaryOp, Conv2d, InstanceNorm, L2Normalize, LayerNorm, Permute, Resize,
-    Unary,
+    Activation, Binary, BinaryOp, Conv2d, GridPadding, InstanceNorm, L2Normalize, LayerNorm,
+    Permute, Resize, SamplePoints, Unary,
 };
 
 struct Block {
@@ -142,6 +142,42 @@ impl Backbone {
             lowres: unit.forward(ctx, &lowres)?,
             hires: unit.forward(ctx, &hires)?,
         })
+    }
+}
+
+impl FeatureGrids {
+    /// Features at query points `(t, y, x)` in pixels of a `video` (height,
+    /// width) frame, as tapnet's `get_query_features` samples them: trilinear
+    /// with border padding at grid-cell coordinates `y · h / H − ½`,
+    /// `x · w / W − ½` and frame `t`. Returns (lowres `[1, N, 256]`,
+    /// hires `[1, N, 128]`).
+    pub fn sample(
+        &self,
+        ctx: &GpuContext,
+        queries: &[[f32; 3]],
+        video: (usize, usize),
+    ) -> GpuResult<(Tensor, Tensor)> {
+        let at = |grid: &Tensor| -> GpuResult<Tensor> {
+            let s = grid.shape().to_vec();
+            let (gh, gw) = (s[1] as f32, s[2] as f32);
+            let pts: Vec<f32> = queries
+                .iter()
+                .flat_map(|&[t, y, x]| {
+                    [
+                        t,
+                        y * gh / video.0 as f32 - 0.5,
+                        x * gw / video.1 as f32 - 0.5,
+                    ]
+                })
+                .collect();
+            let pts = Tensor::from_slice(ctx, &pts, &[1, queries.len(), 3])?;
+            let volume = grid.reshape(&[1, s[0], s[1], s[2], s[3]])?;
+            SamplePoints {
+                padding: GridPadding::Border,
+            }
+            .forward(ctx, &volume, &pts)
+        };
+        Ok((at(&self.lowres)?, at(&self.hires)?))
     }
 }
 
