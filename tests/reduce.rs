@@ -131,6 +131,15 @@ fn long_lines_and_many_lines() {
         TOL,
         "softmax over 150k",
     );
+    // Too long for one subgroup's loop budget on CPU adapters: the
+    // workgroup-per-line kernel takes over.
+    let x3 = random(&[1, 300_001], 19);
+    assert_close(
+        &gpu(&s.forward(c, &x3.to_gpu(c).unwrap()).unwrap()),
+        &s.reference(&x3),
+        TOL,
+        "softmax over 300k",
+    );
     let g = random(&[150_000], 16);
     let ln = LayerNorm { eps: 1e-5 };
     let got = gpu(&ln.forward(c, &gx, &g.to_gpu(c).unwrap(), None).unwrap());

@@ -12,6 +12,15 @@ pub static SHADER: Shader = Shader {
     source: include_str!("../../shaders/ops/reduce.wgsl"),
 };
 
+/// `shaders/ops/softmax_subgroup.wgsl`.
+pub static SHADER_SOFTMAX_SUBGROUP: Shader = Shader {
+    name: "ops/softmax_subgroup.wgsl",
+    source: include_str!("../../shaders/ops/softmax_subgroup.wgsl"),
+};
+
+/// Lanes per line of the subgroup softmax (llvmpipe's subgroup size).
+const SOFTMAX_SG_WG: u32 = 8;
+
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct LineParams {
@@ -26,10 +35,16 @@ struct LineParams {
 }
 
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    ["softmax", "mean", "l2_normalize", "normalize"]
+    let mut v: Vec<_> = ["softmax", "mean", "l2_normalize", "normalize"]
         .into_iter()
         .map(|e| (&SHADER, e, size_of::<LineParams>()))
-        .collect()
+        .collect();
+    v.push((
+        &SHADER_SOFTMAX_SUBGROUP,
+        "softmax_sg",
+        size_of::<LineParams>(),
+    ));
+    v
 }
 
 /// `shape` seen as `[outer, shape[axis], inner]`.
@@ -121,7 +136,23 @@ impl Softmax {
             y_axis: padded as u32,
             ..line_params("softmax", o, a, i)?
         };
-        run_line(ctx, "softmax", &p, x, &y, None, None)?;
+        // On CPU adapters a subgroup per line (no barriers, exp once) is
+        // faster; it needs subgroups at least WG wide and a line short
+        // enough for one invocation's loop budget.
+        let info = ctx.adapter_info();
+        let sg_iterations = 3 * (p.y_axis.div_ceil(SOFTMAX_SG_WG) as u64) + 8;
+        if ctx.adapter_class() == AdapterClass::Cpu
+            && ctx.features().subgroups
+            && info.subgroup_min_size >= SOFTMAX_SG_WG
+            && ctx.check_loop_budget("softmax_sg", sg_iterations).is_ok()
+        {
+            let spec =
+                KernelSpec::new(&SHADER_SOFTMAX_SUBGROUP, "softmax_sg").with("WG", SOFTMAX_SG_WG);
+            let lines = o * i;
+            launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, lines, 1))?;
+        } else {
+            run_line(ctx, "softmax", &p, x, &y, None, None)?;
+        }
         Ok(y)
     }
 
