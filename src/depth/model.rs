@@ -3,7 +3,7 @@
 //! `DepthAnythingForDepthEstimation` computes it.
 
 use std::cell::RefCell;
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 
 use super::config::{DepthConfig, DepthKind};
 use super::naming::{BlockTensor, Naming};
@@ -526,30 +526,7 @@ fn load_block(
 
 /// Every expected tensor present with its shape, and nothing unexpected.
 fn check_tensors(weights: &Weights, expected: &[(String, Vec<usize>)]) -> Result<(), DepthError> {
-    for (name, shape) in expected {
-        match weights.shape_of(name) {
-            None => {
-                // Let the loader's error (with its close-name hint) speak.
-                weights.host(name, shape)?;
-            }
-            Some(found) if &found != shape => {
-                return Err(WeightError::Shape {
-                    path: weights.path().to_path_buf(),
-                    tensor: name.clone(),
-                    expected: shape.clone(),
-                    found,
-                }
-                .into())
-            }
-            Some(_) => {}
-        }
-    }
-    let known: HashSet<&str> = expected.iter().map(|(n, _)| n.as_str()).collect();
-    let extra: Vec<String> = weights
-        .names()
-        .into_iter()
-        .filter(|n| !known.contains(n.as_str()))
-        .collect();
+    let extra = weights.check_shapes(expected)?;
     if let Some(first) = extra.first() {
         return Err(DepthError::Config {
             path: weights.path().to_path_buf(),

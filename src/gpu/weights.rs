@@ -199,6 +199,38 @@ impl Weights {
         Ok(Tensor::from_slice_unpooled(ctx, &data, expected, name)?)
     }
 
+    /// Checks a whole checkpoint before anything is uploaded: every
+    /// `(name, shape)` present with that shape (the first miss is a
+    /// [`WeightError::Missing`] or [`WeightError::Shape`]). Returns the names
+    /// in the file that are not expected, for the caller to judge.
+    pub fn check_shapes(
+        &self,
+        expected: &[(String, Vec<usize>)],
+    ) -> Result<Vec<String>, WeightError> {
+        for (name, shape) in expected {
+            match self.shape_of(name) {
+                // The lookup's own error carries the close-name hint.
+                None => drop(self.host(name, shape)?),
+                Some(found) if &found != shape => {
+                    return Err(WeightError::Shape {
+                        path: self.path.clone(),
+                        tensor: name.clone(),
+                        expected: shape.clone(),
+                        found,
+                    })
+                }
+                Some(_) => {}
+            }
+        }
+        let known: std::collections::HashSet<&str> =
+            expected.iter().map(|(n, _)| n.as_str()).collect();
+        Ok(self
+            .names()
+            .into_iter()
+            .filter(|n| !known.contains(n.as_str()))
+            .collect())
+    }
+
     /// A view that prefixes every name with `prefix.`, mirroring a PyTorch module path.
     pub fn scope(&self, prefix: impl Into<String>) -> Scope<'_> {
         Scope {

@@ -2,7 +2,6 @@
 //! exact tensor list of tapnet's torch state_dict
 //! (`tapnet/torch/tapir_model.py`, `nets.py`).
 
-use std::collections::HashSet;
 use std::path::PathBuf;
 
 use thiserror::Error;
@@ -156,30 +155,7 @@ impl TapirConfig {
 
     /// Every expected tensor present with its shape, and nothing else.
     pub fn check(&self, weights: &Weights) -> Result<(), TrackError> {
-        let expected = self.tensors();
-        for (name, shape) in &expected {
-            match weights.shape_of(name) {
-                None => {
-                    weights.host(name, shape)?;
-                }
-                Some(found) if &found != shape => {
-                    return Err(WeightError::Shape {
-                        path: weights.path().to_path_buf(),
-                        tensor: name.clone(),
-                        expected: shape.clone(),
-                        found,
-                    }
-                    .into())
-                }
-                Some(_) => {}
-            }
-        }
-        let known: HashSet<&str> = expected.iter().map(|(n, _)| n.as_str()).collect();
-        if let Some(extra) = weights
-            .names()
-            .into_iter()
-            .find(|n| !known.contains(n.as_str()))
-        {
+        if let Some(extra) = weights.check_shapes(&self.tensors())?.first() {
             return Err(TrackError::Variant {
                 path: weights.path().to_path_buf(),
                 msg: format!("unexpected tensor '{extra}' for {:?}", self.variant),
