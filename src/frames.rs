@@ -193,6 +193,13 @@ pub struct Frame {
     pub image: RgbImage,
 }
 
+/// Whether a path names an image the frame sources read (png, jpg, jpeg; any case).
+pub fn is_image(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
+}
+
 /// Where frames come from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum FrameSource {
@@ -239,11 +246,7 @@ impl FrameSource {
         let mut files = Vec::new();
         for entry in std::fs::read_dir(dir).map_err(io)? {
             let p = entry.map_err(io)?.path();
-            let ext = p
-                .extension()
-                .and_then(|e| e.to_str())
-                .map(str::to_ascii_lowercase);
-            if matches!(ext.as_deref(), Some("png" | "jpg" | "jpeg")) && p.is_file() {
+            if is_image(&p) && p.is_file() {
                 files.push(p);
             }
         }

@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use splatting_tapir::depth::{
     output, ConfigSource, DepthEstimator, DepthKind, DepthMap, Preprocess, SizeRule, Version,
 };
-use splatting_tapir::frames::{FrameOptions, FrameSource, VideoTools};
+use splatting_tapir::frames::{is_image, FrameOptions, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 
 /// Options of the `depth` command.
@@ -48,12 +48,6 @@ pub struct DepthArgs {
     /// Recompute frames whose outputs already exist.
     #[arg(long)]
     overwrite: bool,
-}
-
-fn is_image(p: &Path) -> bool {
-    p.extension()
-        .and_then(|e| e.to_str())
-        .is_some_and(|e| matches!(e.to_ascii_lowercase().as_str(), "png" | "jpg" | "jpeg"))
 }
 
 /// How many frames will come, and the frames with the output stem of each.

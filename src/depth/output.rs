@@ -8,13 +8,13 @@ use image::{ImageBuffer, Luma, Rgb, RgbImage};
 use super::{DepthError, DepthKind, DepthMap};
 use crate::fileio::write_png;
 
-fn file_error(e: crate::fileio::FileError) -> DepthError {
-    DepthError::File(e)
-}
-
 /// `H x W` float32 `.npy`.
 pub fn write_npy(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
-    crate::npy::write_f32(path, &[map.height, map.width], &map.data).map_err(file_error)
+    Ok(crate::npy::write_f32(
+        path,
+        &[map.height, map.width],
+        &map.data,
+    )?)
 }
 
 /// The finite range of the map (0..1 if empty).
@@ -51,7 +51,7 @@ pub fn write_png16(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
         map.data.iter().map(|&v| to_u16(v)).collect(),
     )
     .expect("buffer of the right size");
-    write_png(path, &img).map_err(file_error)
+    Ok(write_png(path, &img)?)
 }
 
 /// Google's Turbo colour map, polynomial approximation (t in 0..1).
@@ -107,5 +107,5 @@ pub fn preview(map: &DepthMap) -> RgbImage {
 
 /// Writes [`preview`] as a PNG.
 pub fn write_preview(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
-    write_png(path, &preview(map)).map_err(file_error)
+    Ok(write_png(path, &preview(map))?)
 }
