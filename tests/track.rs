@@ -5,7 +5,9 @@ use std::path::Path;
 
 use splatting_tapir::gpu::{synthetic, WeightError, Weights};
 use splatting_tapir::ops::HostTensor;
-use splatting_tapir::track::{Backbone, TapirConfig, TapirVariant, TrackError};
+use splatting_tapir::track::{
+    Backbone, Clip, Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions, Tracker, Tracks,
+};
 
 use crate::common::{assert_close, ctx};
 
@@ -227,4 +229,113 @@ fn feature_grids_and_query_features_match_tapnet() {
             }
         }
     }
+}
+
+/// All frames of a fixture video.
+fn clip(folder: &str) -> Clip {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/tapir")
+        .join(folder);
+    let mut frames = Vec::new();
+    while let Ok(img) = image::open(dir.join(format!("frame_{}.png", frames.len()))) {
+        frames.push(img.to_rgb8());
+    }
+    Clip::new(frames).unwrap()
+}
+
+struct Meta {
+    frames: String,
+    resolutions: Vec<(usize, usize)>,
+    softmax_temperature: f32,
+}
+
+fn meta(name: &str) -> Meta {
+    let path = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/tapir")
+        .join(format!("{name}.json"));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    Meta {
+        frames: v["frames"].as_str().unwrap().to_string(),
+        resolutions: v["resolutions"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|r| {
+                (
+                    r[0].as_u64().unwrap() as usize,
+                    r[1].as_u64().unwrap() as usize,
+                )
+            })
+            .collect(),
+        softmax_temperature: v["softmax_temperature"].as_f64().unwrap() as f32,
+    }
+}
+
+/// Largest |a - b|.
+fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
+/// The whole tracker against tapnet: the cost-volume estimate, every
+/// refinement iteration and the outputs (tracks 0.05 px, logits 1e-2).
+fn tracker_parity(name: &str, variant: TapirVariant, options: TrackOptions) -> Vec<Tracks> {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(name);
+    let mut config = TapirConfig::new(variant, false);
+    config.softmax_temperature = m.softmax_temperature;
+    let path = dir.path().join("model.safetensors");
+    synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
+    let model = Tapir::load(ctx(), &path, Some(variant), false).unwrap();
+    let video = clip(&m.frames);
+    let fx = fixture(name);
+    let q = read(&fx, "query_points");
+    let queries: Vec<[f32; 3]> = q.data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let tracker = Tracker::new(ctx(), &model, video.len(), video.size(), options).unwrap();
+    assert_eq!(
+        tracker.resolutions(),
+        m.resolutions.as_slice(),
+        "{name} resolutions"
+    );
+    let all = tracker.track_iterations(ctx(), &video, &queries).unwrap();
+    let check = |got: &Tracks, prefix: &str, suffix: &str| {
+        let t = max_diff(
+            &got.tracks,
+            &read(&fx, &format!("{prefix}tracks{suffix}")).data,
+        );
+        let o = max_diff(
+            &got.occlusion,
+            &read(&fx, &format!("{prefix}occlusion{suffix}")).data,
+        );
+        let e = max_diff(
+            &got.expected_dist,
+            &read(&fx, &format!("{prefix}expected_dist{suffix}")).data,
+        );
+        eprintln!(
+            "{name} {prefix}{suffix}: tracks {t:.2e} px, occlusion {o:.2e}, expected_dist {e:.2e}"
+        );
+        assert!(
+            t <= 0.05 && o <= 1e-2 && e <= 1e-2,
+            "{name} {prefix}{suffix}"
+        );
+    };
+    let (last, iterations) = all.split_last().unwrap();
+    for (i, it) in iterations[..iterations.len() - 1].iter().enumerate() {
+        check(it, "unrefined_", &format!(".{i}"));
+    }
+    check(last, "", "");
+    all
+}
+
+#[test]
+fn tapir_matches_tapnet_at_256() {
+    tracker_parity(
+        "tapir_256x256",
+        TapirVariant::Tapir,
+        TrackOptions::default(),
+    );
 }

@@ -169,7 +169,8 @@ pub(crate) fn launch_with_textures<P: Pod>(
     )
 }
 
-/// Uniform block sizes the Rust side writes, per shader entry, so a test can
+/// Uniform block sizes the Rust side writes, per shader entry (ops and the
+/// tracker's kernels), so a test can
 /// check them against the sizes naga reflects from the WGSL.
 pub fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
     let mut v = Vec::new();
@@ -180,5 +181,6 @@ pub fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usiz
     v.extend(resample::uniform_layouts());
     v.extend(conv::uniform_layouts());
     v.extend(attention::uniform_layouts());
+    v.extend(crate::track::uniform_layouts());
     v
 }

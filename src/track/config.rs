@@ -14,6 +14,12 @@ pub enum TrackError {
     /// A tensor is missing or has the wrong shape, or the file is damaged.
     #[error(transparent)]
     Weights(#[from] WeightError),
+    /// GPU work failed.
+    #[error(transparent)]
+    Gpu(#[from] crate::gpu::GpuError),
+    /// Frames or queries the tracker cannot use.
+    #[error("{0}")]
+    Input(String),
     /// The file is not the variant asked for, or no known variant.
     #[error("{path}: {msg}")]
     Variant {

@@ -9,6 +9,17 @@
 
 pub mod backbone;
 pub mod config;
+pub mod cost_volume;
+pub mod refine;
+pub mod tracker;
 
 pub use backbone::{Backbone, FeatureGrids};
 pub use config::{TapirConfig, TapirVariant, TrackError};
+pub use refine::PatchSampling;
+pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, Tracker, Tracks};
+
+pub(crate) fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
+    let mut v = cost_volume::uniform_layouts();
+    v.extend(refine::uniform_layouts());
+    v
+}
