@@ -6,7 +6,8 @@ use std::path::Path;
 use splatting_tapir::gpu::{synthetic, WeightError, Weights};
 use splatting_tapir::ops::HostTensor;
 use splatting_tapir::track::{
-    Backbone, Clip, Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions, Tracker, Tracks,
+    Backbone, Clip, PatchSampling, Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions,
+    Tracker, Tracks,
 };
 
 use crate::common::{assert_close, ctx};
@@ -338,4 +339,42 @@ fn tapir_matches_tapnet_at_256() {
         TapirVariant::Tapir,
         TrackOptions::default(),
     );
+}
+
+#[test]
+fn tapir_matches_tapnet_off_square_in_chunks_and_slabs() {
+    // torch's patch sampling, 16 queries in chunks of 7 (the last one short)
+    // and grids in slabs of 4 frames: every split must leave the result as
+    // the reference computed it in one piece.
+    tracker_parity(
+        "tapir_192x320",
+        TapirVariant::Tapir,
+        TrackOptions {
+            query_chunk_size: 7,
+            max_slab_frames: Some(4),
+            sampling: PatchSampling::TorchHeightOnly,
+            ..TrackOptions::default()
+        },
+    );
+    // The default raster sampling against the torch model with its x
+    // normalisation corrected.
+    tracker_parity(
+        "tapir_192x320_raster",
+        TapirVariant::Tapir,
+        TrackOptions::default(),
+    );
+}
+
+#[test]
+fn bootstapir_matches_tapnet() {
+    for name in ["bootstapir_256x256", "bootstapir_192x320"] {
+        tracker_parity(
+            name,
+            TapirVariant::BootsTapir,
+            TrackOptions {
+                sampling: PatchSampling::TorchHeightOnly,
+                ..TrackOptions::default()
+            },
+        );
+    }
 }

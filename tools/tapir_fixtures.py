@@ -20,6 +20,8 @@ Per case `<name>.safetensors` (+ `<name>.tensors.json`, the state_dict names and
   query_lowres.r, query_hires.r [1,N,C]: query features per resolution r
   lowres_sub.r, hires_sub.r: feature grids of frame 0, every 4th cell, first 8 channels
 and `<name>.json` with the variant, the frames folder, the refinement resolutions used.
+`tapir_192x320_raster` is the torch model with map_coordinates_2d's x normalisation corrected
+(see raster_map_coordinates_2d).
 """
 import argparse
 import json
@@ -52,7 +54,7 @@ def queries(t, h, w, n, seed):
     return q.astype(np.float32)
 
 
-def case(tapir_model, name, variant, frames_dir, n_queries):
+def case(tapir_model, name, variant, frames_dir, n_queries, query_seed):
     extra = variant == "bootstapir"
     model = tapir_model.TAPIR(pyramid_level=1 if extra else 0, extra_convs=extra).eval()
     names = []
@@ -63,7 +65,7 @@ def case(tapir_model, name, variant, frames_dir, n_queries):
     video_u8 = load_video(frames_dir)
     t, h, w, _ = video_u8.shape
     video = torch.from_numpy(video_u8.astype(np.float32) / 255.0 * 2.0 - 1.0)[None]
-    q = torch.from_numpy(queries(t, h, w, n_queries, len(name)))[None]
+    q = torch.from_numpy(queries(t, h, w, n_queries, query_seed))[None]
     with torch.no_grad():
         grids = model.get_feature_grids(video, False, None)
         qf = model.get_query_features(video, False, q, grids, None)
@@ -97,22 +99,53 @@ def case(tapir_model, name, variant, frames_dir, n_queries):
     print(name, meta, {k: tuple(v.shape) for k, v in t_.items() if "." not in k})
 
 
+def raster_map_coordinates_2d(feats, coordinates):
+    """tapnet's map_coordinates_2d with x normalised by the width.
+
+    The torch port divides both (y, x) by the grid height before grid_sample, which stretches x
+    on non-square grids; the JAX model the checkpoints come from samples at the raster
+    coordinates. The `_raster` fixtures are the torch model with this one function corrected.
+    """
+    n, t, h, w, c = feats.shape
+    x = feats.permute(0, 1, 4, 2, 3).reshape(n * t, c, h, w)
+    n, p, t, s, xy = coordinates.shape
+    y = coordinates.permute(0, 2, 1, 3, 4).reshape(n * t, p, s, xy)
+    y = 2 * (y / torch.tensor([h, w], dtype=y.dtype)) - 1
+    y = torch.flip(y, dims=(-1,)).float()
+    out = torch.nn.functional.grid_sample(
+        x, y, mode="bilinear", align_corners=False, padding_mode="zeros")
+    _, c, _, _ = out.shape
+    return out.permute(0, 2, 3, 1).reshape(n, t, p, s, c).permute(0, 2, 1, 3, 4)
+
+
+CASES = [
+    ("tapir_256x256", "tapir", "orbit_256x256", 24),
+    ("bootstapir_256x256", "bootstapir", "orbit_256x256", 24),
+    ("tapir_192x320", "tapir", "forward_192x320", 16),
+    ("bootstapir_192x320", "bootstapir", "forward_192x320", 16),
+    ("tapir_192x320_raster", "tapir", "forward_192x320", 16),
+]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--tapnet", required=True, help="path of a google-deepmind/tapnet checkout")
+    ap.add_argument("--only", nargs="*", help="case names to (re)write; default all")
     args = ap.parse_args()
     sys.path.insert(0, args.tapnet)
     from tapnet.torch import tapir_model  # noqa: E402
 
     torch.manual_seed(0)
     torch.set_num_threads(2)
-    for name, variant, frames, n in [
-        ("tapir_256x256", "tapir", "orbit_256x256", 24),
-        ("bootstapir_256x256", "bootstapir", "orbit_256x256", 24),
-        ("tapir_192x320", "tapir", "forward_192x320", 16),
-        ("bootstapir_192x320", "bootstapir", "forward_192x320", 16),
-    ]:
-        case(tapir_model, name, variant, os.path.join(OUT, frames), n)
+    torch_sampling = tapir_model.utils.map_coordinates_2d
+    for name, variant, frames, n in CASES:
+        if args.only and name not in args.only:
+            continue
+        tapir_model.utils.map_coordinates_2d = (
+            raster_map_coordinates_2d if name.endswith("_raster") else torch_sampling)
+        # The query seed is the name length: the _raster case reuses its base case's queries.
+        case(tapir_model, name, variant, os.path.join(OUT, frames), n,
+             len(name.removesuffix("_raster")))
 
 
 if __name__ == "__main__":

@@ -108,7 +108,7 @@ fn mixer_input(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         let feat0 = track * FEAT / 4u + select(HIRES / 4u, 0u, level == 0u);
         v = correlate(level, tl, cx * sc.z - 0.5, cy - 0.5, feat0);
     }
-    mixer_in[i] = v;
+    mixer_in[track * ip.width + col] = v;
 }
 
 struct MixParams {
