@@ -31,6 +31,8 @@ enum Command {
     Selftest,
     /// Depth maps for an image or a folder of frames (Depth-Anything V1/V2).
     Depth(cli::depth::DepthArgs),
+    /// Point tracks through a folder of frames or a video (TAPIR / BootsTAPIR).
+    Track(cli::track::TrackArgs),
     /// Render a synthetic RGB-D sequence with known poses (TUM layout).
     Synth {
         /// textured-room, textureless-room, forward or orbit.
@@ -175,6 +177,7 @@ fn main() -> anyhow::Result<()> {
     match cli.command {
         Command::Info => println!("{}", gpu()?.describe()),
         Command::Depth(args) => cli::depth::run(&gpu()?, args)?,
+        Command::Track(args) => cli::track::run(&gpu()?, args)?,
         Command::Eval {
             gt,
             est,

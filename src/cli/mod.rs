@@ -1,3 +1,4 @@
 //! Subcommands with enough logic to deserve their own file.
 
 pub mod depth;
+pub mod track;

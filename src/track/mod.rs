@@ -1,20 +1,25 @@
 //! Point tracking with TAPIR / BootsTAPIR (Google DeepMind's tapnet).
 //!
-//! So far: the checkpoint side (which variant a file is, every tensor it
-//! must hold, the errors for files that do not fit) and the per-frame
-//! feature extractor. Query features, the cost volume and the PIPs
-//! refinement are the rest of issue 6.
+//! The checkpoint side ([`config`]: which variant a file is, every tensor it
+//! must hold, the errors for files that do not fit), the per-frame feature
+//! extractor ([`backbone`]), the cost-volume estimate ([`cost_volume`]), the
+//! PIPs refinement ([`refine`]), the whole tracker over query chunks and
+//! frame slabs ([`tracker`]), query points and the cleaning of the output
+//! ([`points`]), and drawing ([`overlay`]).
 
 #![deny(missing_docs)]
 
 pub mod backbone;
 pub mod config;
 pub mod cost_volume;
+pub mod overlay;
+pub mod points;
 pub mod refine;
 pub mod tracker;
 
 pub use backbone::{Backbone, FeatureGrids};
 pub use config::{TapirConfig, TapirVariant, TrackError};
+pub use points::{read_queries, Observation, QuerySpec, VisibleTracks};
 pub use refine::PatchSampling;
 pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, Tracker, Tracks};
 

@@ -240,7 +240,6 @@ impl Slab {
 
 /// Everything computed at one resolution.
 struct Level {
-    resolution: (usize, usize),
     slabs: Vec<Slab>,
     /// Query features `[N, 256]` and `[N, 128]` on the host (uploaded per chunk).
     q_lowres: Vec<f32>,
@@ -333,8 +332,20 @@ impl<'m> Tracker<'m> {
         clip: &Clip,
         queries: &[[f32; 3]],
     ) -> Result<Tracks, TrackError> {
+        self.track_with_progress(ctx, clip, queries, &mut |_, _| {})
+    }
+
+    /// [`Tracker::track`], calling `progress(done, total)` after each backbone
+    /// slab and each query chunk.
+    pub fn track_with_progress(
+        &self,
+        ctx: &GpuContext,
+        clip: &Clip,
+        queries: &[[f32; 3]],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Tracks, TrackError> {
         Ok(self
-            .run(ctx, clip, queries, false)?
+            .run(ctx, clip, queries, false, progress)?
             .pop()
             .expect("final tracks"))
     }
@@ -349,7 +360,7 @@ impl<'m> Tracker<'m> {
         clip: &Clip,
         queries: &[[f32; 3]],
     ) -> Result<Vec<Tracks>, TrackError> {
-        self.run(ctx, clip, queries, true)
+        self.run(ctx, clip, queries, true, &mut |_, _| {})
     }
 
     fn run(
@@ -358,6 +369,7 @@ impl<'m> Tracker<'m> {
         clip: &Clip,
         queries: &[[f32; 3]],
         keep: bool,
+        progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Vec<Tracks>, TrackError> {
         if (clip.len(), clip.size()) != (self.frames, self.size) {
             return Err(TrackError::Input(format!(
@@ -376,16 +388,32 @@ impl<'m> Tracker<'m> {
                 self.frames
             )));
         }
-        let mut levels: Vec<Level> = Vec::new();
-        let mut level_of = Vec::new();
+        // Grids once per distinct resolution (256 is usually both the
+        // initial and the first refinement resolution).
+        let mut unique: Vec<((usize, usize), usize)> = Vec::new();
         for (i, &r) in self.resolutions.iter().enumerate() {
-            match levels.iter().position(|l| l.resolution == r) {
-                Some(k) => level_of.push(k),
-                None => {
-                    level_of.push(levels.len());
-                    levels.push(self.level(ctx, clip, r, self.slab_frames[i], queries)?);
-                }
+            if !unique.iter().any(|&(u, _)| u == r) {
+                unique.push((r, self.slab_frames[i]));
             }
+        }
+        let level_of: Vec<usize> = self
+            .resolutions
+            .iter()
+            .map(|r| unique.iter().position(|(u, _)| u == r).expect("listed"))
+            .collect();
+        let chunks = queries.len().div_ceil(self.chunk);
+        let total = chunks
+            + unique
+                .iter()
+                .map(|&(_, s)| self.frames.div_ceil(s))
+                .sum::<usize>();
+        let mut done = 0;
+        let mut levels = Vec::new();
+        for &(r, slab) in &unique {
+            levels.push(self.level(ctx, clip, r, slab, queries, &mut || {
+                done += 1;
+                progress(done, total);
+            })?);
         }
         let cfg = &self.model.config;
         let initial = cfg.initial_resolution;
@@ -476,6 +504,8 @@ impl<'m> Tracker<'m> {
                 // The outputs average the last iteration of every resolution.
                 fin.set(q0, &download(ctx, &state, scale)?, 1.0 / refinements, true);
             }
+            done += 1;
+            progress(done, total);
         }
         outputs.push(fin);
         Ok(outputs)
@@ -500,6 +530,7 @@ impl<'m> Tracker<'m> {
         resolution: (usize, usize),
         slab_frames: usize,
         queries: &[[f32; 3]],
+        progress: &mut dyn FnMut(),
     ) -> Result<Level, TrackError> {
         let n = queries.len();
         let mut q_lowres = vec![0f32; n * 256];
@@ -544,9 +575,9 @@ impl<'m> Tracker<'m> {
                 grids,
                 pooled,
             });
+            progress();
         }
         Ok(Level {
-            resolution,
             slabs,
             q_lowres,
             q_hires,

@@ -1,0 +1,236 @@
+//! `splatting-tapir track`: TAPIR / BootsTAPIR point tracks through a folder
+//! of frames or a video.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{bail, Context};
+use indicatif::{ProgressBar, ProgressStyle};
+
+use splatting_tapir::fileio::{write_atomically, write_png};
+use splatting_tapir::frames::{FrameOptions, FrameSource, VideoTools};
+use splatting_tapir::gpu::GpuContext;
+use splatting_tapir::npy;
+use splatting_tapir::track::overlay::{self, OverlayStyle};
+use splatting_tapir::track::{
+    read_queries, Clip, PatchSampling, QuerySpec, Tapir, TapirVariant, TrackOptions, Tracker,
+    Tracks, VisibleTracks,
+};
+
+/// Options of the `track` command.
+#[derive(clap::Args)]
+pub struct TrackArgs {
+    /// Checkpoint converted to safetensors (tools/convert_tapir.py): TAPIR or BootsTAPIR,
+    /// told apart by the tensor shapes.
+    #[arg(long)]
+    weights: PathBuf,
+    /// Refuse the file unless it is this variant: `tapir` or `bootstapir`.
+    #[arg(long)]
+    variant: Option<String>,
+    /// Query points: float32 N x 3 .npy of (t, y, x), frame index and input pixels.
+    #[arg(long, conflicts_with = "num_points")]
+    queries: Option<PathBuf>,
+    /// Number of random query points (with --seed) when no --queries file is given.
+    #[arg(long, default_value_t = 256)]
+    num_points: usize,
+    /// Seed of the random query points.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Place the random queries on a jittered grid on each frame in turn instead of
+    /// uniformly at random.
+    #[arg(long)]
+    grid: bool,
+    /// Softmax temperature of the cost volume: 20 is the torch code's default and what
+    /// TAPIR was trained with; the JAX BootsTAPIR config uses 10.
+    #[arg(long, default_value_t = 20.0)]
+    temperature: f32,
+    /// Queries per chunk (results do not depend on it; memory does).
+    #[arg(long, default_value_t = 64)]
+    chunk: usize,
+    /// Sample correlation patches as the torch port does (x normalised by the grid height;
+    /// differs from the JAX model on non-square inputs).
+    #[arg(long)]
+    torch_sampling: bool,
+    /// A folder of frames (natural order) or a video (needs ffmpeg).
+    input: PathBuf,
+    /// Take every k-th frame.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// At most this many frames.
+    #[arg(long)]
+    max_frames: Option<usize>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Recompute even if the outputs of the same run exist.
+    #[arg(long)]
+    overwrite: bool,
+}
+
+const OUTPUTS: [&str; 5] = [
+    "tracks.npy",
+    "occlusion.npy",
+    "expected_dist.npy",
+    "visible.npy",
+    "queries.npy",
+];
+
+/// Runs the command.
+pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
+    let source = FrameSource::open(&a.input, &VideoTools::default())?;
+    let options = FrameOptions {
+        stride: a.stride,
+        max_frames: a.max_frames,
+        ..FrameOptions::default()
+    };
+    let mut frames = Vec::new();
+    for f in source.frames(&options)? {
+        frames.push(f?.image);
+    }
+    let clip = Clip::new(frames)?;
+    let (t, size) = (clip.len(), clip.size());
+    let queries = match &a.queries {
+        Some(path) => read_queries(path)?,
+        None if a.grid => QuerySpec::JitteredGrid {
+            count: a.num_points,
+            seed: a.seed,
+        }
+        .generate(t, size),
+        None => QuerySpec::Uniform {
+            count: a.num_points,
+            seed: a.seed,
+        }
+        .generate(t, size),
+    };
+    if queries.is_empty() {
+        bail!("no query points");
+    }
+    let variant = match a.variant.as_deref() {
+        None => None,
+        Some("tapir") => Some(TapirVariant::Tapir),
+        Some("bootstapir") => Some(TapirVariant::BootsTapir),
+        Some(v) => bail!("--variant '{v}': expected tapir or bootstapir"),
+    };
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    // A re-run with the same weights, frames and settings reuses the outputs.
+    let manifest = serde_json::json!({
+        "weights": a.weights.canonicalize().unwrap_or(a.weights.clone()),
+        "weights_bytes": std::fs::metadata(&a.weights).map(|m| m.len()).unwrap_or(0),
+        "input": a.input.canonicalize().unwrap_or(a.input.clone()),
+        "frames": t, "height": size.0, "width": size.1,
+        "stride": a.stride, "temperature": a.temperature, "torch_sampling": a.torch_sampling,
+        "queries_fnv1a": splatting_tapir::gpu::synthetic::fnv1a(&format!("{queries:?}")),
+    });
+    let manifest_path = a.out.join("track.json");
+    let done = std::fs::read_to_string(&manifest_path)
+        .ok()
+        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
+        == Some(manifest.clone())
+        && OUTPUTS.iter().all(|o| a.out.join(o).exists());
+    let tracks = if done && !a.overwrite {
+        println!(
+            "reusing the tracks in {} (same weights, frames and queries)",
+            a.out.display()
+        );
+        read_tracks(&a.out, queries.len(), t)?
+    } else {
+        let tracks = compute(ctx, &a, variant, &clip, &queries)?;
+        write_outputs(&a.out, &tracks, &queries)?;
+        write_atomically(
+            &manifest_path,
+            serde_json::to_string_pretty(&manifest)?.as_bytes(),
+        )?;
+        tracks
+    };
+    let cleaned = VisibleTracks::new(&tracks, size);
+    println!(
+        "{} tracks over {t} frames: {} visible observations ({:.1} per frame)",
+        tracks.points,
+        cleaned.len(),
+        cleaned.len() as f64 / t as f64
+    );
+    let drawn = overlay::draw(clip.frames(), &tracks, &queries, &OverlayStyle::default());
+    let dir = a.out.join("overlay");
+    std::fs::create_dir_all(&dir)?;
+    for (i, f) in drawn.iter().enumerate() {
+        write_png(&dir.join(format!("frame_{i:06}.png")), f)?;
+    }
+    write_png(&a.out.join("overlay_strip.png"), &overlay::strip(&drawn, 6))?;
+    println!(
+        "outputs in {} (overlay/ and overlay_strip.png)",
+        a.out.display()
+    );
+    Ok(())
+}
+
+fn compute(
+    ctx: &GpuContext,
+    a: &TrackArgs,
+    variant: Option<TapirVariant>,
+    clip: &Clip,
+    queries: &[[f32; 3]],
+) -> anyhow::Result<Tracks> {
+    let mut model = Tapir::load(ctx, &a.weights, variant, false)?;
+    model.config_mut().softmax_temperature = a.temperature;
+    let options = TrackOptions {
+        query_chunk_size: a.chunk,
+        sampling: if a.torch_sampling {
+            PatchSampling::TorchHeightOnly
+        } else {
+            PatchSampling::Raster
+        },
+        ..TrackOptions::default()
+    };
+    let tracker = Tracker::new(ctx, &model, clip.len(), clip.size(), options)?;
+    eprintln!(
+        "{:?}: {} queries, {} frames of {}x{}, resolutions {:?}, chunks of {}",
+        model.config().variant,
+        queries.len(),
+        clip.len(),
+        clip.size().1,
+        clip.size().0,
+        tracker.resolutions(),
+        tracker.query_chunk_size()
+    );
+    let bar = ProgressBar::new(1).with_style(
+        ProgressStyle::with_template(
+            "{bar:40} {pos}/{len} steps (frame slabs, query chunks), {elapsed} (eta {eta})",
+        )
+        .expect("valid template"),
+    );
+    let tracks = tracker.track_with_progress(ctx, clip, queries, &mut |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish();
+    Ok(tracks)
+}
+
+fn write_outputs(out: &Path, tr: &Tracks, queries: &[[f32; 3]]) -> anyhow::Result<()> {
+    let (n, t) = (tr.points, tr.frames);
+    npy::write_f32(&out.join("tracks.npy"), &[n, t, 2], &tr.tracks)?;
+    npy::write_f32(&out.join("occlusion.npy"), &[n, t], &tr.occlusion)?;
+    npy::write_f32(&out.join("expected_dist.npy"), &[n, t], &tr.expected_dist)?;
+    npy::write_bool(&out.join("visible.npy"), &[n, t], &tr.visible())?;
+    let q: Vec<f32> = queries.iter().flatten().copied().collect();
+    npy::write_f32(&out.join("queries.npy"), &[n, 3], &q)?;
+    Ok(())
+}
+
+fn read_tracks(out: &Path, n: usize, t: usize) -> anyhow::Result<Tracks> {
+    let read = |name: &str, shape: &[usize]| -> anyhow::Result<Vec<f32>> {
+        let path = out.join(name);
+        let (s, data) = npy::decode_f32(&std::fs::read(&path)?)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        if s != shape {
+            bail!("{}: shape {s:?}, expected {shape:?}", path.display());
+        }
+        Ok(data)
+    };
+    Ok(Tracks {
+        points: n,
+        frames: t,
+        tracks: read("tracks.npy", &[n, t, 2])?,
+        occlusion: read("occlusion.npy", &[n, t])?,
+        expected_dist: read("expected_dist.npy", &[n, t])?,
+    })
+}
