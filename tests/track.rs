@@ -3,11 +3,13 @@
 
 use std::path::Path;
 
-use splatting_tapir::gpu::{synthetic, WeightError, Weights};
+use splatting_tapir::gpu::{synthetic, Tensor, WeightError, Weights};
 use splatting_tapir::ops::HostTensor;
+use splatting_tapir::track::cost_volume::SoftArgmax;
+use splatting_tapir::track::refine::{MixerInput, TemporalMix, TemporalWeights, TrackState};
 use splatting_tapir::track::{
-    Backbone, Clip, PatchSampling, Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions,
-    Tracker, Tracks,
+    default_resolutions, read_queries, Backbone, Clip, Observation, PatchSampling, QuerySpec,
+    Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions, Tracker, Tracks, VisibleTracks,
 };
 
 use crate::common::{assert_close, ctx};
@@ -377,4 +379,334 @@ fn bootstapir_matches_tapnet() {
             },
         );
     }
+}
+
+/// Deterministic values in [-1, 1) for kernel tests.
+fn noise(name: &str, shape: &[usize], scale: f32) -> HostTensor {
+    let n = shape.iter().product();
+    HostTensor::new(
+        shape,
+        synthetic::uniform(name, SEED, n)
+            .iter()
+            .map(|v| v * scale)
+            .collect(),
+    )
+}
+
+#[test]
+fn soft_argmax_matches_its_reference() {
+    let (n, f, total) = (3, 4, 6);
+    let heat = noise("heat", &[n, f, 32, 32], 0.3);
+    // Query 1 sits on frame 2 (= frame0 + 1): its point there is the query.
+    let queries = HostTensor::new(
+        &[n, 3],
+        vec![0.0, 10.0, 20.0, 2.4, 100.0, 50.0, 5.0, 1.0, 2.0],
+    );
+    let op = SoftArgmax {
+        temperature: 20.0,
+        threshold: 5.0,
+        scale: (8.0, 8.0),
+    };
+    let mut want = HostTensor::new(&[n, total, 2], vec![0.0; n * total * 2]);
+    op.reference(&heat, &queries, &mut want, 1);
+    // Start the GPU side from other values: every written frame must change.
+    let got_t = Tensor::full(ctx(), &[n, total, 2], -1.0).unwrap();
+    op.forward(
+        ctx(),
+        &heat.to_gpu(ctx()).unwrap(),
+        &queries.to_gpu(ctx()).unwrap(),
+        &got_t,
+        1,
+    )
+    .unwrap();
+    let got_h = HostTensor::from_gpu(ctx(), &got_t).unwrap();
+    for q in 0..n {
+        for t in 0..total {
+            let i = 2 * (q * total + t);
+            let (g, w) = (&got_h.data[i..i + 2], &want.data[i..i + 2]);
+            if (1..1 + f).contains(&t) {
+                assert!(
+                    (g[0] - w[0]).abs() < 1e-3 && (g[1] - w[1]).abs() < 1e-3,
+                    "q{q} t{t}: {g:?} vs {w:?}"
+                );
+            } else {
+                assert_eq!(g, [-1.0, -1.0], "frame {t} is outside the pass");
+            }
+        }
+    }
+    assert_eq!(
+        &got_h.data[2 * (total + 2)..2 * (total + 2) + 2],
+        [50.0, 100.0],
+        "query frame"
+    );
+}
+
+#[test]
+fn mixer_input_matches_its_reference() {
+    let (n, f, total) = (3, 2, 4);
+    let grids = [
+        noise("g0", &[f, 16, 24, 128], 0.2),
+        noise("g1", &[f, 8, 12, 256], 0.2),
+        noise("g2", &[f, 4, 6, 256], 0.2),
+    ];
+    // Positions (initial-resolution pixels) spread beyond the grid so the
+    // zero padding is exercised.
+    let pos = HostTensor::new(
+        &[n, total, 2],
+        synthetic::uniform("pos", SEED, n * total * 2)
+            .iter()
+            .map(|v| 128.0 + v * 150.0)
+            .collect(),
+    );
+    let logits = noise("logits", &[n, total, 2], 3.0);
+    let feat = noise("feat", &[n, total, 384], 0.1);
+    for sampling in [PatchSampling::Raster, PatchSampling::TorchHeightOnly] {
+        let op = MixerInput {
+            patch: 7,
+            initial: (256, 256),
+            sampling,
+        };
+        let width = op.width(3);
+        let mut want = HostTensor::new(&[n, total, width], vec![0.0; n * total * width]);
+        let host: Vec<&HostTensor> = grids.iter().collect();
+        op.reference(&pos, &logits, &feat, &host, 1, &mut want);
+        let state = TrackState {
+            pos: pos.to_gpu(ctx()).unwrap(),
+            logits: logits.to_gpu(ctx()).unwrap(),
+            feat: feat.to_gpu(ctx()).unwrap(),
+        };
+        let gpu: Vec<Tensor> = grids.iter().map(|g| g.to_gpu(ctx()).unwrap()).collect();
+        let out = Tensor::zeros(ctx(), &[n, total, width]).unwrap();
+        op.forward(ctx(), &state, &gpu.iter().collect::<Vec<_>>(), 1, &out)
+            .unwrap();
+        let got = HostTensor::from_gpu(ctx(), &out).unwrap();
+        assert_close(&got, &want, 1e-5, &format!("mixer input {sampling:?}"));
+        let corr = &want.data[(total + 1) * width + 388..(total + 2) * width];
+        assert!(corr.contains(&0.0) && corr.iter().any(|&v| v != 0.0));
+    }
+}
+
+#[test]
+fn temporal_mix_matches_its_reference() {
+    let (n, t, c) = (3, 7, 8);
+    let x = noise("x", &[n, t, c], 1.0);
+    let normed = noise("normed", &[n, t, c], 1.0);
+    let w: Vec<HostTensor> = [
+        ("w", vec![4 * c, 1, 3]),
+        ("b", vec![4 * c]),
+        ("w1", vec![4 * c, 1, 3]),
+        ("b1", vec![4 * c]),
+    ]
+    .iter()
+    .map(|(k, s)| noise(k, s, 0.5))
+    .collect();
+    let gw: Vec<Tensor> = w.iter().map(|h| h.to_gpu(ctx()).unwrap()).collect();
+    let weights = TemporalWeights::new(gw[0].clone(), gw[1].clone(), gw[2].clone(), gw[3].clone());
+    let mut outs = Vec::new();
+    for causal in [false, true] {
+        let op = TemporalMix { causal };
+        let want = op.reference(&normed, &x, [&w[0], &w[1], &w[2], &w[3]]);
+        let got = op
+            .forward(
+                ctx(),
+                &normed.to_gpu(ctx()).unwrap(),
+                &x.to_gpu(ctx()).unwrap(),
+                &weights,
+            )
+            .unwrap();
+        assert_close(
+            &HostTensor::from_gpu(ctx(), &got).unwrap(),
+            &want,
+            1e-5,
+            &format!("causal {causal}"),
+        );
+        outs.push(want);
+    }
+    // Causal output at frame 0 ignores later frames: changing frame 6 leaves frames 0..5 alone.
+    let mut later = normed.clone();
+    for v in &mut later.data[(t - 1) * c..t * c] {
+        *v += 1.0;
+    }
+    let moved = TemporalMix { causal: true }.reference(&later, &x, [&w[0], &w[1], &w[2], &w[3]]);
+    assert_eq!(moved.data[..(t - 1) * c], outs[1].data[..(t - 1) * c]);
+    assert_ne!(outs[0].data, outs[1].data);
+}
+
+#[test]
+fn queries_are_seeded_in_range_and_spread() {
+    let size = (120, 200);
+    for spec in [
+        QuerySpec::Uniform {
+            count: 500,
+            seed: 3,
+        },
+        QuerySpec::JitteredGrid {
+            count: 500,
+            seed: 3,
+        },
+    ] {
+        let q = spec.generate(7, size);
+        assert_eq!(q.len(), 500);
+        assert_eq!(q, spec.generate(7, size), "same seed, same points");
+        assert!(q.iter().all(|&[t, y, x]| t.fract() == 0.0
+            && (0.0..7.0).contains(&t)
+            && (0.0..120.0).contains(&y)
+            && (0.0..200.0).contains(&x)));
+        // Every frame gets queries, and the image is covered: no empty 4x4 block.
+        for f in 0..7 {
+            assert!(q.iter().any(|p| p[0] == f as f32), "{spec:?} frame {f}");
+        }
+        let mut blocks = [0usize; 16];
+        for &[_, y, x] in &q {
+            blocks[(y / 30.0) as usize * 4 + (x / 50.0) as usize] += 1;
+        }
+        assert!(blocks.iter().all(|&b| b > 10), "{spec:?} {blocks:?}");
+    }
+    let grid = QuerySpec::JitteredGrid { count: 70, seed: 1 }.generate(7, size);
+    let on0: Vec<_> = grid.iter().filter(|p| p[0] == 0.0).collect();
+    assert_eq!(on0.len(), 10, "grid queries spread evenly over frames");
+    assert_ne!(
+        grid,
+        QuerySpec::JitteredGrid { count: 70, seed: 2 }.generate(7, size)
+    );
+}
+
+#[test]
+fn query_files_are_read_and_bad_ones_named() {
+    let dir = tempfile::tempdir().unwrap();
+    let good = dir.path().join("q.npy");
+    splatting_tapir::npy::write_f32(&good, &[2, 3], &[0.0, 1.0, 2.0, 3.0, 4.0, 5.0]).unwrap();
+    assert_eq!(
+        read_queries(&good).unwrap(),
+        vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0]]
+    );
+    let bad = dir.path().join("bad.npy");
+    splatting_tapir::npy::write_f32(&bad, &[3, 2], &[0.0; 6]).unwrap();
+    let e = read_queries(&bad).unwrap_err().to_string();
+    assert!(
+        e.contains("bad.npy") && e.contains("N x 3") && e.contains("[3, 2]"),
+        "{e}"
+    );
+    let e = read_queries(&dir.path().join("missing.npy"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing.npy"), "{e}");
+}
+
+#[test]
+fn cleaning_keeps_visible_in_image_points_per_frame() {
+    // 2 tracks x 3 frames: visible, occluded, outside the image.
+    let tracks = Tracks {
+        points: 2,
+        frames: 3,
+        tracks: vec![
+            5.0, 5.0, 6.0, 6.0, 7.0, 7.0, 1.0, 1.0, 250.0, 2.0, -0.5, 3.0,
+        ],
+        occlusion: vec![-5.0, 5.0, -5.0, -5.0, -5.0, -5.0],
+        expected_dist: vec![-5.0; 6],
+    };
+    assert_eq!(tracks.visible(), vec![true, false, true, true, true, true]);
+    let clean = VisibleTracks::new(&tracks, (100, 200));
+    let ids: Vec<Vec<usize>> = clean
+        .frames
+        .iter()
+        .map(|f| f.iter().map(|o| o.track).collect())
+        .collect();
+    assert_eq!(ids, vec![vec![0, 1], vec![], vec![0]]);
+    assert_eq!(
+        clean.frames[2][0],
+        Observation {
+            track: 0,
+            x: 7.0,
+            y: 7.0
+        }
+    );
+    assert_eq!(clean.len(), 3);
+}
+
+#[test]
+fn default_resolutions_are_tapnets() {
+    // tapnet's generate_default_resolutions for these sizes.
+    assert_eq!(
+        default_resolutions((256, 256), (256, 256)),
+        vec![(256, 256)]
+    );
+    assert_eq!(
+        default_resolutions((192, 320), (256, 256)),
+        vec![(256, 256), (192, 320)]
+    );
+    assert_eq!(
+        default_resolutions((480, 854), (256, 256)),
+        vec![(256, 256), (344, 464), (480, 848)]
+    );
+    assert_eq!(
+        default_resolutions((1080, 1920), (256, 256)),
+        vec![(256, 256), (408, 496), (664, 976), (1080, 1920)]
+    );
+}
+
+#[test]
+fn track_command_writes_every_output_and_reuses_them() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = dir.path().join("tapir.safetensors");
+    synthetic::write_checkpoint(
+        &weights,
+        &TapirConfig::new(TapirVariant::Tapir, false).tensors(),
+        SEED,
+    )
+    .unwrap();
+    let frames = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tapir/orbit_256x256");
+    let out = dir.path().join("out");
+    let run = || {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+            .args(["track", "--weights"])
+            .arg(&weights)
+            .args([
+                "--num-points",
+                "20",
+                "--seed",
+                "4",
+                "--max-frames",
+                "3",
+                "--out",
+            ])
+            .arg(&out)
+            .arg(&frames)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).into_owned()
+    };
+    run();
+    let npy = |name: &str| {
+        splatting_tapir::npy::decode_f32(&std::fs::read(out.join(name)).unwrap()).unwrap()
+    };
+    assert_eq!(npy("tracks.npy").0, vec![20, 3, 2]);
+    assert_eq!(npy("occlusion.npy").0, vec![20, 3]);
+    assert_eq!(npy("expected_dist.npy").0, vec![20, 3]);
+    let (qs, q) = npy("queries.npy");
+    assert_eq!(qs, vec![20, 3]);
+    assert_eq!(
+        q.chunks(3).map(|c| [c[0], c[1], c[2]]).collect::<Vec<_>>(),
+        QuerySpec::Uniform { count: 20, seed: 4 }.generate(3, (256, 256))
+    );
+    let visible = std::fs::read(out.join("visible.npy")).unwrap();
+    assert!(String::from_utf8_lossy(&visible[..80]).contains("'descr': '|b1'"));
+    for f in 0..3 {
+        assert!(out.join(format!("overlay/frame_{f:06}.png")).exists());
+    }
+    let strip = image::open(out.join("overlay_strip.png")).unwrap();
+    assert_eq!((strip.width(), strip.height()), (3 * 256 + 2 * 4, 256));
+    let stamp = std::fs::metadata(out.join("tracks.npy"))
+        .unwrap()
+        .modified()
+        .unwrap();
+    assert!(run().contains("reusing"));
+    assert_eq!(
+        std::fs::metadata(out.join("tracks.npy"))
+            .unwrap()
+            .modified()
+            .unwrap(),
+        stamp
+    );
 }
