@@ -5,7 +5,7 @@ use std::path::Path;
 
 use splatting_tapir::gpu::{synthetic, Tensor, WeightError, Weights};
 use splatting_tapir::ops::HostTensor;
-use splatting_tapir::track::cost_volume::SoftArgmax;
+use splatting_tapir::track::cost_volume::{CostVolumeHead, SoftArgmax};
 use splatting_tapir::track::refine::{MixerInput, TemporalMix, TemporalWeights, TrackState};
 use splatting_tapir::track::{
     default_resolutions, read_queries, Backbone, Clip, Observation, PatchSampling, QuerySpec,
@@ -709,4 +709,38 @@ fn track_command_writes_every_output_and_reuses_them() {
             .unwrap(),
         stamp
     );
+}
+
+#[test]
+fn fused_cost_volume_head_matches_the_conv_references() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("head.safetensors");
+    let list: Vec<(String, Vec<usize>)> = TapirConfig::new(TapirVariant::Tapir, false)
+        .tensors()
+        .into_iter()
+        .filter(|(n, _)| n.starts_with("torch_cost_volume_track_mods"))
+        .collect();
+    assert_eq!(list.len(), 10);
+    synthetic::write_checkpoint(&path, &list, SEED).unwrap();
+    let head = CostVolumeHead::load(ctx(), &Weights::open(&path).unwrap()).unwrap();
+    // 32x32 (the 256 grid) and a size that leaves partial tiles.
+    for shape in [[5, 32, 32], [3, 20, 28]] {
+        let cost = noise(&format!("cost{shape:?}"), &shape, 1.0);
+        let (heat, occ) = head
+            .forward_maps(ctx(), &cost.to_gpu(ctx()).unwrap())
+            .unwrap();
+        let (want_heat, want_occ) = head.reference(&cost);
+        assert_close(
+            &HostTensor::from_gpu(ctx(), &heat).unwrap(),
+            &want_heat,
+            1e-5,
+            "heatmap",
+        );
+        assert_close(
+            &HostTensor::from_gpu(ctx(), &occ).unwrap(),
+            &want_occ,
+            1e-5,
+            "occlusion logits",
+        );
+    }
 }

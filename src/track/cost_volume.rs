@@ -8,7 +8,6 @@ use bytemuck::{Pod, Zeroable};
 use super::config::TrackError;
 use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor, Weights};
 use crate::ops::elementwise::check_u32;
-use crate::ops::layout::{narrow, scatter};
 use crate::ops::{grid_1d, launch, Activation, Conv2d, HostTensor, Matmul, Mean, Unary};
 
 /// `shaders/track/cost_volume.wgsl`.
@@ -19,8 +18,7 @@ pub static SHADER: Shader = Shader {
 
 const WG: u32 = 64;
 
-/// Hidden channels of the first heatmap conv; the pass size keeps this
-/// activation (`images · 16 · h · w` floats) under a quarter of the binding limit.
+/// Hidden channels of the first heatmap conv.
 const HIDDEN: usize = 16;
 
 #[repr(C)]
@@ -40,7 +38,11 @@ struct ArgmaxParams {
 }
 
 pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![(&SHADER, "soft_argmax", size_of::<ArgmaxParams>())]
+    vec![
+        (&SHADER, "soft_argmax", size_of::<ArgmaxParams>()),
+        (&SHADER, "head_tile", size_of::<HeadParams>()),
+        (&SHADER, "occlusion_head", size_of::<MlpParams>()),
+    ]
 }
 
 /// Soft-argmax of heatmaps `[queries, frames, h, w]` (logits before the
@@ -172,31 +174,79 @@ impl SoftArgmax {
     }
 }
 
-/// The cost-volume head's weights on the GPU.
+/// The head's convolutions and MLP, packed as `shaders/track/cost_volume.wgsl`
+/// reads them, with host copies for the CPU reference.
 pub struct CostVolumeHead {
-    hid1: (Tensor, Tensor),
-    hid2: (Tensor, Tensor),
-    hid3: (Tensor, Tensor),
-    hid4: (Tensor, Tensor),
-    occ_out: (Tensor, Tensor),
+    convs: Tensor,
+    mlp: Tensor,
+    host: Vec<(Vec<usize>, Vec<f32>)>,
 }
+
+/// `torch_cost_volume_track_mods` tensors in packing order: (name, shape).
+fn head_tensors() -> [(&'static str, Vec<usize>); 10] {
+    [
+        ("hid1.weight", vec![HIDDEN, 1, 3, 3]),
+        ("hid1.bias", vec![HIDDEN]),
+        ("hid2.weight", vec![1, HIDDEN, 3, 3]),
+        ("hid2.bias", vec![1]),
+        ("hid3.weight", vec![32, HIDDEN, 3, 3]),
+        ("hid3.bias", vec![32]),
+        ("hid4.weight", vec![16, 32]),
+        ("hid4.bias", vec![16]),
+        ("occ_out.weight", vec![2, 16]),
+        ("occ_out.bias", vec![2]),
+    ]
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct HeadParams {
+    images: u32,
+    h: u32,
+    w: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    oh: u32,
+    ow: u32,
+    _pad: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct MlpParams {
+    queries: u32,
+    frames: u32,
+    frame0: u32,
+    total_frames: u32,
+    tiles: u32,
+    inv_cells: f32,
+    _pad: [u32; 2],
+}
+
+/// Tile side of `head_tile`.
+const TILE: usize = 16;
 
 impl CostVolumeHead {
     /// Uploads `torch_cost_volume_track_mods.*`.
     pub fn load(ctx: &GpuContext, weights: &Weights) -> std::result::Result<Self, TrackError> {
-        let wb = |name: &str, w: &[usize]| -> std::result::Result<(Tensor, Tensor), TrackError> {
-            let p = format!("torch_cost_volume_track_mods.{name}");
-            Ok((
-                weights.tensor(ctx, &format!("{p}.weight"), w)?,
-                weights.tensor(ctx, &format!("{p}.bias"), &[w[0]])?,
-            ))
+        let host = head_tensors()
+            .into_iter()
+            .map(|(name, shape)| {
+                let v = weights.host(&format!("torch_cost_volume_track_mods.{name}"), &shape)?;
+                Ok((shape, v))
+            })
+            .collect::<std::result::Result<Vec<_>, TrackError>>()?;
+        let pack = |r: std::ops::Range<usize>| -> Result<Tensor> {
+            let v: Vec<f32> = host[r]
+                .iter()
+                .flat_map(|(_, v)| v.iter().copied())
+                .collect();
+            Tensor::from_slice(ctx, &v, &[v.len()])
         };
         Ok(Self {
-            hid1: wb("hid1", &[HIDDEN, 1, 3, 3])?,
-            hid2: wb("hid2", &[1, HIDDEN, 3, 3])?,
-            hid3: wb("hid3", &[32, HIDDEN, 3, 3])?,
-            hid4: wb("hid4", &[16, 32])?,
-            occ_out: wb("occ_out", &[2, 16])?,
+            convs: pack(0..6)?,
+            mlp: pack(6..10)?,
+            host,
         })
     }
 
@@ -224,6 +274,16 @@ impl CostVolumeHead {
             ));
         };
         let total = points.dim(1);
+        if logits.shape() != points.shape() || frame0 + f > total {
+            return Err(GpuError::shape(
+                "cost volume",
+                format!(
+                    "points {:?}, logits {:?}, frames {frame0}+{f}",
+                    points.shape(),
+                    logits.shape()
+                ),
+            ));
+        }
         // [N, C] x [F·h·w, C]^T: every query's correlation with every cell.
         let cost = Matmul::linear().forward(
             ctx,
@@ -231,61 +291,128 @@ impl CostVolumeHead {
             &grid.reshape(&[f * gh * gw, c])?,
             None,
         )?;
-        let cost = cost.reshape(&[n, f, gh, gw])?;
-        let per_image = (HIDDEN * gh * gw * 4) as u64;
-        let pass = ((ctx.max_binding_bytes() / 4 / per_image) as usize / n.max(1)).clamp(1, f);
+        let (heat, sums, tiles, (oh, ow)) = self.convolve(ctx, &cost, n * f, gh, gw)?;
+        argmax.forward(
+            ctx,
+            &heat.reshape(&[n, f, gh, gw])?,
+            queries,
+            points,
+            frame0,
+        )?;
+        let p = MlpParams {
+            queries: n as u32,
+            frames: f as u32,
+            frame0: frame0 as u32,
+            total_frames: total as u32,
+            tiles: tiles as u32,
+            inv_cells: 1.0 / (oh * ow) as f32,
+            _pad: [0; 2],
+        };
+        let spec = KernelSpec::new(&SHADER, "occlusion_head").with("WG", WG);
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[&sums, &self.mlp, logits],
+            grid_1d(ctx, n * f, WG),
+        )
+    }
+
+    /// hid1, hid2 and hid3 over `images` heatmaps of `cost`: returns the
+    /// heatmap logits `[images, h·w]`, hid3's per-tile channel sums, the tile
+    /// count and hid3's output size.
+    fn convolve(
+        &self,
+        ctx: &GpuContext,
+        cost: &Tensor,
+        images: usize,
+        h: usize,
+        w: usize,
+    ) -> Result<(Tensor, Tensor, usize, (usize, usize))> {
+        let (tiles_y, tiles_x) = (h.div_ceil(TILE), w.div_ceil(TILE));
+        let tiles = tiles_x * tiles_y;
+        let (oh, ow) = ((h - 1) / 2 + 1, (w - 1) / 2 + 1);
+        check_u32("cost volume head", images * tiles * 256)?;
+        let heat = Tensor::uninit(ctx, &[images, h * w])?;
+        let sums = Tensor::uninit(ctx, &[images, tiles, 32])?;
+        let p = HeadParams {
+            images: images as u32,
+            h: h as u32,
+            w: w as u32,
+            tiles_x: tiles_x as u32,
+            tiles_y: tiles_y as u32,
+            oh: oh as u32,
+            ow: ow as u32,
+            _pad: 0,
+        };
+        let spec = KernelSpec::new(&SHADER, "head_tile");
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[cost, &self.convs, &heat, &sums],
+            grid_1d(ctx, images * tiles * 256, 256),
+        )?;
+        Ok((heat, sums, tiles, (oh, ow)))
+    }
+
+    /// GPU heatmap logits `[images, h, w]` and (occlusion, expected distance)
+    /// `[images, 2]` of cost volumes `[images, h, w]`, for tests.
+    pub fn forward_maps(&self, ctx: &GpuContext, cost: &Tensor) -> Result<(Tensor, Tensor)> {
+        let &[images, h, w] = cost.shape() else {
+            return Err(GpuError::shape(
+                "cost volume head",
+                format!("{:?}", cost.shape()),
+            ));
+        };
+        let (heat, sums, tiles, (oh, ow)) = self.convolve(ctx, cost, images, h, w)?;
+        let logits = Tensor::uninit(ctx, &[images, 1, 2])?;
+        let p = MlpParams {
+            queries: images as u32,
+            frames: 1,
+            frame0: 0,
+            total_frames: 1,
+            tiles: tiles as u32,
+            inv_cells: 1.0 / (oh * ow) as f32,
+            _pad: [0; 2],
+        };
+        let spec = KernelSpec::new(&SHADER, "occlusion_head").with("WG", WG);
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[&sums, &self.mlp, &logits],
+            grid_1d(ctx, images, WG),
+        )?;
+        Ok((
+            heat.reshape(&[images, h, w])?,
+            logits.reshape(&[images, 2])?,
+        ))
+    }
+
+    /// CPU reference of [`CostVolumeHead::forward_maps`], with the generic
+    /// ops' references in tapnet's order: relu(hid1), hid2; pad (0, 2, 0, 2),
+    /// relu(hid3), spatial mean, relu(hid4), occ_out.
+    pub fn reference(&self, cost: &HostTensor) -> (HostTensor, HostTensor) {
+        let &[images, h, w] = cost.shape.as_slice() else {
+            panic!("cost volumes [images, h, w]");
+        };
+        let t = |i: usize| HostTensor::new(&self.host[i].0, self.host[i].1.clone());
         let relu = Unary::act(Activation::Relu);
-        for f0 in (0..f).step_by(pass) {
-            let fp = pass.min(f - f0);
-            let images = n * fp;
-            let cv = if fp == f {
-                cost.clone()
-            } else {
-                narrow(ctx, &cost, 1, f0, fp)?
-            };
-            let cv = cv.reshape(&[images, 1, gh, gw])?;
-            let h = relu.forward(
-                ctx,
-                &Conv2d::new(1, 1).forward_direct(ctx, &cv, &self.hid1.0, Some(&self.hid1.1))?,
-            )?;
-            let heat =
-                Conv2d::new(1, 1).forward_direct(ctx, &h, &self.hid2.0, Some(&self.hid2.1))?;
-            argmax.forward(
-                ctx,
-                &heat.reshape(&[n, fp, gh, gw])?,
-                queries,
-                points,
-                frame0 + f0,
-            )?;
-            // torch pads (0, 2, 0, 2) before the stride-2 conv.
-            let down = Conv2d {
-                stride: (2, 2),
-                padding: (0, 2, 0, 2),
-                groups: 1,
-            };
-            let o = relu.forward(
-                ctx,
-                &down.forward_direct(ctx, &h, &self.hid3.0, Some(&self.hid3.1))?,
-            )?;
-            let s = o.shape().to_vec();
-            let pooled =
-                Mean { axis: 2 }.forward(ctx, &o.reshape(&[images, s[1], s[2] * s[3]])?)?;
-            let hidden = Matmul {
-                act: Activation::Relu,
-                ..Matmul::linear()
-            }
-            .forward(ctx, &pooled, &self.hid4.0, Some(&self.hid4.1))?;
-            let out =
-                Matmul::linear().forward(ctx, &hidden, &self.occ_out.0, Some(&self.occ_out.1))?;
-            scatter(
-                ctx,
-                &out,
-                logits,
-                &[n, fp, 2],
-                &[2 * total, 2, 1],
-                2 * (frame0 + f0),
-            )?;
-        }
-        Ok(())
+        let x = HostTensor::new(&[images, 1, h, w], cost.data.clone());
+        let hid = relu.reference(&Conv2d::new(1, 1).reference(&x, &t(0), Some(&t(1))));
+        let heat = Conv2d::new(1, 1).reference(&hid, &t(2), Some(&t(3)));
+        let down = Conv2d {
+            stride: (2, 2),
+            padding: (0, 2, 0, 2),
+            groups: 1,
+        };
+        let o = relu.reference(&down.reference(&hid, &t(4), Some(&t(5))));
+        let s = o.shape.clone();
+        let mean =
+            Mean { axis: 2 }.reference(&HostTensor::new(&[images, s[1], s[2] * s[3]], o.data));
+        let hidden = relu.reference(&Matmul::linear().reference(&mean, &t(6), Some(&t(7))));
+        let out = Matmul::linear().reference(&hidden, &t(8), Some(&t(9)));
+        (HostTensor::new(&[images, h, w], heat.data), out)
     }
 }

@@ -21,7 +21,7 @@ pub use backbone::{Backbone, FeatureGrids};
 pub use config::{TapirConfig, TapirVariant, TrackError};
 pub use points::{read_queries, Observation, QuerySpec, VisibleTracks};
 pub use refine::PatchSampling;
-pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, Tracker, Tracks};
+pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, TrackTimes, Tracker, Tracks};
 
 pub(crate) fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
     let mut v = cost_volume::uniform_layouts();

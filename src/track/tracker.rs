@@ -208,6 +208,21 @@ pub struct TrackOptions {
     /// At most this many frames per backbone pass and grid slab (`None`:
     /// as many as the binding limit allows). Results do not depend on it.
     pub max_slab_frames: Option<usize>,
+    /// Wait for the GPU between phases so [`Tracker::timings`] separates the
+    /// cost volume from the refinement (costs a little speed).
+    pub profile: bool,
+}
+
+/// Wall time of the phases of the last [`Tracker`] call, in seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct TrackTimes {
+    /// Backbone and query features at every resolution.
+    pub grids: f64,
+    /// Cost-volume estimates (only separated with [`TrackOptions::profile`];
+    /// otherwise counted in `refinement`).
+    pub cost_volume: f64,
+    /// Refinement iterations and downloads.
+    pub refinement: f64,
 }
 
 impl Default for TrackOptions {
@@ -217,6 +232,7 @@ impl Default for TrackOptions {
             refinement_resolutions: None,
             sampling: PatchSampling::Raster,
             max_slab_frames: None,
+            profile: false,
         }
     }
 }
@@ -259,6 +275,7 @@ pub struct Tracker<'m> {
     resolutions: Vec<(usize, usize)>,
     slab_frames: Vec<usize>,
     chunk: usize,
+    timings: std::cell::Cell<TrackTimes>,
 }
 
 impl<'m> Tracker<'m> {
@@ -312,12 +329,18 @@ impl<'m> Tracker<'m> {
             resolutions,
             slab_frames,
             chunk,
+            timings: Default::default(),
         })
     }
 
     /// The resolutions used: the initial one, then each refinement resolution.
     pub fn resolutions(&self) -> &[(usize, usize)] {
         &self.resolutions
+    }
+
+    /// Phase times of the last call.
+    pub fn timings(&self) -> TrackTimes {
+        self.timings.get()
     }
 
     /// Queries per chunk actually used.
@@ -409,12 +432,15 @@ impl<'m> Tracker<'m> {
                 .sum::<usize>();
         let mut done = 0;
         let mut levels = Vec::new();
+        let mut times = TrackTimes::default();
+        let clock = std::time::Instant::now();
         for &(r, slab) in &unique {
             levels.push(self.level(ctx, clip, r, slab, queries, &mut || {
                 done += 1;
                 progress(done, total);
             })?);
         }
+        times.grids = clock.elapsed().as_secs_f64();
         let cfg = &self.model.config;
         let initial = cfg.initial_resolution;
         let (t, n_all) = (self.frames, queries.len());
@@ -465,6 +491,10 @@ impl<'m> Tracker<'m> {
                     &state.logits,
                 )?;
             }
+            if self.options.profile {
+                ctx.sync()?;
+                times.cost_volume += clock.elapsed().as_secs_f64() - times.grids - times.refinement;
+            }
             let copy = Unary::scale(1.0);
             let initial_logits = copy.forward(ctx, &state.logits)?;
             let scale = (vw / initial.1 as f32, vh / initial.0 as f32);
@@ -506,7 +536,9 @@ impl<'m> Tracker<'m> {
             }
             done += 1;
             progress(done, total);
+            times.refinement = clock.elapsed().as_secs_f64() - times.grids - times.cost_volume;
         }
+        self.timings.set(times);
         outputs.push(fin);
         Ok(outputs)
     }
