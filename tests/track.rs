@@ -8,8 +8,9 @@ use splatting_tapir::ops::HostTensor;
 use splatting_tapir::track::cost_volume::{CostVolumeHead, SoftArgmax};
 use splatting_tapir::track::refine::{MixerInput, TemporalMix, TemporalWeights, TrackState};
 use splatting_tapir::track::{
-    default_resolutions, read_queries, Backbone, Clip, Observation, PatchSampling, QuerySpec,
-    Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions, Tracker, Tracks, VisibleTracks,
+    default_resolutions, read_queries, Backbone, Clip, Observation, OnlineTracker, PatchSampling,
+    QuerySpec, Tapir, TapirConfig, TapirVariant, TrackError, TrackOptions, Tracker, Tracks,
+    VisibleTracks,
 };
 
 use crate::common::{assert_close, ctx};
@@ -743,4 +744,111 @@ fn fused_cost_volume_head_matches_the_conv_references() {
             "occlusion logits",
         );
     }
+}
+
+#[test]
+fn causal_steps_equal_the_causal_convolution_over_the_sequence() {
+    let (n, t, c) = (2, 5, 8);
+    let x = noise("sx", &[n, t, c], 1.0);
+    let normed = noise("snormed", &[n, t, c], 1.0);
+    let w: Vec<HostTensor> = [
+        ("sw", vec![4 * c, 1, 3]),
+        ("sb", vec![4 * c]),
+        ("sw1", vec![4 * c, 1, 3]),
+        ("sb1", vec![4 * c]),
+    ]
+    .iter()
+    .map(|(k, s)| noise(k, s, 0.5))
+    .collect();
+    let op = TemporalMix { causal: true };
+    let want = op.reference(&normed, &x, [&w[0], &w[1], &w[2], &w[3]]);
+    let packed = TemporalMix::pack_step_weights([&w[0].data, &w[1].data, &w[2].data, &w[3].data]);
+    let packed = Tensor::from_slice(ctx(), &packed, &[4 * c, 8]).unwrap();
+    let state = (
+        Tensor::zeros(ctx(), &[n, 2, c]).unwrap(),
+        Tensor::zeros(ctx(), &[n, 2, 4 * c]).unwrap(),
+    );
+    let frame = |h: &HostTensor, f: usize| {
+        let v: Vec<f32> = (0..n)
+            .flat_map(|s| h.data[(s * t + f) * c..(s * t + f + 1) * c].to_vec())
+            .collect();
+        HostTensor::new(&[n, c], v)
+    };
+    for f in 0..t {
+        let got = op
+            .forward_step(
+                ctx(),
+                &frame(&normed, f).to_gpu(ctx()).unwrap(),
+                &frame(&x, f).to_gpu(ctx()).unwrap(),
+                &packed,
+                (&state.0, &state.1),
+            )
+            .unwrap();
+        assert_close(
+            &HostTensor::from_gpu(ctx(), &got).unwrap(),
+            &frame(&want, f),
+            1e-5,
+            &format!("frame {f}"),
+        );
+    }
+}
+
+#[test]
+fn online_bootstapir_matches_tapnets_live_loop() {
+    let name = "causal_bootstapir_192x320";
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(name);
+    let config = TapirConfig::new(TapirVariant::BootsTapir, true);
+    let path = dir.path().join("causal.safetensors");
+    synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
+    let video = clip(&m.frames);
+    let offline = Tapir::load(ctx(), &path, None, false).unwrap();
+    let e = OnlineTracker::new(
+        ctx(),
+        &offline,
+        &video.frames()[0],
+        &[[1.0, 1.0]],
+        &TrackOptions::default(),
+    )
+    .err()
+    .unwrap();
+    assert!(e.to_string().contains("causal"), "{e}");
+    let model = Tapir::load(ctx(), &path, Some(TapirVariant::BootsTapir), true).unwrap();
+    let fx = fixture(name);
+    let q = read(&fx, "query_points");
+    let points: Vec<[f32; 2]> = q.data.chunks(3).map(|c| [c[1], c[2]]).collect();
+    let options = TrackOptions {
+        sampling: PatchSampling::TorchHeightOnly,
+        query_chunk_size: 5,
+        ..TrackOptions::default()
+    };
+    let mut online =
+        OnlineTracker::new(ctx(), &model, &video.frames()[0], &points, &options).unwrap();
+    let (tracks, occ, expd) = (
+        read(&fx, "tracks"),
+        read(&fx, "occlusion"),
+        read(&fx, "expected_dist"),
+    );
+    let t = video.len();
+    // Four frames: by the fourth the state holds only tracked frames (the
+    // causal window is 3), and each frame costs three BootsTAPIR backbones.
+    for (f, frame) in video.frames().iter().enumerate().take(4) {
+        let got = online.step(ctx(), frame).unwrap();
+        let col = |h: &HostTensor, k: usize| -> Vec<f32> {
+            (0..points.len())
+                .flat_map(|p| h.data[(p * t + f) * k..(p * t + f + 1) * k].to_vec())
+                .collect()
+        };
+        let d = (
+            max_diff(&got.tracks, &col(&tracks, 2)),
+            max_diff(&got.occlusion, &col(&occ, 1)),
+            max_diff(&got.expected_dist, &col(&expd, 1)),
+        );
+        eprintln!(
+            "online frame {f}: tracks {:.2e} px, occlusion {:.2e}, expected_dist {:.2e}",
+            d.0, d.1, d.2
+        );
+        assert!(d.0 <= 0.05 && d.1 <= 1e-2 && d.2 <= 1e-2, "frame {f}");
+    }
+    assert_eq!(online.frames_seen(), 4);
 }

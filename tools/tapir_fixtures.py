@@ -20,6 +20,7 @@ Per case `<name>.safetensors` (+ `<name>.tensors.json`, the state_dict names and
   query_lowres.r, query_hires.r [1,N,C]: query features per resolution r
   lowres_sub.r, hires_sub.r: feature grids of frame 0, every 4th cell, first 8 channels
 and `<name>.json` with the variant, the frames folder, the refinement resolutions used.
+`causal_bootstapir_192x320` is the causal BootsTAPIR tracked online (see online_case).
 `tapir_192x320_raster` is the torch model with map_coordinates_2d's x normalisation corrected
 (see raster_map_coordinates_2d).
 """
@@ -118,12 +119,57 @@ def raster_map_coordinates_2d(feats, coordinates):
     return out.permute(0, 2, 3, 1).reshape(n, t, p, s, c).permute(0, 2, 1, 3, 4)
 
 
+def online_case(tapir_model, name, frames_dir, n_queries):
+    """The causal BootsTAPIR fed frame by frame, as tapnet's live demo runs it.
+
+    Queries on frame 0; per frame the feature grids of that frame alone, then
+    estimate_trajectories with the causal context of the frames before (no query
+    point pinning) and the last iteration's estimate. Saves query_points and per-frame
+    tracks [1,N,T,2], occlusion and expected_dist [1,N,T].
+    """
+    model = tapir_model.TAPIR(pyramid_level=1, extra_convs=True, use_casual_conv=True).eval()
+    with torch.no_grad():
+        for k, p in model.state_dict().items():
+            p.copy_(torch.from_numpy(synthetic.values(k, tuple(p.shape), SEED)))
+    video_u8 = load_video(frames_dir)
+    t, h, w, _ = video_u8.shape
+    video = torch.from_numpy(video_u8.astype(np.float32) / 255.0 * 2.0 - 1.0)[None]
+    q = queries(1, h, w, n_queries, len(name))
+    q[:, 0] = 0.0
+    q = torch.from_numpy(q)[None]
+    outs = {"tracks": [], "occlusion": [], "expected_dist": []}
+    with torch.no_grad():
+        first = video[:, :1]
+        feats = model.get_query_features(
+            first, False, q, model.get_feature_grids(first, False, None), None)
+        state = model.construct_initial_causal_state(n_queries, len(feats.resolutions) - 1)
+        for f in range(t):
+            frame = video[:, f:f + 1]
+            grids = model.get_feature_grids(frame, False, None)
+            tr = model.estimate_trajectories(frame.shape[-3:-1], False, grids, feats, None, 64,
+                                             causal_context=state, get_causal_context=True)
+            state = tr["causal_context"]
+            for k in outs:
+                outs[k].append(tr[k][-1])
+    t_ = {"query_points": q}
+    t_.update({k: torch.cat(v, dim=2) for k, v in outs.items()})
+    save_file({k: np.ascontiguousarray(v.numpy().astype(np.float32)) for k, v in t_.items()},
+              os.path.join(OUT, f"{name}.safetensors"))
+    meta = {"variant": "bootstapir", "causal": True, "frames": os.path.relpath(frames_dir, OUT),
+            "seed": SEED, "softmax_temperature": model.softmax_temperature,
+            "resolutions": [list(r) for r in feats.resolutions]}
+    with open(os.path.join(OUT, f"{name}.json"), "w") as f:
+        json.dump(meta, f, indent=1)
+    print(name, meta, {k: tuple(v.shape) for k, v in t_.items()})
+
+
 CASES = [
     ("tapir_256x256", "tapir", "orbit_256x256", 24),
     ("bootstapir_256x256", "bootstapir", "orbit_256x256", 24),
     ("tapir_192x320", "tapir", "forward_192x320", 16),
     ("bootstapir_192x320", "bootstapir", "forward_192x320", 16),
     ("tapir_192x320_raster", "tapir", "forward_192x320", 16),
+    ("causal_bootstapir_192x320", "online", "forward_192x320", 12),
 ]
 
 
@@ -143,6 +189,9 @@ def main():
             continue
         tapir_model.utils.map_coordinates_2d = (
             raster_map_coordinates_2d if name.endswith("_raster") else torch_sampling)
+        if variant == "online":
+            online_case(tapir_model, name, os.path.join(OUT, frames), n)
+            continue
         # The query seed is the name length: the _raster case reuses its base case's queries.
         case(tapir_model, name, variant, os.path.join(OUT, frames), n,
              len(name.removesuffix("_raster")))

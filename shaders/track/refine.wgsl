@@ -234,3 +234,55 @@ fn tile_queries(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
         feat_out[i] = q_lowres[q * (FEAT - HIRES) + col - HIRES];
     }
 }
+
+struct StepParams {
+    rows: u32,
+    channels: u32,
+    _pad0: u32,
+    _pad1: u32,
+}
+
+@group(0) @binding(0) var<uniform> sp: StepParams;
+@group(0) @binding(1) var<storage, read> step_normed: array<f32>;
+@group(0) @binding(2) var<storage, read> step_skip: array<f32>;
+// Per depthwise channel o: mlp1_up weight (3), bias, mlp1_up_1 weight (3), bias.
+@group(0) @binding(3) var<storage, read> step_w: array<f32>;
+// The causal state: the last two normalised inputs [rows, 2, C] and the last
+// two GELU outputs [rows, 2, 4C], oldest first; updated in place.
+@group(0) @binding(4) var<storage, read_write> x_ctx: array<f32>;
+@group(0) @binding(5) var<storage, read_write> h_ctx: array<f32>;
+@group(0) @binding(6) var<storage, read_write> step_out: array<f32>;
+
+// temporal_mix (causal) for one new frame, given the state of the two before
+// it: what tapnet's PIPsConvBlock computes with a causal_context. A zero
+// state is the zero padding before the first frame, so stepping through a
+// video equals the causal convolution over all of it.
+@compute @workgroup_size(WG)
+fn temporal_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= sp.rows * sp.channels {
+        return;
+    }
+    let c = i % sp.channels;
+    let row = i / sp.channels;
+    let xb = row * 2u * sp.channels + c;
+    let x0 = x_ctx[xb];
+    let x1 = x_ctx[xb + sp.channels];
+    let x2 = step_normed[i];
+    var out = step_skip[i];
+    let wide = 4u * sp.channels;
+    for (var j = 0u; j < 4u; j++) {
+        let o = 4u * c + j;
+        let w = o * 8u;
+        let h = activate(step_w[w + 3u] + step_w[w] * x0 + step_w[w + 1u] * x1 + step_w[w + 2u] * x2, ACT_GELU_TANH);
+        let hb = row * 2u * wide + o;
+        let h0 = h_ctx[hb];
+        let h1 = h_ctx[hb + wide];
+        out += step_w[w + 7u] + step_w[w + 4u] * h0 + step_w[w + 5u] * h1 + step_w[w + 6u] * h;
+        h_ctx[hb] = h1;
+        h_ctx[hb + wide] = h;
+    }
+    x_ctx[xb] = x1;
+    x_ctx[xb + sp.channels] = x2;
+    step_out[i] = out;
+}

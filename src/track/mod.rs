@@ -4,7 +4,8 @@
 //! must hold, the errors for files that do not fit), the per-frame feature
 //! extractor ([`backbone`]), the cost-volume estimate ([`cost_volume`]), the
 //! PIPs refinement ([`refine`]), the whole tracker over query chunks and
-//! frame slabs ([`tracker`]), query points and the cleaning of the output
+//! frame slabs ([`tracker`]), the causal model fed frame by frame
+//! ([`online`]), query points and the cleaning of the output
 //! ([`points`]), and drawing ([`overlay`]).
 
 #![deny(missing_docs)]
@@ -12,6 +13,7 @@
 pub mod backbone;
 pub mod config;
 pub mod cost_volume;
+pub mod online;
 pub mod overlay;
 pub mod points;
 pub mod refine;
@@ -19,6 +21,7 @@ pub mod tracker;
 
 pub use backbone::{Backbone, FeatureGrids};
 pub use config::{TapirConfig, TapirVariant, TrackError};
+pub use online::OnlineTracker;
 pub use points::{read_queries, Observation, QuerySpec, VisibleTracks};
 pub use refine::PatchSampling;
 pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, TrackTimes, Tracker, Tracks};

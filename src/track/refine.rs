@@ -57,6 +57,14 @@ struct UpdateParams {
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
+struct StepParams {
+    rows: u32,
+    channels: u32,
+    _pad: [u32; 2],
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
 struct TileParams {
     queries: u32,
     frames: u32,
@@ -69,6 +77,7 @@ pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
         (&SHADER, "temporal_mix", size_of::<MixParams>()),
         (&SHADER, "update", size_of::<UpdateParams>()),
         (&SHADER, "tile_queries", size_of::<TileParams>()),
+        (&SHADER, "temporal_step", size_of::<StepParams>()),
     ]
 }
 
@@ -358,6 +367,82 @@ impl TemporalMix {
         Ok(y)
     }
 
+    /// Weights of [`TemporalMix::forward_step`] from `mlp1_up` weight `[4C, 1, 3]`,
+    /// bias, `mlp1_up_1` weight and bias: 8 values per depthwise channel.
+    pub fn pack_step_weights([w, b, w1, b1]: [&[f32]; 4]) -> Vec<f32> {
+        (0..b.len())
+            .flat_map(|o| {
+                [
+                    w[3 * o],
+                    w[3 * o + 1],
+                    w[3 * o + 2],
+                    b[o],
+                    w1[3 * o],
+                    w1[3 * o + 1],
+                    w1[3 * o + 2],
+                    b1[o],
+                ]
+            })
+            .collect()
+    }
+
+    /// One new frame of the causal block: `normed` and `skip` `[N, C]`, packed
+    /// weights `[4C, 8]`, and the state (last two inputs `[N, 2, C]`, last two
+    /// GELU outputs `[N, 2, 4C]`), which is advanced in place. Stepping
+    /// through a sequence from a zero state gives the causal
+    /// [`TemporalMix::forward`] of the whole sequence, frame by frame (its
+    /// reference is that of the whole sequence).
+    pub fn forward_step(
+        &self,
+        ctx: &GpuContext,
+        normed: &Tensor,
+        skip: &Tensor,
+        packed: &Tensor,
+        (x_ctx, h_ctx): (&Tensor, &Tensor),
+    ) -> Result<Tensor> {
+        let &[n, c] = normed.shape() else {
+            return Err(GpuError::shape(
+                "temporal_step",
+                format!("input {:?}", normed.shape()),
+            ));
+        };
+        if !self.causal
+            || skip.shape() != normed.shape()
+            || packed.shape() != [4 * c, 8]
+            || x_ctx.shape() != [n, 2, c]
+            || h_ctx.shape() != [n, 2, 4 * c]
+        {
+            return Err(GpuError::shape(
+                "temporal_step",
+                format!(
+                    "causal {} input {:?}, skip {:?}, weights {:?}, state {:?} {:?}",
+                    self.causal,
+                    normed.shape(),
+                    skip.shape(),
+                    packed.shape(),
+                    x_ctx.shape(),
+                    h_ctx.shape()
+                ),
+            ));
+        }
+        check_u32("temporal_step", n * 8 * c)?;
+        let y = Tensor::uninit(ctx, normed.shape())?;
+        let p = StepParams {
+            rows: n as u32,
+            channels: c as u32,
+            _pad: [0; 2],
+        };
+        let spec = KernelSpec::new(&SHADER, "temporal_step").with("WG", WG);
+        launch(
+            ctx,
+            &spec,
+            &p,
+            &[normed, skip, packed, x_ctx, h_ctx, &y],
+            grid_1d(ctx, n * c, WG),
+        )?;
+        Ok(y)
+    }
+
     /// CPU reference (f64), written as tapnet's two grouped Conv1d calls.
     pub fn reference(
         &self,
@@ -476,6 +561,9 @@ pub fn tile_queries(
 struct MixerBlock {
     norm: Tensor,
     temporal: TemporalWeights,
+    /// Causal models: the temporal weights packed per depthwise channel for
+    /// `temporal_step` (weight 3, bias, weight 3, bias).
+    step: Option<Tensor>,
     norm1: Tensor,
     up: (Tensor, Tensor),
     down: (Tensor, Tensor),
@@ -510,7 +598,26 @@ impl Mixer {
         let blocks = (0..config.mixer_blocks)
             .map(|i| {
                 let p = format!("blocks.{i}");
+                let step = config
+                    .causal
+                    .then(|| -> std::result::Result<Tensor, TrackError> {
+                        let host = |n: &str, s: &[usize]| {
+                            weights.host(&format!("torch_pips_mixer.{p}.{n}"), s)
+                        };
+                        let (w, b) = (
+                            host("mlp1_up.weight", &[4 * h, 1, 3])?,
+                            host("mlp1_up.bias", &[4 * h])?,
+                        );
+                        let (w1, b1) = (
+                            host("mlp1_up_1.weight", &[4 * h, 1, 3])?,
+                            host("mlp1_up_1.bias", &[4 * h])?,
+                        );
+                        let packed = TemporalMix::pack_step_weights([&w, &b, &w1, &b1]);
+                        Ok(Tensor::from_slice(ctx, &packed, &[4 * h, 8])?)
+                    })
+                    .transpose()?;
                 Ok(MixerBlock {
+                    step,
                     norm: t(&format!("{p}.layer_norm.weight"), &[h])?,
                     temporal: TemporalWeights {
                         up: wb(&format!("{p}.mlp1_up"), &[4 * h, 1, 3])?,
@@ -566,4 +673,78 @@ impl Mixer {
         let y = ln.forward(ctx, &h, &self.norm, None)?;
         lin.forward(ctx, &y, &self.linear1.0, Some(&self.linear1.1))
     }
+
+    /// The causal mixer on one new frame per track, `x` `[N, C_in]`, given
+    /// (and advancing) the state of the frames before: returns `[N, 388]`.
+    pub fn forward_step(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        state: &CausalState,
+    ) -> Result<Tensor> {
+        let &[n, _] = x.shape() else {
+            return Err(GpuError::shape(
+                "mixer step",
+                format!("input {:?}", x.shape()),
+            ));
+        };
+        if state.blocks.len() != self.blocks.len() || state.rows != n {
+            return Err(GpuError::shape(
+                "mixer step",
+                format!(
+                    "state for {} rows x {} blocks, input {:?}",
+                    state.rows,
+                    state.blocks.len(),
+                    x.shape()
+                ),
+            ));
+        }
+        let ln = LayerNorm { eps: 1e-5 };
+        let add = Binary::new(BinaryOp::Add);
+        let gelu = Matmul {
+            act: Activation::GeluTanh,
+            ..Matmul::linear()
+        };
+        let lin = Matmul::linear();
+        let mut h = lin.forward(ctx, x, &self.linear.0, Some(&self.linear.1))?;
+        let step = TemporalMix { causal: true };
+        for (b, (x_ctx, h_ctx)) in self.blocks.iter().zip(&state.blocks) {
+            let packed = b.step.as_ref().ok_or_else(|| {
+                GpuError::shape(
+                    "mixer step",
+                    "the mixer was loaded for offline (non-causal) use",
+                )
+            })?;
+            let normed = ln.forward(ctx, &h, &b.norm, None)?;
+            let mixed = step.forward_step(ctx, &normed, &h, packed, (x_ctx, h_ctx))?;
+            let y = ln.forward(ctx, &mixed, &b.norm1, None)?;
+            let y = gelu.forward(ctx, &y, &b.up.0, Some(&b.up.1))?;
+            let y = lin.forward(ctx, &y, &b.down.0, Some(&b.down.1))?;
+            h = add.forward(ctx, &y, &mixed)?;
+        }
+        let y = ln.forward(ctx, &h, &self.norm, None)?;
+        lin.forward(ctx, &y, &self.linear1.0, Some(&self.linear1.1))
+    }
+
+    /// A zero state (nothing seen yet) for `rows` tracks.
+    pub fn initial_state(&self, ctx: &GpuContext, rows: usize) -> Result<CausalState> {
+        let h = self.linear.0.dim(0);
+        let blocks = (0..self.blocks.len())
+            .map(|_| {
+                Ok((
+                    Tensor::zeros(ctx, &[rows, 2, h])?,
+                    Tensor::zeros(ctx, &[rows, 2, 4 * h])?,
+                ))
+            })
+            .collect::<Result<_>>()?;
+        Ok(CausalState { rows, blocks })
+    }
+}
+
+/// What a causal mixer remembers of a track's past frames: per block, the
+/// last two normalised inputs `[N, 2, 512]` and GELU outputs `[N, 2, 2048]`
+/// (about 0.25 MB per track and refinement iteration).
+pub struct CausalState {
+    rows: usize,
+    blocks: Vec<(Tensor, Tensor)>,
 }

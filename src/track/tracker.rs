@@ -16,9 +16,9 @@ use crate::ops::{AvgPool2, Permute, Unary};
 /// A loaded TAPIR or BootsTAPIR network.
 pub struct Tapir {
     config: TapirConfig,
-    backbone: Backbone,
-    head: CostVolumeHead,
-    mixer: Mixer,
+    pub(super) backbone: Backbone,
+    pub(super) head: CostVolumeHead,
+    pub(super) mixer: Mixer,
 }
 
 impl Tapir {
@@ -113,7 +113,11 @@ impl Clip {
     }
 
     /// Frames `range` as `[F, 3, H, W]` in [-1, 1] (uint8 / 255 · 2 − 1, as tapnet).
-    fn upload(&self, ctx: &GpuContext, range: std::ops::Range<usize>) -> GpuResult<Tensor> {
+    pub(super) fn upload(
+        &self,
+        ctx: &GpuContext,
+        range: std::ops::Range<usize>,
+    ) -> GpuResult<Tensor> {
         let (h, w) = self.size();
         let mut data = vec![0f32; range.len() * 3 * h * w];
         for (k, f) in self.frames[range.clone()].iter().enumerate() {
@@ -145,7 +149,7 @@ pub struct Tracks {
 
 impl Tracks {
     /// Writes (or adds `weight` times) a chunk's tracks starting at query `q0`.
-    fn set(&mut self, q0: usize, chunk: &Tracks, weight: f32, add: bool) {
+    pub(super) fn set(&mut self, q0: usize, chunk: &Tracks, weight: f32, add: bool) {
         let o = q0 * self.frames;
         let put = |dst: &mut [f32], src: &[f32]| {
             for (d, &v) in dst.iter_mut().zip(src) {
@@ -618,7 +622,11 @@ impl<'m> Tracker<'m> {
 }
 
 /// A chunk's state on the host, positions scaled by `scale` (x, y) to input pixels.
-fn download(ctx: &GpuContext, state: &TrackState, scale: (f32, f32)) -> GpuResult<Tracks> {
+pub(super) fn download(
+    ctx: &GpuContext,
+    state: &TrackState,
+    scale: (f32, f32),
+) -> GpuResult<Tracks> {
     let (n, t) = (state.pos.dim(0), state.pos.dim(1));
     let pos = state.pos.to_vec(ctx)?;
     let logits = state.logits.to_vec(ctx)?;
@@ -635,7 +643,7 @@ fn download(ctx: &GpuContext, state: &TrackState, scale: (f32, f32)) -> GpuResul
 }
 
 /// `F.avg_pool3d(x, (2, 2, 1))` on channels-last `[F, h, w, C]`: 2×2 over h and w.
-fn pool(ctx: &GpuContext, lowres: &Tensor) -> GpuResult<Tensor> {
+pub(super) fn pool(ctx: &GpuContext, lowres: &Tensor) -> GpuResult<Tensor> {
     let first = Permute {
         perm: vec![0, 3, 1, 2],
     }

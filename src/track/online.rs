@@ -1,0 +1,234 @@
+//! Online tracking with the causal BootsTAPIR: frames arrive one at a time
+//! and each is tracked from the frames before it, as tapnet's live demo runs
+//! `estimate_trajectories` with a `causal_context`.
+
+use image::RgbImage;
+
+use super::backbone::FeatureGrids;
+use super::config::TrackError;
+use super::cost_volume::SoftArgmax;
+use super::refine::{tile_queries, update, CausalState, MixerInput, TrackState, FEATURE};
+use super::tracker::{default_resolutions, download, pool, Clip, Tapir, TrackOptions, Tracks};
+use crate::gpu::{GpuContext, Result as GpuResult, Tensor};
+use crate::ops::Unary;
+
+/// One chunk of queries: their features per resolution and the mixer state
+/// of each refinement iteration.
+struct Chunk {
+    first: usize,
+    /// (hires `[n, 128]`, lowres `[n, 256]`) per distinct resolution.
+    features: Vec<(Tensor, Tensor)>,
+    states: Vec<CausalState>,
+    /// Query points with t = −1: the online model has no query frame to pin.
+    unpinned: Tensor,
+}
+
+/// A causal tracker fed frame by frame. Queries are points of the first
+/// frame (the one given to [`OnlineTracker::new`]); each [`OnlineTracker::step`]
+/// returns their positions on the new frame from what the network has seen
+/// so far (the last refinement iteration, as the live demo reports it).
+pub struct OnlineTracker<'m> {
+    model: &'m Tapir,
+    size: (usize, usize),
+    resolutions: Vec<(usize, usize)>,
+    unique: Vec<(usize, usize)>,
+    level_of: Vec<usize>,
+    input: MixerInput,
+    chunks: Vec<Chunk>,
+    points: usize,
+    seen: usize,
+}
+
+impl<'m> OnlineTracker<'m> {
+    /// Query features of `points` (y, x) in pixels of `query_frame`, and a
+    /// zero causal state. The model must be a causal checkpoint loaded with
+    /// `causal = true`.
+    pub fn new(
+        ctx: &GpuContext,
+        model: &'m Tapir,
+        query_frame: &RgbImage,
+        points: &[[f32; 2]],
+        options: &TrackOptions,
+    ) -> Result<Self, TrackError> {
+        let cfg = model.config();
+        if !cfg.causal {
+            return Err(TrackError::Input(
+                "online tracking needs the causal model (causal_bootstapir_checkpoint, loaded with \
+                 causal = true); offline weights use both past and future frames"
+                    .into(),
+            ));
+        }
+        let size = (query_frame.height() as usize, query_frame.width() as usize);
+        let initial = cfg.initial_resolution;
+        let mut resolutions = vec![initial];
+        resolutions.extend(
+            options
+                .refinement_resolutions
+                .clone()
+                .unwrap_or_else(|| default_resolutions(size, initial)),
+        );
+        let mut unique: Vec<(usize, usize)> = Vec::new();
+        for r in &resolutions {
+            if !unique.contains(r) {
+                unique.push(*r);
+            }
+        }
+        let level_of = resolutions
+            .iter()
+            .map(|r| unique.iter().position(|u| u == r).expect("listed"))
+            .collect();
+        let clip = Clip::new(vec![query_frame.clone()])?;
+        let queries: Vec<[f32; 3]> = points.iter().map(|&[y, x]| [0.0, y, x]).collect();
+        let mut per_level = Vec::new();
+        for &r in &unique {
+            let grids = model.backbone.forward(ctx, &clip.upload(ctx, 0..1)?, r)?;
+            let (lo, hi) = grids.sample(ctx, &queries, size)?;
+            per_level.push((
+                hi.reshape(&[points.len(), 128])?,
+                lo.reshape(&[points.len(), 256])?,
+            ));
+        }
+        let iterations = cfg.pips_iterations * (resolutions.len() - 1);
+        let chunk = options.query_chunk_size.max(1);
+        let mut chunks = Vec::new();
+        for first in (0..points.len()).step_by(chunk) {
+            let n = chunk.min(points.len() - first);
+            let slice = |t: &Tensor, c: usize| -> GpuResult<Tensor> {
+                let v = t.to_vec(ctx)?;
+                Tensor::from_slice(ctx, &v[first * c..(first + n) * c], &[n, c])
+            };
+            let features = per_level
+                .iter()
+                .map(|(hi, lo)| Ok((slice(hi, 128)?, slice(lo, 256)?)))
+                .collect::<GpuResult<Vec<_>>>()?;
+            let states = (0..iterations)
+                .map(|_| model.mixer.initial_state(ctx, n))
+                .collect::<GpuResult<Vec<_>>>()?;
+            let pts: Vec<f32> = (0..n).flat_map(|_| [-1.0, 0.0, 0.0]).collect();
+            chunks.push(Chunk {
+                first,
+                features,
+                states,
+                unpinned: Tensor::from_slice(ctx, &pts, &[n, 3])?,
+            });
+        }
+        Ok(Self {
+            model,
+            size,
+            resolutions,
+            unique,
+            level_of,
+            input: MixerInput {
+                patch: cfg.patch_size,
+                initial,
+                sampling: options.sampling,
+            },
+            chunks,
+            points: points.len(),
+            seen: 0,
+        })
+    }
+
+    /// Frames tracked so far.
+    pub fn frames_seen(&self) -> usize {
+        self.seen
+    }
+
+    /// Tracks the queries on the next frame: a [`Tracks`] of one frame.
+    pub fn step(&mut self, ctx: &GpuContext, frame: &RgbImage) -> Result<Tracks, TrackError> {
+        let size = (frame.height() as usize, frame.width() as usize);
+        if size != self.size {
+            return Err(TrackError::Input(format!(
+                "frame {} is {}x{}, the tracker was started on {}x{}",
+                self.seen, size.1, size.0, self.size.1, self.size.0
+            )));
+        }
+        let cfg = self.model.config();
+        let clip = Clip::new(vec![frame.clone()])?;
+        let mut levels: Vec<(FeatureGrids, Option<Tensor>)> = Vec::new();
+        for &r in &self.unique {
+            let grids = self
+                .model
+                .backbone
+                .forward(ctx, &clip.upload(ctx, 0..1)?, r)?;
+            let pooled = (cfg.pyramid_level() > 0)
+                .then(|| pool(ctx, &grids.lowres))
+                .transpose()?;
+            levels.push((grids, pooled));
+        }
+        let initial = cfg.initial_resolution;
+        let lowres0 = &levels[self.level_of[0]].0.lowres;
+        let argmax = SoftArgmax {
+            temperature: cfg.softmax_temperature,
+            threshold: 5.0,
+            scale: (
+                initial.1 as f32 / lowres0.dim(2) as f32,
+                initial.0 as f32 / lowres0.dim(1) as f32,
+            ),
+        };
+        let scale = (
+            self.size.1 as f32 / initial.1 as f32,
+            self.size.0 as f32 / initial.0 as f32,
+        );
+        let mut out = Tracks {
+            points: self.points,
+            frames: 1,
+            tracks: vec![0.0; 2 * self.points],
+            occlusion: vec![0.0; self.points],
+            expected_dist: vec![0.0; self.points],
+        };
+        let copy = Unary::scale(1.0);
+        let width = self.input.width(2 + cfg.pyramid_level());
+        for chunk in &self.chunks {
+            let n = chunk.unpinned.dim(0);
+            let mut state = TrackState {
+                pos: Tensor::zeros(ctx, &[n, 1, 2])?,
+                logits: Tensor::zeros(ctx, &[n, 1, 2])?,
+                feat: Tensor::uninit(ctx, &[n, 1, FEATURE])?,
+            };
+            let q0 = &chunk.features[self.level_of[0]].1;
+            self.model.head.forward(
+                ctx,
+                q0,
+                lowres0,
+                &chunk.unpinned,
+                &argmax,
+                0,
+                &state.pos,
+                &state.logits,
+            )?;
+            let initial_logits = copy.forward(ctx, &state.logits)?;
+            let mut iteration = 0;
+            for r in 1..self.resolutions.len() {
+                let (rh, rw) = self.resolutions[r];
+                let (grids, pooled) = &levels[self.level_of[r]];
+                if r > 1 {
+                    state.logits = copy.forward(ctx, &initial_logits)?;
+                }
+                let (hi, lo) = &chunk.features[self.level_of[r]];
+                tile_queries(ctx, hi, lo, &state.feat)?;
+                let mut pyramid = vec![&grids.hires, &grids.lowres];
+                pyramid.extend(pooled.as_ref());
+                for _ in 0..cfg.pips_iterations {
+                    let mixer_in = Tensor::uninit(ctx, &[n, 1, width])?;
+                    self.input.forward(ctx, &state, &pyramid, 0, &mixer_in)?;
+                    let res = self.model.mixer.forward_step(
+                        ctx,
+                        &mixer_in.reshape(&[n, width])?,
+                        &chunk.states[iteration],
+                    )?;
+                    update(
+                        ctx,
+                        &res,
+                        &state,
+                        (initial.1 as f32 / rw as f32, initial.0 as f32 / rh as f32),
+                    )?;
+                    iteration += 1;
+                }
+            }
+            out.set(chunk.first, &download(ctx, &state, scale)?, 1.0, false);
+        }
+        self.seen += 1;
+        Ok(out)
+    }
+}
