@@ -852,3 +852,55 @@ fn online_bootstapir_matches_tapnets_live_loop() {
     }
     assert_eq!(online.frames_seen(), 4);
 }
+
+#[test]
+fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
+    // An application's device allowing only 8 MiB per storage binding (64x
+    // smaller than lavapipe's; 50 frames of 512x512 against 128 MiB need the
+    // same splitting as these 6 frames do here): grids go in one-frame slabs
+    // and every dispatch still fits, with tapnet's result unchanged.
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    desc.backends = wgpu::Backends::PRIMARY;
+    let instance = wgpu::Instance::new(desc);
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("an adapter (install mesa-vulkan-drivers for lavapipe)");
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: 8 << 20,
+        ..adapter.limits()
+    };
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("small bindings"),
+        required_limits: limits,
+        ..Default::default()
+    }))
+    .expect("device");
+    let small = splatting_tapir::gpu::GpuContext::from_device(device, queue);
+    assert_eq!(small.max_binding_bytes(), 8 << 20);
+    let name = "tapir_192x320_raster";
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tapir.safetensors");
+    synthetic::write_checkpoint(
+        &path,
+        &TapirConfig::new(TapirVariant::Tapir, false).tensors(),
+        SEED,
+    )
+    .unwrap();
+    let model = Tapir::load(&small, &path, None, false).unwrap();
+    let video = clip(&meta(name).frames);
+    let fx = fixture(name);
+    let q = read(&fx, "query_points");
+    let queries: Vec<[f32; 3]> = q.data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let tracker = Tracker::new(
+        &small,
+        &model,
+        video.len(),
+        video.size(),
+        TrackOptions::default(),
+    )
+    .unwrap();
+    let got = tracker.track(&small, &video, &queries).unwrap();
+    let d = max_diff(&got.tracks, &read(&fx, "tracks").data);
+    assert!(d <= 0.05, "tracks {d} px off under an 8 MiB binding limit");
+    assert!(max_diff(&got.occlusion, &read(&fx, "occlusion").data) <= 1e-2);
+}

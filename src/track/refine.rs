@@ -212,6 +212,7 @@ impl MixerInput {
                 format!("output {:?}", out.shape()),
             ));
         }
+        // 4 bilinear corners x up to 256 / 4 texels per correlation.
         ctx.check_loop_budget("mixer_input", 4 * (FEATURE - HIRES) as u64 / 4)?;
         let g = |l: usize| grids[l.min(grids.len() - 1)];
         let spec = KernelSpec::new(&SHADER, "mixer_input").with("WG", WG);
