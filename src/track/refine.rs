@@ -647,32 +647,16 @@ impl Mixer {
         let &[n, t, c] = x.shape() else {
             return Err(GpuError::shape("mixer", format!("input {:?}", x.shape())));
         };
-        let ln = LayerNorm { eps: 1e-5 };
-        let add = Binary::new(BinaryOp::Add);
-        let gelu = Matmul {
-            act: Activation::GeluTanh,
-            ..Matmul::linear()
-        };
-        let lin = Matmul::linear();
-        let mut h = lin.forward(
-            ctx,
-            &x.reshape(&[n * t, c])?,
-            &self.linear.0,
-            Some(&self.linear.1),
-        )?;
-        let width = h.dim(1);
-        for b in &self.blocks {
-            let seq = h.reshape(&[n, t, width])?;
-            let normed = ln.forward(ctx, &seq, &b.norm, None)?;
-            let mixed = self.temporal.forward(ctx, &normed, &seq, &b.temporal)?;
-            let mixed = mixed.reshape(&[n * t, width])?;
-            let y = ln.forward(ctx, &mixed, &b.norm1, None)?;
-            let y = gelu.forward(ctx, &y, &b.up.0, Some(&b.up.1))?;
-            let y = lin.forward(ctx, &y, &b.down.0, Some(&b.down.1))?;
-            h = add.forward(ctx, &y, &mixed)?;
-        }
-        let y = ln.forward(ctx, &h, &self.norm, None)?;
-        lin.forward(ctx, &y, &self.linear1.0, Some(&self.linear1.1))
+        self.run(ctx, &x.reshape(&[n * t, c])?, &mut |_, b, normed, skip| {
+            let w = normed.dim(1);
+            let mixed = self.temporal.forward(
+                ctx,
+                &normed.reshape(&[n, t, w])?,
+                &skip.reshape(&[n, t, w])?,
+                &b.temporal,
+            )?;
+            mixed.reshape(&[n * t, w])
+        })
     }
 
     /// The causal mixer on one new frame per track, `x` `[N, C_in]`, given
@@ -700,6 +684,28 @@ impl Mixer {
                 ),
             ));
         }
+        let step = TemporalMix { causal: true };
+        self.run(ctx, x, &mut |i, b, normed, skip| {
+            let packed = b.step.as_ref().ok_or_else(|| {
+                GpuError::shape(
+                    "mixer step",
+                    "the mixer was loaded for offline (non-causal) use",
+                )
+            })?;
+            let (x_ctx, h_ctx) = &state.blocks[i];
+            step.forward_step(ctx, normed, skip, packed, (x_ctx, h_ctx))
+        })
+    }
+
+    /// Linear in, the blocks (their temporal half given by `temporal(block
+    /// index, block, layer-normed input, input)` on `[rows, 512]`), layer
+    /// norm, linear out.
+    fn run(
+        &self,
+        ctx: &GpuContext,
+        x: &Tensor,
+        temporal: &mut dyn FnMut(usize, &MixerBlock, &Tensor, &Tensor) -> Result<Tensor>,
+    ) -> Result<Tensor> {
         let ln = LayerNorm { eps: 1e-5 };
         let add = Binary::new(BinaryOp::Add);
         let gelu = Matmul {
@@ -708,16 +714,9 @@ impl Mixer {
         };
         let lin = Matmul::linear();
         let mut h = lin.forward(ctx, x, &self.linear.0, Some(&self.linear.1))?;
-        let step = TemporalMix { causal: true };
-        for (b, (x_ctx, h_ctx)) in self.blocks.iter().zip(&state.blocks) {
-            let packed = b.step.as_ref().ok_or_else(|| {
-                GpuError::shape(
-                    "mixer step",
-                    "the mixer was loaded for offline (non-causal) use",
-                )
-            })?;
+        for (i, b) in self.blocks.iter().enumerate() {
             let normed = ln.forward(ctx, &h, &b.norm, None)?;
-            let mixed = step.forward_step(ctx, &normed, &h, packed, (x_ctx, h_ctx))?;
+            let mixed = temporal(i, b, &normed, &h)?;
             let y = ln.forward(ctx, &mixed, &b.norm1, None)?;
             let y = gelu.forward(ctx, &y, &b.up.0, Some(&b.up.1))?;
             let y = lin.forward(ctx, &y, &b.down.0, Some(&b.down.1))?;

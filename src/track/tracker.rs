@@ -469,6 +469,7 @@ impl<'m> Tracker<'m> {
         };
         let (vh, vw) = (self.size.0 as f32, self.size.1 as f32);
         for q0 in (0..n_all).step_by(self.chunk) {
+            let mut phase = clock.elapsed().as_secs_f64();
             let n = self.chunk.min(n_all - q0);
             let rows = q0..q0 + n;
             let pts: Vec<f32> = queries[rows.clone()]
@@ -497,7 +498,9 @@ impl<'m> Tracker<'m> {
             }
             if self.options.profile {
                 ctx.sync()?;
-                times.cost_volume += clock.elapsed().as_secs_f64() - times.grids - times.refinement;
+                let now = clock.elapsed().as_secs_f64();
+                times.cost_volume += now - phase;
+                phase = now;
             }
             let copy = Unary::scale(1.0);
             let initial_logits = copy.forward(ctx, &state.logits)?;
@@ -540,7 +543,7 @@ impl<'m> Tracker<'m> {
             }
             done += 1;
             progress(done, total);
-            times.refinement = clock.elapsed().as_secs_f64() - times.grids - times.cost_volume;
+            times.refinement += clock.elapsed().as_secs_f64() - phase;
         }
         self.timings.set(times);
         outputs.push(fin);
