@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use splatting_tapir::depth::{
     output, ConfigSource, DepthEstimator, DepthKind, DepthMap, Preprocess, SizeRule, Version,
 };
-use splatting_tapir::frames::{is_image, FrameOptions, FrameSource, VideoTools};
+use splatting_tapir::frames::{is_image, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 
 /// Options of the `depth` command.
@@ -36,12 +36,8 @@ pub struct DepthArgs {
     size: usize,
     /// An image, a folder of images (natural order), or a video (needs ffmpeg).
     input: PathBuf,
-    /// Take every k-th frame.
-    #[arg(long, default_value_t = 1)]
-    stride: usize,
-    /// At most this many frames.
-    #[arg(long)]
-    max_frames: Option<usize>,
+    #[command(flatten)]
+    frames: super::FrameSelection,
     /// Output folder: <stem>.npy, <stem>.png (16-bit), <stem>.preview.png per frame.
     #[arg(long)]
     out: PathBuf,
@@ -60,11 +56,7 @@ fn frames(input: &Path, a: &DepthArgs) -> anyhow::Result<(usize, Frames)> {
         return Ok((1, Frames::One(Some((stem.into_owned(), image)))));
     }
     let source = FrameSource::open(input, &VideoTools::default())?;
-    let options = FrameOptions {
-        stride: a.stride,
-        max_frames: a.max_frames,
-        ..FrameOptions::default()
-    };
+    let options = a.frames.options();
     let count = options.select(source.len())?.len();
     Ok((count, Frames::Source(source.frames(&options)?)))
 }

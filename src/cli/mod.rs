@@ -2,3 +2,25 @@
 
 pub mod depth;
 pub mod track;
+
+/// Which frames of a folder or video a command reads (`--stride`, `--max-frames`).
+#[derive(clap::Args)]
+pub struct FrameSelection {
+    /// Take every k-th frame.
+    #[arg(long, default_value_t = 1)]
+    stride: usize,
+    /// At most this many frames.
+    #[arg(long)]
+    max_frames: Option<usize>,
+}
+
+impl FrameSelection {
+    /// The frame-source options these flags ask for.
+    pub fn options(&self) -> splatting_tapir::frames::FrameOptions {
+        splatting_tapir::frames::FrameOptions {
+            stride: self.stride,
+            max_frames: self.max_frames,
+            ..Default::default()
+        }
+    }
+}

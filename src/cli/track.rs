@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use splatting_tapir::fileio::{write_atomically, write_png};
-use splatting_tapir::frames::{FrameOptions, FrameSource, VideoTools};
+use splatting_tapir::frames::{FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::npy;
 use splatting_tapir::track::overlay::{self, OverlayStyle};
@@ -52,12 +52,8 @@ pub struct TrackArgs {
     torch_sampling: bool,
     /// A folder of frames (natural order) or a video (needs ffmpeg).
     input: PathBuf,
-    /// Take every k-th frame.
-    #[arg(long, default_value_t = 1)]
-    stride: usize,
-    /// At most this many frames.
-    #[arg(long)]
-    max_frames: Option<usize>,
+    #[command(flatten)]
+    frames: super::FrameSelection,
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
@@ -77,11 +73,7 @@ const OUTPUTS: [&str; 5] = [
 /// Runs the command.
 pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     let source = FrameSource::open(&a.input, &VideoTools::default())?;
-    let options = FrameOptions {
-        stride: a.stride,
-        max_frames: a.max_frames,
-        ..FrameOptions::default()
-    };
+    let options = a.frames.options();
     let mut frames = Vec::new();
     for f in source.frames(&options)? {
         frames.push(f?.image);
@@ -117,7 +109,7 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         "weights_bytes": std::fs::metadata(&a.weights).map(|m| m.len()).unwrap_or(0),
         "input": a.input.canonicalize().unwrap_or(a.input.clone()),
         "frames": t, "height": size.0, "width": size.1,
-        "stride": a.stride, "temperature": a.temperature, "torch_sampling": a.torch_sampling,
+        "stride": options.stride, "max_frames": options.max_frames, "temperature": a.temperature, "torch_sampling": a.torch_sampling,
         "queries_fnv1a": splatting_tapir::gpu::synthetic::fnv1a(&format!("{queries:?}")),
     });
     let manifest_path = a.out.join("track.json");
