@@ -3,7 +3,9 @@
 
 use std::path::Path;
 
-use splatting_tapir::gpu::pipeline::{reflect_entry, resolve_includes, validate_wgsl};
+use splatting_tapir::gpu::pipeline::{
+    expand_unrolls, reflect_entry, resolve_includes, validate_wgsl,
+};
 use splatting_tapir::ops::{uniform_layouts, Activation};
 
 fn wgsl_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
@@ -71,5 +73,30 @@ fn activation_codes_match_wgsl() {
             }
             ref e => panic!("{}: unexpected initialiser {e:?}", act.wgsl_name()),
         }
+    }
+}
+
+#[test]
+fn unroll_blocks_expand_with_index_expressions() {
+    let src = "a\n//#unroll R 3\n    x{R} = y{R/2} + z{R%2} * {R*4} + {R+1};\n//#end\nb\n";
+    let out = expand_unrolls("test", src).expect("expands");
+    assert_eq!(
+        out,
+        "a\n    x0 = y0 + z0 * 0 + 1;\n    x1 = y0 + z1 * 4 + 2;\n    x2 = y1 + z0 * 8 + 3;\nb\n"
+    );
+    // Braces that do not name the unroll variable are WGSL, left alone.
+    let out = expand_unrolls("test", "//#unroll G 2\nif a {G} {b}\n//#end\n").expect("expands");
+    assert_eq!(out, "if a 0 {b}\nif a 1 {b}\n");
+    for (bad, why) in [
+        ("//#unroll R\n//#end\n", "expected '//#unroll NAME COUNT'"),
+        ("//#unroll R x\n//#end\n", "not an integer"),
+        ("//#unroll R 2\nx{R}\n", "has no '//#end'"),
+        ("//#end\n", "without"),
+        ("//#unroll R 2\n//#unroll S 2\n//#end\n//#end\n", "nested"),
+        ("//#unroll R 2\nx{R/0}\n//#end\n", "bad unroll expression"),
+        ("//#unroll R 2\nx{R\n//#end\n", "unclosed"),
+    ] {
+        let e = expand_unrolls("test", bad).expect_err(bad).to_string();
+        assert!(e.contains(why), "{bad:?}: {e}");
     }
 }

@@ -43,11 +43,98 @@ impl Shader {
 }
 
 /// Resolves `//#include "common/<file>"` lines against [`COMMON_SHADERS`],
-/// recursively; a file included twice is inserted once.
+/// recursively (a file included twice is inserted once), then expands
+/// `//#unroll` blocks (see [`expand_unrolls`]).
 pub fn resolve_includes(name: &'static str, source: &str) -> Result<String> {
     let mut out = String::with_capacity(source.len() + 1024);
     let mut seen = Vec::new();
     include_into(name, source, &mut out, &mut seen)?;
+    expand_unrolls(name, &out)
+}
+
+/// Expands every block between `//#unroll NAME COUNT` and `//#end` into COUNT
+/// copies, replacing `{NAME}` by the copy's index 0..COUNT and `{NAME/d}`,
+/// `{NAME%d}`, `{NAME*d}`, `{NAME+d}` by that index divided, taken modulo,
+/// multiplied or offset by the integer d.
+///
+/// Kernels for CPU adapters need their register tiles written out: llvmpipe
+/// keeps a private array indexed in a loop in memory, 5x slower than
+/// named variables (BENCHMARKS.md), and WGSL has no macros.
+pub fn expand_unrolls(name: &'static str, source: &str) -> Result<String> {
+    let err = |msg: String| GpuError::Shader { name, msg };
+    let mut out = String::with_capacity(source.len());
+    let mut lines = source.lines();
+    while let Some(line) = lines.next() {
+        let Some(rest) = line.trim().strip_prefix("//#unroll") else {
+            if line.trim() == "//#end" {
+                return Err(err("'//#end' without '//#unroll'".into()));
+            }
+            out.push_str(line);
+            out.push('\n');
+            continue;
+        };
+        let mut words = rest.split_whitespace();
+        let (Some(var), Some(count), None) = (words.next(), words.next(), words.next()) else {
+            return Err(err(format!(
+                "expected '//#unroll NAME COUNT', found '{}'",
+                line.trim()
+            )));
+        };
+        let count: u32 = count
+            .parse()
+            .map_err(|_| err(format!("unroll count '{count}' is not an integer")))?;
+        let mut body = Vec::new();
+        loop {
+            match lines.next() {
+                Some(l) if l.trim() == "//#end" => break,
+                Some(l) if l.trim().starts_with("//#unroll") => {
+                    return Err(err("nested '//#unroll' blocks are not supported".into()))
+                }
+                Some(l) => body.push(l),
+                None => return Err(err(format!("'//#unroll {var}' has no '//#end'"))),
+            }
+        }
+        for i in 0..count {
+            for l in &body {
+                out.push_str(&substitute_index(l, var, i).map_err(err)?);
+                out.push('\n');
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Replaces `{var}` and `{var<op>d}` in `line` by their values at index `i`.
+fn substitute_index(line: &str, var: &str, i: u32) -> std::result::Result<String, String> {
+    let mut out = String::with_capacity(line.len());
+    let mut rest = line;
+    let open = format!("{{{var}");
+    while let Some(at) = rest.find(&open) {
+        out.push_str(&rest[..at]);
+        let tail = &rest[at + open.len()..];
+        let close = tail
+            .find('}')
+            .ok_or_else(|| format!("unclosed '{open}' in '{}'", line.trim()))?;
+        let expr = &tail[..close];
+        let value = if expr.is_empty() {
+            i
+        } else {
+            let (op, d) = expr.split_at(1);
+            let d: u32 = d
+                .parse()
+                .map_err(|_| format!("bad unroll expression '{open}{expr}}}'"))?;
+            match op {
+                "/" if d > 0 => i / d,
+                "%" if d > 0 => i % d,
+                "*" => i * d,
+                "+" => i + d,
+                _ => return Err(format!("bad unroll expression '{open}{expr}}}'")),
+            }
+        };
+        out.push_str(&value.to_string());
+        rest = &tail[close + 1..];
+    }
+    out.push_str(rest);
     Ok(out)
 }
 

@@ -39,6 +39,10 @@ pub static SHADER_TEXTURE: Shader = Shader {
     source: include_str!("../../shaders/ops/matmul_texture.wgsl"),
 };
 
+/// Rows of C per subgroup in the `Subgroup8` kernels (the `//#unroll` counts
+/// in their shaders).
+const SUBGROUP_TILE_ROWS: u32 = 64;
+
 /// `shaders/ops/matmul_subgroup.wgsl`.
 pub static SHADER_SUBGROUP: Shader = Shader {
     name: "ops/matmul_subgroup.wgsl",
@@ -77,7 +81,7 @@ pub enum MatmulKernel {
         /// Workgroup height (invocations along M).
         wg_y: u32,
     },
-    /// 32 rows x 32 columns per 8-lane subgroup, A shared by subgroup
+    /// 64 rows x 32 columns per 8-lane subgroup, A shared by subgroup
     /// broadcasts; needs subgroups of exactly 8 and the `Vec4` shape rules,
     /// else falls back to `Vec4`.
     Subgroup8,
@@ -335,7 +339,7 @@ impl Matmul {
                 let spec = KernelSpec::new(&SHADER_TEXTURE, "matmul_sg_texture").with("WG", 8);
                 let groups = [
                     (d.n as u32).div_ceil(32),
-                    (d.m as u32).div_ceil(32),
+                    (d.m as u32).div_ceil(SUBGROUP_TILE_ROWS),
                     d.batch as u32,
                 ];
                 let views = [
@@ -348,7 +352,7 @@ impl Matmul {
             MatmulKernel::Subgroup8 => (
                 KernelSpec::new(&SHADER_SUBGROUP, "matmul_sg").with("WG", 8),
                 32,
-                32,
+                SUBGROUP_TILE_ROWS,
             ),
             MatmulKernel::Vec4 { wg_x, wg_y } => (
                 KernelSpec::new(&SHADER_VEC4, "matmul_vec4")
