@@ -853,6 +853,72 @@ fn online_bootstapir_matches_tapnets_live_loop() {
     assert_eq!(online.frames_seen(), 4);
 }
 
+/// A query replaced mid-stream (tapnet's live demo adding a clicked point)
+/// tracks as a fresh tracker started on that frame does, and the other
+/// tracks are untouched.
+#[test]
+fn online_queries_replaced_mid_stream_start_afresh() {
+    let dir = tempfile::tempdir().unwrap();
+    let config = TapirConfig::new(TapirVariant::BootsTapir, true);
+    let path = dir.path().join("causal.safetensors");
+    synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
+    let mut model = Tapir::load(ctx(), &path, Some(TapirVariant::BootsTapir), true).unwrap();
+    // Networks at 64x64 (one backbone per frame): this compares the tracker
+    // with itself, tapnet parity is the test above.
+    model.config_mut().initial_resolution = (64, 64);
+    let video = clip("orbit_256x256");
+    let frames = video.frames();
+    let points = [
+        [40.0, 50.0],
+        [128.0, 128.0],
+        [200.0, 30.0],
+        [90.0, 210.0],
+        [150.0, 170.0],
+    ];
+    let new_point = [60.5, 140.25];
+    // Chunks of 2: the replaced track 3 is the second row of the second chunk.
+    let options = TrackOptions {
+        query_chunk_size: 2,
+        refinement_resolutions: Some(vec![(64, 64)]),
+        ..TrackOptions::default()
+    };
+    let mut replaced = OnlineTracker::new(ctx(), &model, &frames[0], &points, &options).unwrap();
+    let mut kept = OnlineTracker::new(ctx(), &model, &frames[0], &points, &options).unwrap();
+    replaced.step(ctx(), &frames[0]).unwrap();
+    kept.step(ctx(), &frames[0]).unwrap();
+    let e = replaced
+        .replace_queries(ctx(), &frames[1], &[(5, new_point)])
+        .unwrap_err();
+    assert!(e.to_string().contains("query 5 does not exist"), "{e}");
+    replaced
+        .replace_queries(ctx(), &frames[1], &[(3, new_point)])
+        .unwrap();
+    let a = replaced.step(ctx(), &frames[1]).unwrap();
+    let c = kept.step(ctx(), &frames[1]).unwrap();
+    let mut fresh = OnlineTracker::new(ctx(), &model, &frames[1], &[new_point], &options).unwrap();
+    let b = fresh.step(ctx(), &frames[1]).unwrap();
+    let d = max_diff(&a.tracks[6..8], &b.tracks)
+        .max(max_diff(&a.occlusion[3..4], &b.occlusion))
+        .max(max_diff(&a.expected_dist[3..4], &b.expected_dist));
+    let others = [0, 1, 2, 4];
+    let pick = |v: &[f32], k: usize| -> Vec<f32> {
+        others
+            .iter()
+            .flat_map(|&p| v[p * k..(p + 1) * k].to_vec())
+            .collect()
+    };
+    let u = max_diff(&pick(&a.tracks, 2), &pick(&c.tracks, 2))
+        .max(max_diff(&pick(&a.occlusion, 1), &pick(&c.occlusion, 1)));
+    eprintln!("replaced query vs fresh tracker {d:.2e}; other tracks vs unreplaced {u:.2e}");
+    assert!(
+        d <= 1e-3,
+        "replaced query differs from a fresh start by {d}"
+    );
+    assert!(u <= 1e-4, "other tracks moved by {u}");
+    // Sanity: the replaced track really is a different point than before.
+    assert!(max_diff(&a.tracks[6..8], &c.tracks[6..8]) > 1.0);
+}
+
 #[test]
 fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
     // An application's device allowing only 8 MiB per storage binding (64x

@@ -92,6 +92,29 @@ impl Tensor {
         Ok(t)
     }
 
+    /// Overwrites the elements `first..first + data.len()` (row-major) with
+    /// `data`, after the commands already recorded (which see the old values).
+    pub fn write_at(&self, ctx: &GpuContext, first: usize, data: &[f32]) -> Result<()> {
+        if first + data.len() > self.numel() {
+            return Err(GpuError::shape(
+                "Tensor::write_at",
+                format!(
+                    "elements {first}..{} of a {:?} tensor",
+                    first + data.len(),
+                    self.shape
+                ),
+            ));
+        }
+        if ctx.has_pending() {
+            ctx.flush();
+        }
+        if !data.is_empty() {
+            ctx.queue()
+                .write_buffer(self.buffer(), first as u64 * 4, bytemuck::cast_slice(data));
+        }
+        Ok(())
+    }
+
     /// Uploads data into a buffer of its own (not pooled): for weights that
     /// live as long as a model.
     pub fn from_slice_unpooled(

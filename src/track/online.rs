@@ -24,9 +24,11 @@ struct Chunk {
 }
 
 /// A causal tracker fed frame by frame. Queries are points of the first
-/// frame (the one given to [`OnlineTracker::new`]); each [`OnlineTracker::step`]
-/// returns their positions on the new frame from what the network has seen
-/// so far (the last refinement iteration, as the live demo reports it).
+/// frame (the one given to [`OnlineTracker::new`]), and any of them can be
+/// replaced by a point of a later frame ([`OnlineTracker::replace_queries`]);
+/// each [`OnlineTracker::step`] returns their positions on the new frame from
+/// what the network has seen so far (the last refinement iteration, as the
+/// live demo reports it).
 pub struct OnlineTracker<'m> {
     model: &'m Tapir,
     size: (usize, usize),
@@ -77,17 +79,7 @@ impl<'m> OnlineTracker<'m> {
             .iter()
             .map(|r| unique.iter().position(|u| u == r).expect("listed"))
             .collect();
-        let clip = Clip::new(vec![query_frame.clone()])?;
-        let queries: Vec<[f32; 3]> = points.iter().map(|&[y, x]| [0.0, y, x]).collect();
-        let mut per_level = Vec::new();
-        for &r in &unique {
-            let grids = model.backbone.forward(ctx, &clip.upload(ctx, 0..1)?, r)?;
-            let (lo, hi) = grids.sample(ctx, &queries, size)?;
-            per_level.push((
-                hi.reshape(&[points.len(), 128])?,
-                lo.reshape(&[points.len(), 256])?,
-            ));
-        }
+        let per_level = query_features(ctx, model, &unique, query_frame, points)?;
         let iterations = cfg.pips_iterations * (resolutions.len() - 1);
         let chunk = options.query_chunk_size.max(1);
         let mut chunks = Vec::new();
@@ -129,13 +121,50 @@ impl<'m> OnlineTracker<'m> {
         })
     }
 
-    /// Frames tracked so far.
-    pub fn frames_seen(&self) -> usize {
-        self.seen
+    /// Replaces queries while streaming, as tapnet's live demo adds a clicked
+    /// point: each `(index, [y, x])` makes track `index` follow the point
+    /// (y, x) in pixels of `frame` — the frame about to be passed to
+    /// [`OnlineTracker::step`] — with its past forgotten (features from
+    /// `frame`, zero causal state, as `update_query_features` does). The
+    /// other tracks are untouched.
+    pub fn replace_queries(
+        &mut self,
+        ctx: &GpuContext,
+        frame: &RgbImage,
+        updates: &[(usize, [f32; 2])],
+    ) -> Result<(), TrackError> {
+        self.check_size(frame)?;
+        if let Some(&(i, _)) = updates.iter().find(|(i, _)| *i >= self.points) {
+            return Err(TrackError::Input(format!(
+                "query {i} does not exist: the tracker follows {} points",
+                self.points
+            )));
+        }
+        let points: Vec<[f32; 2]> = updates.iter().map(|&(_, p)| p).collect();
+        let per_level = query_features(ctx, self.model, &self.unique, frame, &points)?;
+        let host = per_level
+            .iter()
+            .map(|(hi, lo)| Ok((hi.to_vec(ctx)?, lo.to_vec(ctx)?)))
+            .collect::<GpuResult<Vec<_>>>()?;
+        for (u, &(index, _)) in updates.iter().enumerate() {
+            let chunk = self
+                .chunks
+                .iter()
+                .find(|c| index < c.first + c.unpinned.dim(0))
+                .expect("chunks cover every point");
+            let row = index - chunk.first;
+            for ((hi, lo), (hi_new, lo_new)) in chunk.features.iter().zip(&host) {
+                hi.write_at(ctx, row * 128, &hi_new[u * 128..(u + 1) * 128])?;
+                lo.write_at(ctx, row * 256, &lo_new[u * 256..(u + 1) * 256])?;
+            }
+            for state in &chunk.states {
+                state.reset_row(ctx, row)?;
+            }
+        }
+        Ok(())
     }
 
-    /// Tracks the queries on the next frame: a [`Tracks`] of one frame.
-    pub fn step(&mut self, ctx: &GpuContext, frame: &RgbImage) -> Result<Tracks, TrackError> {
+    fn check_size(&self, frame: &RgbImage) -> Result<(), TrackError> {
         let size = (frame.height() as usize, frame.width() as usize);
         if size != self.size {
             return Err(TrackError::Input(format!(
@@ -143,6 +172,17 @@ impl<'m> OnlineTracker<'m> {
                 self.seen, size.1, size.0, self.size.1, self.size.0
             )));
         }
+        Ok(())
+    }
+
+    /// Frames tracked so far.
+    pub fn frames_seen(&self) -> usize {
+        self.seen
+    }
+
+    /// Tracks the queries on the next frame: a [`Tracks`] of one frame.
+    pub fn step(&mut self, ctx: &GpuContext, frame: &RgbImage) -> Result<Tracks, TrackError> {
+        self.check_size(frame)?;
         let cfg = self.model.config();
         let clip = Clip::new(vec![frame.clone()])?;
         let mut levels: Vec<(FeatureGrids, Option<Tensor>)> = Vec::new();
@@ -231,4 +271,28 @@ impl<'m> OnlineTracker<'m> {
         self.seen += 1;
         Ok(out)
     }
+}
+
+/// Features of `points` (y, x) in pixels of `frame`: (hires `[n, 128]`,
+/// lowres `[n, 256]`) per resolution of `unique`.
+fn query_features(
+    ctx: &GpuContext,
+    model: &Tapir,
+    unique: &[(usize, usize)],
+    frame: &RgbImage,
+    points: &[[f32; 2]],
+) -> Result<Vec<(Tensor, Tensor)>, TrackError> {
+    let size = (frame.height() as usize, frame.width() as usize);
+    let clip = Clip::new(vec![frame.clone()])?;
+    let queries: Vec<[f32; 3]> = points.iter().map(|&[y, x]| [0.0, y, x]).collect();
+    let mut per_level = Vec::new();
+    for &r in unique {
+        let grids = model.backbone.forward(ctx, &clip.upload(ctx, 0..1)?, r)?;
+        let (lo, hi) = grids.sample(ctx, &queries, size)?;
+        per_level.push((
+            hi.reshape(&[points.len(), 128])?,
+            lo.reshape(&[points.len(), 256])?,
+        ));
+    }
+    Ok(per_level)
 }

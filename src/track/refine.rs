@@ -748,3 +748,23 @@ pub struct CausalState {
     rows: usize,
     blocks: Vec<(Tensor, Tensor)>,
 }
+
+impl CausalState {
+    /// Forgets the past of track `row` (a new query takes its place), as
+    /// tapnet's `update_query_features` resets the causal state it replaces.
+    pub fn reset_row(&self, ctx: &GpuContext, row: usize) -> Result<()> {
+        if row >= self.rows {
+            return Err(GpuError::shape(
+                "CausalState::reset_row",
+                format!("row {row} of {}", self.rows),
+            ));
+        }
+        for (inputs, gelu) in &self.blocks {
+            for t in [inputs, gelu] {
+                let per_row = t.numel() / self.rows;
+                t.write_at(ctx, row * per_row, &vec![0.0; per_row])?;
+            }
+        }
+        Ok(())
+    }
+}
