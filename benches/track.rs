@@ -6,13 +6,15 @@
 //! with 64 points (pipelines compiled, buffers allocated), the same call
 //! again (steady state), then 1,024 points (`TRACK_POINTS` to change), each
 //! ended by a full GPU sync, with the phases (grids, cost volume,
-//! refinement). `TRACK_VARIANTS=tapir` runs one network. The PyTorch-CPU peer
+//! refinement). `TRACK_VARIANTS=tapir` runs one network;
+//! `BENCH_PROFILE_KERNELS=1` adds one more 64-point call per network with
+//! every dispatch timed alone (per-kernel table). The PyTorch-CPU peer
 //! is `tools/bench_tapir_torch.py` (tapnet's torch model on the same machine).
 
 use std::time::Instant;
 
 use image::RgbImage;
-use splatting_tapir::gpu::{synthetic, ContextOptions, GpuContext, Weights};
+use splatting_tapir::gpu::{synthetic, ContextOptions, GpuContext, KernelTime, Weights};
 use splatting_tapir::track::{
     Clip, QuerySpec, Tapir, TapirConfig, TapirVariant, TrackOptions, Tracker,
 };
@@ -42,6 +44,8 @@ fn main() {
     let dir = tempfile::tempdir().expect("temp dir");
     println!("| model | call | points | total s | grids s | cost volume s | refinement s |");
     println!("|---|---|---:|---:|---:|---:|---:|");
+    let profile_kernels = std::env::var_os("BENCH_PROFILE_KERNELS").is_some();
+    let mut profiles = Vec::new();
     for name in variants.split(',') {
         let variant = match name {
             "tapir" => TapirVariant::Tapir,
@@ -71,5 +75,17 @@ fn main() {
                 p.grids, p.cost_volume, p.refinement
             );
         }
+        if profile_kernels {
+            let queries = QuerySpec::Uniform { count: 64, seed: 7 }.generate(FRAMES, (SIZE, SIZE));
+            ctx.set_kernel_profiling(true);
+            tracker.track(&ctx, &clip, &queries).expect("track");
+            profiles.push((name, KernelTime::table(&ctx.kernel_profile())));
+            ctx.set_kernel_profiling(false);
+        }
+    }
+    for (name, table) in profiles {
+        println!(
+            "\nKernels of one {name} call with 64 points, each dispatch timed alone:\n\n{table}"
+        );
     }
 }

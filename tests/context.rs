@@ -148,3 +148,38 @@ fn readback_round_trips_and_reshape_shares_storage() {
     assert!(t.reshape(&[5, 5]).is_err());
     assert!(Tensor::from_slice(c, &data, &[5]).is_err());
 }
+
+/// Kernel profiling counts each dispatch once under its kernel's name, keeps
+/// results unchanged, and stops (and forgets) when turned off.
+#[test]
+fn kernel_profiling_times_every_dispatch() {
+    let c = GpuContext::new(&ContextOptions::default()).unwrap();
+    let (a, b) = (random(&[33, 20], 1), random(&[20, 17], 2));
+    let (ta, tb) = (a.to_gpu(&c).unwrap(), b.to_gpu(&c).unwrap());
+    let mm = Matmul::default();
+    let plain = mm.forward(&c, &ta, &tb, None).unwrap().to_vec(&c).unwrap();
+    c.set_kernel_profiling(true);
+    let relu = Unary::act(Activation::Relu);
+    let y = mm.forward(&c, &ta, &tb, None).unwrap();
+    let z = relu.forward(&c, &y).unwrap();
+    relu.forward(&c, &z).unwrap();
+    assert_eq!(y.to_vec(&c).unwrap(), plain);
+    let profile = c.kernel_profile();
+    let total: u64 = profile.iter().map(|k| k.calls).sum();
+    assert!(total >= 3, "{profile:?}");
+    let matmul = profile
+        .iter()
+        .find(|k| k.kernel.starts_with("ops/matmul"))
+        .unwrap_or_else(|| panic!("no matmul in {profile:?}"));
+    assert!(matmul.calls >= 1 && matmul.secs > 0.0, "{matmul:?}");
+    assert!(profile.windows(2).all(|w| w[0].secs >= w[1].secs));
+    let table = splatting_tapir::gpu::KernelTime::table(&profile);
+    assert!(
+        table.contains(&matmul.kernel) && table.contains("| total |"),
+        "{table}"
+    );
+    c.set_kernel_profiling(false);
+    mm.forward(&c, &ta, &tb, None).unwrap();
+    c.sync().unwrap();
+    assert!(c.kernel_profile().is_empty());
+}

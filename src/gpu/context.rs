@@ -1,5 +1,6 @@
 //! The GPU context: device, queue, capabilities, pipeline cache, buffer pool and command batching.
 
+use std::collections::HashMap;
 use std::sync::{Arc, Mutex, OnceLock};
 
 use super::error::{GpuError, Result};
@@ -115,6 +116,38 @@ pub struct GpuContext {
     poison_pool: bool,
     /// A one-element tensor bound where a kernel's optional input is absent.
     placeholder: OnceLock<Tensor>,
+    /// Per-kernel (calls, seconds) while kernel profiling is on.
+    profile: Mutex<Option<HashMap<String, (u64, f64)>>>,
+}
+
+/// Time spent in one kernel while profiling ([`GpuContext::set_kernel_profiling`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct KernelTime {
+    /// `shader file::entry point`.
+    pub kernel: String,
+    /// Dispatches timed.
+    pub calls: u64,
+    /// Wall-clock seconds from submit to completion, summed over the calls.
+    pub secs: f64,
+}
+
+impl KernelTime {
+    /// A Markdown table of `times` (kernel, calls, seconds, share of the total).
+    pub fn table(times: &[KernelTime]) -> String {
+        let total: f64 = times.iter().map(|t| t.secs).sum();
+        let mut out = String::from("| kernel | calls | s | share |\n|---|---:|---:|---:|\n");
+        for t in times {
+            out.push_str(&format!(
+                "| {} | {} | {:.3} | {:.1} % |\n",
+                t.kernel,
+                t.calls,
+                t.secs,
+                100.0 * t.secs / total.max(f64::MIN_POSITIVE)
+            ));
+        }
+        out.push_str(&format!("| total | | {total:.3} | |\n"));
+        out
+    }
 }
 
 /// Loop iterations one invocation may run on a CPU adapter (llvmpipe's
@@ -256,6 +289,7 @@ impl GpuContext {
             error,
             poison_pool,
             placeholder: OnceLock::new(),
+            profile: Mutex::new(None),
             device,
             queue,
             info,
@@ -382,6 +416,31 @@ impl GpuContext {
         Ok(())
     }
 
+    /// Turns per-kernel profiling on (clearing earlier counts) or off. While
+    /// it is on, every dispatch runs alone, submitted and waited for, and its
+    /// wall time is added to its kernel's total: slower, but it says where the
+    /// time of a whole network goes on any adapter (copies are not counted).
+    pub fn set_kernel_profiling(&self, on: bool) {
+        *self.profile.lock().unwrap_or_else(|p| p.into_inner()) = on.then(HashMap::new);
+    }
+
+    /// The kernel times gathered since profiling was turned on, the most
+    /// expensive first (empty when it is off).
+    pub fn kernel_profile(&self) -> Vec<KernelTime> {
+        let profile = self.profile.lock().unwrap_or_else(|p| p.into_inner());
+        let mut out: Vec<KernelTime> = profile
+            .iter()
+            .flatten()
+            .map(|(k, &(calls, secs))| KernelTime {
+                kernel: k.clone(),
+                calls,
+                secs,
+            })
+            .collect();
+        out.sort_by(|a, b| b.secs.total_cmp(&a.secs));
+        out
+    }
+
     /// Records one compute dispatch into the pending batch.
     ///
     /// `params` are the bytes of the kernel's uniform block (binding 0, when
@@ -448,6 +507,18 @@ impl GpuContext {
         if workgroups.contains(&0) {
             return Ok(());
         }
+        let profiling = self
+            .profile
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .is_some();
+        let started = if profiling {
+            self.flush();
+            self.wait()?;
+            Some(std::time::Instant::now())
+        } else {
+            None
+        };
         let mut batch = self.batch.lock().unwrap_or_else(|p| p.into_inner());
         if batch.dispatches == DISPATCHES_PER_SUBMIT {
             self.submit_locked(&mut batch);
@@ -509,6 +580,20 @@ impl GpuContext {
             pass.dispatch_workgroups(workgroups[0], workgroups[1], workgroups[2]);
         }
         batch.dispatches += 1;
+        if let Some(t0) = started {
+            self.submit_locked(&mut batch);
+            drop(batch);
+            self.wait()?;
+            let secs = t0.elapsed().as_secs_f64();
+            let mut profile = self.profile.lock().unwrap_or_else(|p| p.into_inner());
+            if let Some(map) = profile.as_mut() {
+                let e = map
+                    .entry(format!("{}::{}", spec.shader.name, spec.entry))
+                    .or_default();
+                e.0 += 1;
+                e.1 += secs;
+            }
+        }
         Ok(())
     }
 

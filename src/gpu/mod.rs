@@ -8,7 +8,7 @@ pub mod synthetic;
 pub mod tensor;
 pub mod weights;
 
-pub use context::{AdapterClass, ContextOptions, GpuContext, OptionalFeatures};
+pub use context::{AdapterClass, ContextOptions, GpuContext, KernelTime, OptionalFeatures};
 pub use error::{GpuError, Result};
 pub use pipeline::{KernelSpec, Shader};
 pub use tensor::Tensor;
