@@ -14,9 +14,10 @@
 use std::time::Instant;
 
 use image::RgbImage;
+use splatting_tapir::geometry::ImageSize;
 use splatting_tapir::gpu::{synthetic, ContextOptions, GpuContext, KernelTime, Weights};
 use splatting_tapir::track::{
-    Clip, QuerySpec, Tapir, TapirConfig, TapirVariant, TrackOptions, Tracker,
+    Clip, QuerySpec, Tapir, TapirConfig, TapirVariant, Temporal, TrackOptions, Tracker,
 };
 
 const FRAMES: usize = 50;
@@ -52,7 +53,7 @@ fn main() {
             "bootstapir" => TapirVariant::BootsTapir,
             other => panic!("unknown variant {other}"),
         };
-        let config = TapirConfig::new(variant, false);
+        let config = TapirConfig::new(variant, Temporal::Offline);
         let path = dir.path().join(format!("{name}.safetensors"));
         synthetic::write_checkpoint(&path, &config.tensors(), 1).expect("checkpoint");
         let model =
@@ -61,9 +62,11 @@ fn main() {
             profile: true,
             ..TrackOptions::default()
         };
-        let tracker = Tracker::new(&ctx, &model, FRAMES, (SIZE, SIZE), options).expect("tracker");
+        let tracker = Tracker::new(&ctx, &model, FRAMES, ImageSize::new(SIZE, SIZE), options)
+            .expect("tracker");
         for (call, n) in [("first", 64), ("steady", 64), ("steady", points)] {
-            let queries = QuerySpec::Uniform { count: n, seed: 7 }.generate(FRAMES, (SIZE, SIZE));
+            let queries = QuerySpec::Uniform { count: n, seed: 7 }
+                .generate(FRAMES, ImageSize::new(SIZE, SIZE));
             let t = Instant::now();
             let tracks = tracker.track(&ctx, &clip, &queries).expect("track");
             ctx.sync().expect("sync");
@@ -76,7 +79,8 @@ fn main() {
             );
         }
         if profile_kernels {
-            let queries = QuerySpec::Uniform { count: 64, seed: 7 }.generate(FRAMES, (SIZE, SIZE));
+            let queries = QuerySpec::Uniform { count: 64, seed: 7 }
+                .generate(FRAMES, ImageSize::new(SIZE, SIZE));
             ctx.set_kernel_profiling(true);
             tracker.track(&ctx, &clip, &queries).expect("track");
             profiles.push((name, KernelTime::table(&ctx.kernel_profile())));

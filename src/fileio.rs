@@ -6,8 +6,6 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
-use crate::eval::TrajectoryError;
-
 /// A problem with one file.
 #[derive(Debug, Error)]
 pub enum FileError {
@@ -66,15 +64,6 @@ impl FileError {
     }
 }
 
-impl From<TrajectoryError> for FileError {
-    fn from(e: TrajectoryError) -> Self {
-        match e {
-            TrajectoryError::Io { path, error } => FileError::Io { path, error },
-            TrajectoryError::Parse { path, line, msg } => FileError::Parse { path, line, msg },
-        }
-    }
-}
-
 /// Reads a whole text file.
 pub fn read_text(path: &Path) -> Result<String, FileError> {
     std::fs::read_to_string(path).map_err(|e| FileError::io(path, e))
@@ -106,14 +95,24 @@ where
     P: image::Pixel + image::PixelWithColorType,
     [P::Subpixel]: image::EncodableLayout,
 {
+    let bytes = encode_png(image).map_err(|e| FileError::invalid(path, e))?;
+    write_atomically(path, &bytes)
+}
+
+/// The bytes of `image` as a PNG file.
+pub fn encode_png<P>(image: &image::ImageBuffer<P, Vec<P::Subpixel>>) -> Result<Vec<u8>, String>
+where
+    P: image::Pixel + image::PixelWithColorType,
+    [P::Subpixel]: image::EncodableLayout,
+{
     let mut bytes = Vec::new();
     image
         .write_to(
             &mut std::io::Cursor::new(&mut bytes),
             image::ImageFormat::Png,
         )
-        .map_err(|e| FileError::invalid(path, format!("encoding PNG: {e}")))?;
-    write_atomically(path, &bytes)
+        .map_err(|e| format!("encoding PNG: {e}"))?;
+    Ok(bytes)
 }
 
 /// Splits a text file into its data lines: `(1-based line number, trimmed

@@ -185,12 +185,31 @@ pub struct VideoInfo {
 /// One decoded frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
-    /// Index in source order (before stride/range selection).
-    pub index: usize,
-    /// File name of the image, or `video.mp4#index` for a video frame.
-    pub name: String,
+    /// Which frame this is.
+    pub id: FrameId,
     /// The pixels.
     pub image: RgbImage,
+}
+
+/// A frame's identity: its place in the source and the stem its outputs are
+/// named after.
+#[derive(Clone, Debug, PartialEq, Eq, Hash)]
+pub struct FrameId {
+    /// Index in source order (before stride/range selection).
+    pub index: usize,
+    /// The image's file stem for a folder (`frame_2` for `frame_2.png`),
+    /// `frame_000012` for frame 12 of a video.
+    pub stem: String,
+}
+
+impl FrameId {
+    /// The id of video frame `index`.
+    pub fn numbered(index: usize) -> Self {
+        Self {
+            index,
+            stem: format!("frame_{index:06}"),
+        }
+    }
 }
 
 /// Whether a path names an image the frame sources read (png, jpg, jpeg; any case).
@@ -401,12 +420,14 @@ impl Decoder {
                     Some(_) => {}
                 }
                 Ok(Frame {
-                    index,
-                    name: path
-                        .file_name()
-                        .unwrap_or_default()
-                        .to_string_lossy()
-                        .into_owned(),
+                    id: FrameId {
+                        index,
+                        stem: path
+                            .file_stem()
+                            .unwrap_or_default()
+                            .to_string_lossy()
+                            .into_owned(),
+                    },
                     image,
                 })
             }
@@ -435,14 +456,8 @@ impl Decoder {
                     }
                     *next += 1;
                 }
-                let name = path
-                    .file_name()
-                    .unwrap_or_default()
-                    .to_string_lossy()
-                    .into_owned();
                 Ok(Frame {
-                    index,
-                    name: format!("{name}#{index}"),
+                    id: FrameId::numbered(index),
                     image: RgbImage::from_raw(info.width, info.height, buf)
                         .expect("buffer has width*height*3 bytes"),
                 })

@@ -7,17 +7,19 @@
 //! synchronisation that turns lifted tracks into camera poses (CPU);
 //! [`depth`] is Depth-Anything on the engine.
 
-pub mod camera;
 pub mod datasets;
 pub mod depth;
 pub mod eval;
 pub mod export;
 pub mod fileio;
 pub mod frames;
+pub mod geometry;
 pub mod gpu;
 pub mod npy;
 pub mod ops;
+pub mod pipeline;
 pub mod pose;
+pub mod seeded;
 pub mod selftest;
 pub mod synth;
 pub mod track;

@@ -3,7 +3,43 @@
 
 use std::path::Path;
 
+use thiserror::Error;
+
 use crate::fileio::{write_atomically, FileError};
+
+/// Why bytes are not a `.npy` array this module reads.
+#[derive(Clone, Debug, Error, PartialEq, Eq)]
+pub enum NpyError {
+    /// No `\x93NUMPY` magic.
+    #[error("not a .npy file (bad magic)")]
+    BadMagic,
+    /// A format version other than 1, 2 or 3.
+    #[error("unsupported .npy version {0}")]
+    Version(u8),
+    /// The header is cut short or not text.
+    #[error("truncated .npy header")]
+    TruncatedHeader,
+    /// A header field is missing.
+    #[error("no '{0}' in header")]
+    MissingField(&'static str),
+    /// An element type other than little-endian float32/float64.
+    #[error("dtype {0} (expected little-endian float32 or float64)")]
+    Dtype(String),
+    /// Fortran-order data.
+    #[error("Fortran-order arrays are not supported")]
+    FortranOrder,
+    /// The shape tuple does not parse.
+    #[error("bad shape {0}")]
+    Shape(String),
+    /// Fewer data bytes than the shape needs.
+    #[error("truncated: {bytes} data bytes for {values} values")]
+    Truncated {
+        /// Data bytes present.
+        bytes: usize,
+        /// Values the shape needs.
+        values: usize,
+    },
+}
 
 /// Element types written here.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -46,23 +82,33 @@ pub fn encode(dtype: Dtype, shape: &[usize], data: &[u8]) -> Vec<u8> {
     out
 }
 
+/// The bytes of a float32 `.npy` file.
+pub fn encode_f32(shape: &[usize], data: &[f32]) -> Vec<u8> {
+    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
+    encode(Dtype::F32, shape, bytemuck::cast_slice(data))
+}
+
+/// The bytes of a boolean `.npy` file.
+pub fn encode_bool(shape: &[usize], data: &[bool]) -> Vec<u8> {
+    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
+    let bytes: Vec<u8> = data.iter().map(|&b| b as u8).collect();
+    encode(Dtype::Bool, shape, &bytes)
+}
+
 /// Writes float32 data atomically.
 pub fn write_f32(path: &Path, shape: &[usize], data: &[f32]) -> Result<(), FileError> {
-    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
-    write_atomically(path, &encode(Dtype::F32, shape, bytemuck::cast_slice(data)))
+    write_atomically(path, &encode_f32(shape, data))
 }
 
 /// Writes booleans atomically.
 pub fn write_bool(path: &Path, shape: &[usize], data: &[bool]) -> Result<(), FileError> {
-    assert_eq!(shape.iter().product::<usize>(), data.len(), "npy shape");
-    let bytes: Vec<u8> = data.iter().map(|&b| b as u8).collect();
-    write_atomically(path, &encode(Dtype::Bool, shape, &bytes))
+    write_atomically(path, &encode_bool(shape, data))
 }
 
 /// Parses a float32 (or float64, converted) C-order `.npy` file: shape and data.
-pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), String> {
+pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
-        return Err("not a .npy file (bad magic)".into());
+        return Err(NpyError::BadMagic);
     }
     let (header_len, start) = match bytes[6] {
         1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
@@ -70,45 +116,50 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), String> {
             u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
             12,
         ),
-        v => return Err(format!("unsupported .npy version {v}")),
+        v => return Err(NpyError::Version(v)),
     };
     let header = bytes
         .get(start..start + header_len)
         .and_then(|h| std::str::from_utf8(h).ok())
-        .ok_or("truncated .npy header")?;
+        .ok_or(NpyError::TruncatedHeader)?;
     let field = |key: &str| -> Option<&str> {
         let at = header.find(&format!("'{key}'"))? + key.len() + 2;
         Some(header[at..].trim_start_matches([':', ' ']))
     };
-    let descr = field("descr").ok_or("no 'descr' in header")?;
+    let descr = field("descr").ok_or(NpyError::MissingField("descr"))?;
     let width = if descr.starts_with("'<f4'") {
         4
     } else if descr.starts_with("'<f8'") {
         8
     } else {
-        return Err(format!(
-            "dtype {} (expected little-endian float32 or float64)",
-            &descr[..descr.find(',').unwrap_or(descr.len())]
+        return Err(NpyError::Dtype(
+            descr[..descr.find(',').unwrap_or(descr.len())].to_string(),
         ));
     };
     if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
-        return Err("Fortran-order arrays are not supported".into());
+        return Err(NpyError::FortranOrder);
     }
-    let shape_txt = field("shape").ok_or("no 'shape' in header")?;
-    let inner = &shape_txt[1..shape_txt.find(')').ok_or("bad shape")?];
+    let shape_txt = field("shape").ok_or(NpyError::MissingField("shape"))?;
+    let close = shape_txt
+        .find(')')
+        .ok_or_else(|| NpyError::Shape(shape_txt.to_string()))?;
+    let inner = &shape_txt[1..close];
     let shape: Vec<usize> = inner
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| s.parse().map_err(|_| format!("bad shape entry '{s}'")))
+        .map(|s| {
+            s.parse()
+                .map_err(|_| NpyError::Shape(format!("entry '{s}'")))
+        })
         .collect::<Result<_, _>>()?;
     let n: usize = shape.iter().product();
     let data = &bytes[start + header_len..];
     if data.len() < n * width {
-        return Err(format!(
-            "truncated: {} data bytes for {n} values",
-            data.len()
-        ));
+        return Err(NpyError::Truncated {
+            bytes: data.len(),
+            values: n,
+        });
     }
     let values = data[..n * width]
         .chunks_exact(width)

@@ -4,11 +4,10 @@
 
 use std::path::{Path, PathBuf};
 
-use splatting_tapir::camera::Camera;
 use splatting_tapir::datasets::tum::{read_calibration, write_calibration};
-use splatting_tapir::datasets::{
-    associate, DepthMap, Freiburg, KittiCamera, KittiSequence, TumDataset,
-};
+use splatting_tapir::datasets::{Freiburg, KittiCamera, KittiSequence, TumDataset};
+use splatting_tapir::geometry::camera::Camera;
+use splatting_tapir::geometry::{associate, DepthMap, DepthUnit};
 
 fn fixture(rel: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -120,6 +119,7 @@ fn calibration_and_depth_round_trip() {
         width: 3,
         height: 2,
         data: vec![0.0, 1.0, 2.5, 13.2, f32::NAN, 0.00031],
+        unit: DepthUnit::Metres,
     };
     let p = dir.path().join("d.png");
     depth.write_png(&p, 5000.0).unwrap();
@@ -173,7 +173,7 @@ fn kitti_sequence_reads_calibration_poses_and_times() {
 
 #[test]
 fn eval_associates_trajectories_by_timestamp() {
-    use splatting_tapir::eval::Trajectory;
+    use splatting_tapir::geometry::Trajectory;
     let gt = Trajectory::read_tum(fixture("eval/gt.tum")).unwrap();
     // Every other pose, timestamps shifted by 5 ms: 30 of 60 associate.
     let mut est = gt.select((0..gt.len()).step_by(2));

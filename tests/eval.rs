@@ -3,9 +3,8 @@
 
 use std::path::Path;
 
-use splatting_tapir::eval::{
-    absolute_error, align, relative_error, Alignment, ErrorStats, Trajectory,
-};
+use splatting_tapir::eval::{absolute_error, align, relative_error, Alignment, ErrorStats};
+use splatting_tapir::geometry::Trajectory;
 
 fn fixture(name: &str) -> std::path::PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -73,7 +72,7 @@ fn sim3_alignment_recovers_an_exact_similarity() {
         poses: gt
             .poses
             .iter()
-            .map(|p| splatting_tapir::eval::Pose {
+            .map(|p| splatting_tapir::geometry::Pose {
                 rotation: r * p.rotation,
                 translation: 0.4 * (r * p.translation) + glam::DVec3::new(1.0, 2.0, 3.0),
             })

@@ -2,13 +2,13 @@
 //! the exact text layout readers expect, and the OpenCV↔OpenGL convention.
 
 use glam::{DMat3, DVec3, Vec3};
-use splatting_tapir::camera::{Camera, Distortion};
-use splatting_tapir::eval::Pose;
 use splatting_tapir::export::colmap::{camera_to_world, world_to_camera};
 use splatting_tapir::export::nerfstudio::{opencv_to_opengl, opengl_to_opencv};
 use splatting_tapir::export::{
     ply, ColmapImage, ColmapModel, ColmapPoint, ColoredPoint, NerfstudioFrame, NerfstudioTransforms,
 };
+use splatting_tapir::geometry::camera::{Camera, Distortion};
+use splatting_tapir::geometry::Pose;
 
 fn camera(distortion: Distortion) -> Camera {
     Camera {

@@ -34,12 +34,9 @@ fn natural_order_and_extensions() {
     let names: Vec<String> = src
         .frames(&FrameOptions::default())
         .unwrap()
-        .map(|f| f.unwrap().name)
+        .map(|f| f.unwrap().id.stem)
         .collect();
-    assert_eq!(
-        names,
-        ["frame_1.jpeg", "frame_2.JPG", "frame_3.PNG", "frame_10.png"]
-    );
+    assert_eq!(names, ["frame_1", "frame_2", "frame_3", "frame_10"]);
 }
 
 #[test]
@@ -50,7 +47,10 @@ fn stride_range_max_and_resize() {
     let src = FrameSource::open(dir.path(), &VideoTools::default()).unwrap();
     assert_eq!(src.len(), 12);
     let take = |o: FrameOptions| -> Vec<usize> {
-        src.frames(&o).unwrap().map(|f| f.unwrap().index).collect()
+        src.frames(&o)
+            .unwrap()
+            .map(|f| f.unwrap().id.index)
+            .collect()
     };
     let all = FrameOptions::default();
     assert_eq!(take(all.clone()), (0..12).collect::<Vec<_>>());
@@ -192,8 +192,11 @@ fn video_frames_come_through_the_rawvideo_pipe() {
         ..FrameOptions::default()
     };
     let frames: Vec<_> = src.frames(&o).unwrap().map(Result::unwrap).collect();
-    assert_eq!(frames.iter().map(|f| f.index).collect::<Vec<_>>(), [1, 3]);
-    assert_eq!(frames[1].name, "clip.mp4#3");
+    assert_eq!(
+        frames.iter().map(|f| f.id.index).collect::<Vec<_>>(),
+        [1, 3]
+    );
+    assert_eq!(frames[1].id.stem, "frame_000003");
     assert_eq!(frames[1].image.get_pixel(2, 1).0, [30, 6, 7]);
 
     // A stream shorter than ffprobe said is an error naming the video.
@@ -252,7 +255,7 @@ fn real_ffmpeg_decodes_a_generated_video() {
         .map(Result::unwrap)
         .collect();
     assert_eq!(
-        frames.iter().map(|f| f.index).collect::<Vec<_>>(),
+        frames.iter().map(|f| f.id.index).collect::<Vec<_>>(),
         [0, 4, 8]
     );
     assert_eq!(frames[0].image.dimensions(), (64, 48));
@@ -271,12 +274,12 @@ fn real_ffmpeg_decodes_a_generated_video() {
     let all = FrameOptions::default();
     for (a, b) in src.frames(&all).unwrap().zip(folder.frames(&all).unwrap()) {
         let (a, b) = (a.unwrap(), b.unwrap());
-        assert_eq!(b.name, format!("frame_{}.png", a.index + 1));
+        assert_eq!(b.id.stem, format!("frame_{}", a.id.index + 1));
         assert!(
             a.image == b.image,
             "frame {} differs from {}",
-            a.index,
-            b.name
+            a.id.index,
+            b.id.stem
         );
     }
     assert_ne!(

@@ -1,23 +1,17 @@
-//! One integration-test binary (link time dominates on small machines); each
-//! module covers one part of the engine.
+//! One integration-test binary (link time dominates on small machines),
+//! nested as `src/` is: each module covers the part of the library it names.
 
-mod attention;
-mod camera;
+mod architecture;
 mod common;
-mod context;
-mod conv;
 mod datasets;
 mod depth;
-mod elementwise;
 mod eval;
 mod export;
 mod frames;
-mod layout;
-mod matmul;
-mod reduce;
-mod resample;
-mod shaders;
-mod simsync;
+mod geometry;
+mod gpu;
+mod ops;
+mod pipeline;
+mod pose;
 mod synth;
 mod track;
-mod weights;

@@ -3,10 +3,10 @@
 //! poses and intrinsics, and clearly inconsistent under a perturbed pose.
 
 use glam::{DMat3, DVec2, DVec3};
-use splatting_tapir::camera::{sample_depth, sample_rgb, Camera};
 use splatting_tapir::datasets::tum::TumOptions;
-use splatting_tapir::datasets::{DepthMap, TumDataset};
-use splatting_tapir::eval::Pose;
+use splatting_tapir::datasets::TumDataset;
+use splatting_tapir::geometry::camera::{sample_depth, sample_rgb, Camera};
+use splatting_tapir::geometry::{DepthMap, Pose};
 use splatting_tapir::synth::{lens_distortion, write_sequence, SceneKind, SynthOptions};
 
 /// Pixels within two pixels of a depth jump (> 3%) or a hole.
@@ -15,11 +15,11 @@ fn near_edge(d: &DepthMap) -> Vec<bool> {
     let mut edge = vec![false; (w * h) as usize];
     for y in 0..h {
         for x in 0..w {
-            let z = d.at(x as u32, y as u32);
+            let z = d.at(x as usize, y as usize);
             let jump = [(1, 0), (0, 1)].iter().any(|(dx, dy)| {
                 let (nx, ny) = (x + dx, y + dy);
                 nx < w && ny < h && {
-                    let n = d.at(nx as u32, ny as u32);
+                    let n = d.at(nx as usize, ny as usize);
                     z <= 0.0 || n <= 0.0 || (z - n).abs() > 0.03 * z.min(n)
                 }
             });
@@ -187,10 +187,14 @@ fn distorted_orbit_with_corrupt_depth_is_consistent() {
 }
 
 #[test]
-fn scene_names_parse() {
-    for name in SceneKind::NAMES {
-        assert!(name.parse::<SceneKind>().is_ok(), "{name}");
+fn unknown_scene_names_the_scenes() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .args(["synth", "--scene", "kitchen", "--out", "unused"])
+        .output()
+        .expect("the binary runs");
+    assert!(!out.status.success());
+    let e = String::from_utf8_lossy(&out.stderr);
+    for name in ["textured-room", "textureless-room", "forward", "orbit"] {
+        assert!(e.contains(name), "{e}");
     }
-    let e = "kitchen".parse::<SceneKind>().unwrap_err();
-    assert!(e.contains("textured-room"), "{e}");
 }

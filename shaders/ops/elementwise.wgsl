@@ -1,13 +1,8 @@
-// Elementwise kernels: fill, unary (scale/shift + activation), broadcasting binary ops.
+// Elementwise kernels: unary (scale/shift + activation), broadcasting binary ops.
 //#include "common/activation.wgsl"
 //#include "common/grid.wgsl"
 
 override WG: u32 = 256u;
-
-struct FillParams {
-    n: u32,
-    value: f32,
-}
 
 struct UnaryParams {
     n: u32,
@@ -32,23 +27,13 @@ const OP_SUB: u32 = 1u;
 const OP_MUL: u32 = 2u;
 const OP_DIV: u32 = 3u;
 
-@group(0) @binding(0) var<uniform> fill_p: FillParams;
 @group(0) @binding(0) var<uniform> unary_p: UnaryParams;
 @group(0) @binding(0) var<uniform> binary_p: BinaryParams;
-@group(0) @binding(1) var<storage, read_write> fill_out: array<f32>;
 @group(0) @binding(1) var<storage, read> x: array<f32>;
 @group(0) @binding(2) var<storage, read_write> unary_out: array<f32>;
 @group(0) @binding(1) var<storage, read> a: array<f32>;
 @group(0) @binding(2) var<storage, read> b: array<f32>;
 @group(0) @binding(3) var<storage, read_write> binary_out: array<f32>;
-
-@compute @workgroup_size(WG)
-fn fill(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_id(gid, nwg, WG);
-    if i < fill_p.n {
-        fill_out[i] = fill_p.value;
-    }
-}
 
 @compute @workgroup_size(WG)
 fn unary(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {

@@ -2,7 +2,7 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{bail, Context};
+use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use splatting_tapir::depth::{
@@ -10,6 +10,25 @@ use splatting_tapir::depth::{
 };
 use splatting_tapir::frames::{is_image, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
+use splatting_tapir::pipeline::StageCache;
+
+/// The input size rules, as the command line names them.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Rule {
+    /// transformers' rule.
+    Hf,
+    /// The original repositories' rule.
+    LowerBound,
+}
+
+impl From<Rule> for SizeRule {
+    fn from(r: Rule) -> Self {
+        match r {
+            Rule::Hf => SizeRule::HuggingFace,
+            Rule::LowerBound => SizeRule::LowerBound,
+        }
+    }
+}
 
 /// Options of the `depth` command.
 #[derive(clap::Args)]
@@ -28,9 +47,9 @@ pub struct DepthArgs {
     /// (V2 Metric-Indoor 20, Metric-Outdoor 80).
     #[arg(long)]
     metric: Option<f32>,
-    /// Input size rule: `hf` (transformers) or `lower-bound` (the original repositories).
-    #[arg(long)]
-    rule: Option<String>,
+    /// Input size rule (default: the one the checkpoint's naming implies).
+    #[arg(long, value_enum)]
+    rule: Option<Rule>,
     /// Target side of the network input.
     #[arg(long, default_value_t = 518)]
     size: usize,
@@ -73,18 +92,10 @@ impl Iterator for Frames {
     fn next(&mut self) -> Option<Self::Item> {
         match self {
             Frames::One(one) => one.take().map(Ok),
+            // Folder frames keep their file stem; video frames are numbered.
             Frames::Source(frames) => frames.next().map(|f| {
                 let f = f?;
-                // Folder frames keep their file stem; video frames are numbered.
-                let stem = match f.name.split_once('#') {
-                    Some(_) => format!("frame_{:06}", f.index),
-                    None => Path::new(&f.name)
-                        .file_stem()
-                        .unwrap_or_default()
-                        .to_string_lossy()
-                        .into_owned(),
-                };
-                Ok((stem, f.image))
+                Ok((f.id.stem, f.image))
             }),
         }
     }
@@ -104,18 +115,28 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
         ),
     };
     let mut estimator = DepthEstimator::load(ctx, &a.weights, source)?;
-    if let Some(rule) = &a.rule {
-        estimator.preprocess.rule = match rule.as_str() {
-            "hf" => SizeRule::HuggingFace,
-            "lower-bound" => SizeRule::LowerBound,
-            other => bail!("--rule '{other}': expected hf or lower-bound"),
-        };
+    if let Some(rule) = a.rule {
+        estimator.preprocess.rule = rule.into();
     }
     estimator.preprocess = Preprocess {
         target: a.size,
         ..estimator.preprocess
     };
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    // A re-run with the same checkpoint, input and settings reuses the maps
+    // that were finished and are still intact.
+    let key = serde_json::json!({
+        "weights": a.weights.canonicalize().unwrap_or(a.weights.clone()),
+        "weights_bytes": std::fs::metadata(&a.weights).map(|m| m.len()).unwrap_or(0),
+        "config": format!("{:?}", estimator.model().config()),
+        "preprocess": format!("{:?}", estimator.preprocess),
+        "input": a.input.canonicalize().unwrap_or(a.input.clone()),
+        "stride": a.frames.options().stride,
+    });
+    let mut cache = StageCache::open(&a.out, "depth", &key)?;
+    if a.overwrite {
+        cache.invalidate(&key)?;
+    }
+    let cache = std::sync::Mutex::new(cache);
     let bar = ProgressBar::new(count as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {elapsed} (eta {eta}) {msg}")
             .expect("valid template"),
@@ -123,8 +144,9 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
     // Three stages so the GPU is not idle while frames are decoded and
     // prepared, or while results are encoded and written: a reader thread, the
     // GPU on this thread, a writer thread, joined by short queues.
-    let outputs =
-        |stem: &str| ["npy", "png", "preview.png"].map(|ext| a.out.join(format!("{stem}.{ext}")));
+    let outputs = |stem: &str| ["npy", "png", "preview.png"].map(|ext| format!("{stem}.{ext}"));
+    let cache = &cache;
+    let lock = || cache.lock().unwrap_or_else(|p| p.into_inner());
     let preprocess = estimator.preprocess;
     let (mut done, mut skipped) = (0, 0);
     std::thread::scope(|scope| -> anyhow::Result<()> {
@@ -133,8 +155,8 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
         scope.spawn(move || {
             for frame in inputs {
                 let job = frame.map(|(stem, image)| {
-                    let exists = outputs(&stem).iter().all(|p| p.exists());
-                    let prepared = (a.overwrite || !exists).then(|| preprocess.prepare(&image));
+                    let done = outputs(&stem).iter().all(|o| lock().reusable(o));
+                    let prepared = (!done).then(|| preprocess.prepare(&image));
                     (stem, prepared)
                 });
                 let failed = job.is_err();
@@ -146,9 +168,15 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
         let writer = scope.spawn(move || -> anyhow::Result<()> {
             for (stem, map) in from_gpu {
                 let [npy, png, preview] = outputs(&stem);
-                output::write_npy(&map, &npy)?;
-                output::write_png16(&map, &png)?;
-                output::write_preview(&map, &preview)?;
+                let encoded = [
+                    output::encode_npy(&map),
+                    output::encode_png16(&map)?,
+                    output::encode_preview(&map)?,
+                ];
+                let mut cache = lock();
+                for (name, bytes) in [npy, png, preview].iter().zip(encoded) {
+                    cache.write(name, &bytes)?;
+                }
             }
             Ok(())
         });

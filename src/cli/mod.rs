@@ -1,6 +1,11 @@
-//! Subcommands with enough logic to deserve their own file.
+//! One file per subcommand: thin shells that parse options and call the
+//! library's stage functions (the same ones the pipeline calls).
 
 pub mod depth;
+pub mod eval;
+pub mod info;
+pub mod selftest;
+pub mod synth;
 pub mod track;
 
 /// Which frames of a folder or video a command reads (`--stride`, `--max-frames`).

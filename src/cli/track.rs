@@ -1,20 +1,39 @@
 //! `splatting-tapir track`: TAPIR / BootsTAPIR point tracks through a folder
 //! of frames or a video.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
 
-use splatting_tapir::fileio::{write_atomically, write_png};
+use splatting_tapir::fileio::write_png;
 use splatting_tapir::frames::{FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
-use splatting_tapir::npy;
+use splatting_tapir::pipeline::StageCache;
+use splatting_tapir::seeded::fnv1a_bytes;
 use splatting_tapir::track::overlay::{self, OverlayStyle};
 use splatting_tapir::track::{
-    read_queries, Clip, PatchSampling, QuerySpec, Tapir, TapirVariant, TrackOptions, Tracker,
-    Tracks, VisibleTracks,
+    encode_queries, files, read_queries, Clip, PatchSampling, Query, QuerySpec, Tapir,
+    TapirVariant, Temporal, TrackOptions, Tracker, Tracks, VisibleTracks,
 };
+
+/// The networks, as the command line names them.
+#[derive(Clone, Copy, Debug, clap::ValueEnum)]
+pub enum Variant {
+    /// TAPIR.
+    Tapir,
+    /// BootsTAPIR.
+    Bootstapir,
+}
+
+impl From<Variant> for TapirVariant {
+    fn from(v: Variant) -> Self {
+        match v {
+            Variant::Tapir => TapirVariant::Tapir,
+            Variant::Bootstapir => TapirVariant::BootsTapir,
+        }
+    }
+}
 
 /// Options of the `track` command.
 #[derive(clap::Args)]
@@ -23,9 +42,9 @@ pub struct TrackArgs {
     /// told apart by the tensor shapes.
     #[arg(long)]
     weights: PathBuf,
-    /// Refuse the file unless it is this variant: `tapir` or `bootstapir`.
-    #[arg(long)]
-    variant: Option<String>,
+    /// Refuse the file unless it is this variant.
+    #[arg(long, value_enum)]
+    variant: Option<Variant>,
     /// Query points: float32 N x 3 .npy of (t, y, x), frame index and input pixels.
     #[arg(long, conflicts_with = "num_points")]
     queries: Option<PathBuf>,
@@ -62,14 +81,6 @@ pub struct TrackArgs {
     overwrite: bool,
 }
 
-const OUTPUTS: [&str; 5] = [
-    "tracks.npy",
-    "occlusion.npy",
-    "expected_dist.npy",
-    "visible.npy",
-    "queries.npy",
-];
-
 /// Runs the command.
 pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     let source = FrameSource::open(&a.input, &VideoTools::default())?;
@@ -96,42 +107,44 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     if queries.is_empty() {
         bail!("no query points");
     }
-    let variant = match a.variant.as_deref() {
-        None => None,
-        Some("tapir") => Some(TapirVariant::Tapir),
-        Some("bootstapir") => Some(TapirVariant::BootsTapir),
-        Some(v) => bail!("--variant '{v}': expected tapir or bootstapir"),
-    };
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let variant = a.variant.map(TapirVariant::from);
     // A re-run with the same weights, frames and settings reuses the outputs.
-    let manifest = serde_json::json!({
+    let inputs = serde_json::json!({
         "weights": a.weights.canonicalize().unwrap_or(a.weights.clone()),
         "weights_bytes": std::fs::metadata(&a.weights).map(|m| m.len()).unwrap_or(0),
         "input": a.input.canonicalize().unwrap_or(a.input.clone()),
-        "frames": t, "height": size.0, "width": size.1,
-        "stride": options.stride, "max_frames": options.max_frames, "temperature": a.temperature, "torch_sampling": a.torch_sampling,
-        "queries_fnv1a": splatting_tapir::gpu::synthetic::fnv1a(&format!("{queries:?}")),
+        "frames": t, "height": size.height, "width": size.width,
+        "stride": options.stride, "max_frames": options.max_frames, "temperature": a.temperature,
+        "torch_sampling": a.torch_sampling, "variant": format!("{variant:?}"),
+        "queries_fnv1a": fnv1a_bytes(&encode_queries(&queries)),
     });
-    let manifest_path = a.out.join("track.json");
-    let done = std::fs::read_to_string(&manifest_path)
-        .ok()
-        .and_then(|s| serde_json::from_str::<serde_json::Value>(&s).ok())
-        == Some(manifest.clone())
-        && OUTPUTS.iter().all(|o| a.out.join(o).exists());
-    let tracks = if done && !a.overwrite {
-        println!(
-            "reusing the tracks in {} (same weights, frames and queries)",
-            a.out.display()
-        );
-        read_tracks(&a.out, queries.len(), t)?
-    } else {
-        let tracks = compute(ctx, &a, variant, &clip, &queries)?;
-        write_outputs(&a.out, &tracks, &queries)?;
-        write_atomically(
-            &manifest_path,
-            serde_json::to_string_pretty(&manifest)?.as_bytes(),
-        )?;
-        tracks
+    let mut cache = StageCache::open(&a.out, "track", &inputs)?;
+    if a.overwrite {
+        cache.invalidate(&inputs)?;
+    }
+    let reused = (|| {
+        let [tr, occ, exp] = [0, 1, 2].map(|i| cache.read(files::OUTPUTS[i]));
+        files::OUTPUTS[3..]
+            .iter()
+            .all(|o| cache.reusable(o))
+            .then_some(())?;
+        files::decode([&tr?, &occ?, &exp?], queries.len(), t).ok()
+    })();
+    let tracks = match reused {
+        Some(tracks) => {
+            println!(
+                "reusing the tracks in {} (same weights, frames and queries)",
+                a.out.display()
+            );
+            tracks
+        }
+        None => {
+            let tracks = compute(ctx, &a, variant, &clip, &queries)?;
+            for (name, bytes) in files::encode(&tracks, &queries) {
+                cache.write(name, &bytes)?;
+            }
+            tracks
+        }
     };
     let cleaned = VisibleTracks::new(&tracks, size);
     println!(
@@ -159,9 +172,9 @@ fn compute(
     a: &TrackArgs,
     variant: Option<TapirVariant>,
     clip: &Clip,
-    queries: &[[f32; 3]],
+    queries: &[Query],
 ) -> anyhow::Result<Tracks> {
-    let mut model = Tapir::load(ctx, &a.weights, variant, false)?;
+    let mut model = Tapir::load(ctx, &a.weights, variant, Temporal::Offline)?;
     model.config_mut().softmax_temperature = a.temperature;
     let options = TrackOptions {
         query_chunk_size: a.chunk,
@@ -178,8 +191,8 @@ fn compute(
         model.config().variant,
         queries.len(),
         clip.len(),
-        clip.size().1,
-        clip.size().0,
+        clip.size().width,
+        clip.size().height,
         tracker.resolutions(),
         tracker.query_chunk_size()
     );
@@ -195,34 +208,4 @@ fn compute(
     })?;
     bar.finish();
     Ok(tracks)
-}
-
-fn write_outputs(out: &Path, tr: &Tracks, queries: &[[f32; 3]]) -> anyhow::Result<()> {
-    let (n, t) = (tr.points, tr.frames);
-    npy::write_f32(&out.join("tracks.npy"), &[n, t, 2], &tr.tracks)?;
-    npy::write_f32(&out.join("occlusion.npy"), &[n, t], &tr.occlusion)?;
-    npy::write_f32(&out.join("expected_dist.npy"), &[n, t], &tr.expected_dist)?;
-    npy::write_bool(&out.join("visible.npy"), &[n, t], &tr.visible())?;
-    let q: Vec<f32> = queries.iter().flatten().copied().collect();
-    npy::write_f32(&out.join("queries.npy"), &[n, 3], &q)?;
-    Ok(())
-}
-
-fn read_tracks(out: &Path, n: usize, t: usize) -> anyhow::Result<Tracks> {
-    let read = |name: &str, shape: &[usize]| -> anyhow::Result<Vec<f32>> {
-        let path = out.join(name);
-        let (s, data) = npy::decode_f32(&std::fs::read(&path)?)
-            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
-        if s != shape {
-            bail!("{}: shape {s:?}, expected {shape:?}", path.display());
-        }
-        Ok(data)
-    };
-    Ok(Tracks {
-        points: n,
-        frames: t,
-        tracks: read("tracks.npy", &[n, t, 2])?,
-        occlusion: read("occlusion.npy", &[n, t])?,
-        expected_dist: read("expected_dist.npy", &[n, t])?,
-    })
 }

@@ -4,9 +4,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::camera::{Camera, Distortion};
-use crate::eval::Trajectory;
 use crate::fileio::{data_lines, parse_numbers, read_text, FileError};
+use crate::geometry::camera::{Camera, Distortion};
+use crate::geometry::Trajectory;
 
 /// Which rectified stereo pair to read.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -6,10 +6,9 @@ use std::path::{Path, PathBuf};
 
 use image::RgbImage;
 
-use super::depth::DepthMap;
-use crate::camera::{Camera, Distortion};
-use crate::eval::{Pose, Trajectory};
 use crate::fileio::{data_lines, parse_numbers, read_text, write_atomically, FileError};
+use crate::geometry::camera::{Camera, Distortion};
+use crate::geometry::{associate, DepthMap, Pose, Trajectory};
 
 /// Depth PNG value per metre in TUM RGB-D.
 pub const DEPTH_SCALE: f64 = 5000.0;
@@ -84,45 +83,6 @@ impl Freiburg {
             },
         }
     }
-}
-
-/// Associates two sorted or unsorted timestamp lists as the benchmark's
-/// `associate.py` does: every pair closer than `max_difference`, taken
-/// greedily by increasing |difference| (ties by first, then second
-/// timestamp), each timestamp used at most once. Returns index pairs sorted
-/// by the first list's timestamps.
-pub fn associate(first: &[f64], second: &[f64], max_difference: f64) -> Vec<(usize, usize)> {
-    let mut order: Vec<usize> = (0..second.len()).collect();
-    order.sort_by(|&a, &b| second[a].total_cmp(&second[b]));
-    let sorted: Vec<f64> = order.iter().map(|&i| second[i]).collect();
-    let mut candidates = Vec::new();
-    for (i, &a) in first.iter().enumerate() {
-        let lo = sorted.partition_point(|&b| b <= a - max_difference);
-        for (k, &b) in sorted.iter().enumerate().skip(lo) {
-            if b >= a + max_difference {
-                break;
-            }
-            if (a - b).abs() < max_difference {
-                candidates.push(((a - b).abs(), a, b, i, order[k]));
-            }
-        }
-    }
-    candidates.sort_by(|x, y| {
-        x.0.total_cmp(&y.0)
-            .then(x.1.total_cmp(&y.1))
-            .then(x.2.total_cmp(&y.2))
-    });
-    let (mut used_a, mut used_b) = (vec![false; first.len()], vec![false; second.len()]);
-    let mut matches = Vec::new();
-    for (_, _, _, i, j) in candidates {
-        if !used_a[i] && !used_b[j] {
-            used_a[i] = true;
-            used_b[j] = true;
-            matches.push((i, j));
-        }
-    }
-    matches.sort_by(|x, y| first[x.0].total_cmp(&first[y.0]).then(x.0.cmp(&y.0)));
-    matches
 }
 
 /// Reads a `timestamp filename` list (`rgb.txt`, `depth.txt`); files are
@@ -296,16 +256,7 @@ impl TumDataset {
         };
         let gt_path = root.join("groundtruth.txt");
         let groundtruth = if gt_path.exists() {
-            Some(
-                Trajectory::read_tum(&gt_path).map_err(|e| match FileError::from(e) {
-                    FileError::Parse { path, line, msg } => FileError::Parse {
-                        path,
-                        line,
-                        msg: format!("{msg} (expected 'timestamp tx ty tz qx qy qz qw')"),
-                    },
-                    other => other,
-                })?,
-            )
+            Some(Trajectory::read_tum(&gt_path)?)
         } else {
             None
         };

@@ -22,6 +22,16 @@ pub enum DepthKind {
     },
 }
 
+impl DepthKind {
+    /// What the maps of a model of this kind hold.
+    pub fn unit(self) -> crate::geometry::DepthUnit {
+        match self {
+            DepthKind::Relative => crate::geometry::DepthUnit::Relative,
+            DepthKind::Metric { .. } => crate::geometry::DepthUnit::Metres,
+        }
+    }
+}
+
 /// Encoder size of the published checkpoints.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum EncoderSize {

@@ -23,6 +23,7 @@ pub use model::{DepthModel, PosInterpolation, Stages};
 pub use naming::Naming;
 pub use preprocess::{Prepared, Preprocess, SizeRule};
 
+pub use crate::geometry::DepthMap;
 use crate::gpu::{GpuContext, GpuError, Tensor, WeightError, Weights};
 use crate::ops::Resize;
 
@@ -66,19 +67,6 @@ pub enum Postprocess {
     Bicubic,
     /// The original `infer_image`: bilinear, align_corners=True.
     Bilinear,
-}
-
-/// A depth map, row-major `height x width`.
-#[derive(Clone, Debug, PartialEq)]
-pub struct DepthMap {
-    /// Columns.
-    pub width: usize,
-    /// Rows.
-    pub height: usize,
-    /// Metres for metric models, the model's raw relative output otherwise.
-    pub data: Vec<f32>,
-    /// What the values mean.
-    pub kind: DepthKind,
 }
 
 /// Where to find the configuration when a caller gives none.
@@ -176,7 +164,7 @@ impl DepthEstimator {
             width: fw,
             height: fh,
             data: depth.to_vec(ctx)?,
-            kind: self.model.config().kind,
+            unit: self.model.config().kind.unit(),
         })
     }
 }

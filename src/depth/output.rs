@@ -5,16 +5,18 @@ use std::path::Path;
 
 use image::{ImageBuffer, Luma, Rgb, RgbImage};
 
-use super::{DepthError, DepthKind, DepthMap};
-use crate::fileio::write_png;
+use super::DepthError;
+use crate::fileio::{encode_png, write_atomically, write_png};
+use crate::geometry::{DepthMap, DepthUnit};
 
 /// `H x W` float32 `.npy`.
 pub fn write_npy(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
-    Ok(crate::npy::write_f32(
-        path,
-        &[map.height, map.width],
-        &map.data,
-    )?)
+    Ok(write_atomically(path, &encode_npy(map))?)
+}
+
+/// The bytes of [`write_npy`]'s file.
+pub fn encode_npy(map: &DepthMap) -> Vec<u8> {
+    crate::npy::encode_f32(&[map.height, map.width], &map.data)
 }
 
 /// The finite range of the map (0..1 if empty).
@@ -33,11 +35,20 @@ fn range(data: &[f32]) -> (f32, f32) {
 /// 16-bit PNG: millimetres for metric maps (saturating at 65.535 m), the
 /// map's own min..max stretched to 0..65535 for relative ones.
 pub fn write_png16(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
+    Ok(write_png(path, &png16(map))?)
+}
+
+/// The bytes of [`write_png16`]'s file.
+pub fn encode_png16(map: &DepthMap) -> Result<Vec<u8>, DepthError> {
+    encode_png(&png16(map)).map_err(DepthError::Input)
+}
+
+fn png16(map: &DepthMap) -> ImageBuffer<Luma<u16>, Vec<u16>> {
     let (lo, hi) = range(&map.data);
     let to_u16 = |v: f32| -> u16 {
-        let x = match map.kind {
-            DepthKind::Metric { .. } => v * 1000.0,
-            DepthKind::Relative => (v - lo) / (hi - lo).max(f32::MIN_POSITIVE) * 65535.0,
+        let x = match map.unit {
+            DepthUnit::Metres => v * 1000.0,
+            DepthUnit::Relative => (v - lo) / (hi - lo).max(f32::MIN_POSITIVE) * 65535.0,
         };
         if x.is_finite() {
             x.round().clamp(0.0, 65535.0) as u16
@@ -45,13 +56,12 @@ pub fn write_png16(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
             0
         }
     };
-    let img: ImageBuffer<Luma<u16>, Vec<u16>> = ImageBuffer::from_raw(
+    ImageBuffer::from_raw(
         map.width as u32,
         map.height as u32,
         map.data.iter().map(|&v| to_u16(v)).collect(),
     )
-    .expect("buffer of the right size");
-    Ok(write_png(path, &img)?)
+    .expect("buffer of the right size")
 }
 
 /// Google's Turbo colour map, polynomial approximation (t in 0..1).
@@ -97,9 +107,9 @@ pub fn preview(map: &DepthMap) -> RgbImage {
     RgbImage::from_fn(map.width as u32, map.height as u32, |x, y| {
         let v = map.data[y as usize * map.width + x as usize];
         let t = (v - lo) / span;
-        let near = match map.kind {
-            DepthKind::Relative => t,
-            DepthKind::Metric { .. } => 1.0 - t,
+        let near = match map.unit {
+            DepthUnit::Relative => t,
+            DepthUnit::Metres => 1.0 - t,
         };
         Rgb(turbo(near))
     })
@@ -108,4 +118,9 @@ pub fn preview(map: &DepthMap) -> RgbImage {
 /// Writes [`preview`] as a PNG.
 pub fn write_preview(map: &DepthMap, path: &Path) -> Result<(), DepthError> {
     Ok(write_png(path, &preview(map))?)
+}
+
+/// The bytes of [`write_preview`]'s file.
+pub fn encode_preview(map: &DepthMap) -> Result<Vec<u8>, DepthError> {
+    encode_png(&preview(map)).map_err(DepthError::Input)
 }

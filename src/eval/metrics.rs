@@ -8,7 +8,7 @@ use faer::Mat;
 use glam::{DMat3, DVec3};
 use thiserror::Error;
 
-use super::trajectory::{Pose, Trajectory};
+use crate::geometry::{Pose, Trajectory};
 
 /// How the estimate is aligned to the reference before comparing.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

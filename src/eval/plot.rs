@@ -7,8 +7,8 @@ use std::path::Path;
 
 use image::{Rgb, RgbImage};
 
-use super::trajectory::Trajectory;
 use crate::fileio::{write_png, FileError};
+use crate::geometry::Trajectory;
 
 const WIDTH: u32 = 1400;
 const HEIGHT: u32 = 640;

@@ -7,9 +7,9 @@ use std::path::Path;
 
 use glam::{DMat3, DQuat, DVec3};
 
-use crate::camera::{Camera, Distortion};
-use crate::eval::Pose;
 use crate::fileio::{data_lines, parse_numbers, read_text, write_atomically, FileError};
+use crate::geometry::camera::{Camera, Distortion};
+use crate::geometry::Pose;
 
 /// One registered image.
 #[derive(Clone, Debug, PartialEq)]

@@ -7,9 +7,9 @@ use std::path::Path;
 use glam::{DMat3, DMat4, DVec4};
 use serde_json::{json, Value};
 
-use crate::camera::{Camera, Distortion};
-use crate::eval::Pose;
 use crate::fileio::{read_text, write_atomically, FileError};
+use crate::geometry::camera::{Camera, Distortion};
+use crate::geometry::Pose;
 
 /// One frame: its image and camera-to-world pose (OpenCV axes, as everywhere in this crate).
 #[derive(Clone, Debug, PartialEq)]

@@ -6,6 +6,7 @@ use std::sync::{Arc, Mutex, OnceLock};
 use super::error::{GpuError, Result};
 use super::pipeline::{KernelSpec, PipelineCache};
 use super::pool::BufferPool;
+use super::tensor::Binding;
 use super::tensor::Tensor;
 
 /// Environment variable that picks an adapter by (case-insensitive) name substring.
@@ -445,12 +446,12 @@ impl GpuContext {
     ///
     /// `params` are the bytes of the kernel's uniform block (binding 0, when
     /// the shader declares one); `buffers` bind in order to the shader's
-    /// storage bindings, each as `(buffer, byte length)`.
+    /// storage bindings.
     pub(crate) fn dispatch(
         &self,
         spec: &KernelSpec,
         params: &[u8],
-        buffers: &[(&wgpu::Buffer, u64)],
+        buffers: &[Binding<'_>],
         workgroups: [u32; 3],
     ) -> Result<()> {
         self.dispatch_with_textures(spec, params, buffers, &[], workgroups)
@@ -462,7 +463,7 @@ impl GpuContext {
         &self,
         spec: &KernelSpec,
         params: &[u8],
-        buffers: &[(&wgpu::Buffer, u64)],
+        buffers: &[Binding<'_>],
         textures: &[&wgpu::TextureView],
         workgroups: [u32; 3],
     ) -> Result<()> {
@@ -472,8 +473,8 @@ impl GpuContext {
                 "dispatch",
                 format!(
                     "{}::{} takes {} textures, got {}",
-                    spec.shader.name,
-                    spec.entry,
+                    spec.shader().name,
+                    spec.entry(),
                     pipeline.texture_bindings.len(),
                     textures.len()
                 ),
@@ -484,8 +485,8 @@ impl GpuContext {
                 "dispatch",
                 format!(
                     "{}::{} takes {} storage buffers, got {}",
-                    spec.shader.name,
-                    spec.entry,
+                    spec.shader().name,
+                    spec.entry(),
                     pipeline.storage_bindings.len(),
                     buffers.len()
                 ),
@@ -497,12 +498,26 @@ impl GpuContext {
                 "dispatch",
                 format!(
                     "{}::{} needs {:?} workgroups, over the device's {} per dimension",
-                    spec.shader.name, spec.entry, workgroups, max_groups
+                    spec.shader().name,
+                    spec.entry(),
+                    workgroups,
+                    max_groups
                 ),
             ));
         }
-        for &(_, bytes) in buffers {
-            self.check_binding(spec.shader.name, bytes)?;
+        let align = self.limits.min_storage_buffer_offset_alignment as u64;
+        for b in buffers {
+            self.check_binding(spec.shader().name, b.size)?;
+            if b.offset % align != 0 {
+                return Err(GpuError::shape(
+                    "dispatch",
+                    format!(
+                        "{}: binding offset {} is not a multiple of {align}",
+                        spec.label(),
+                        b.offset
+                    ),
+                ));
+            }
         }
         if workgroups.contains(&0) {
             return Ok(());
@@ -543,13 +558,13 @@ impl GpuContext {
                 }),
             });
         }
-        for (&binding, &(buffer, bytes)) in pipeline.storage_bindings.iter().zip(buffers) {
+        for (&binding, b) in pipeline.storage_bindings.iter().zip(buffers) {
             entries.push(wgpu::BindGroupEntry {
                 binding,
                 resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-                    buffer,
-                    offset: 0,
-                    size: wgpu::BufferSize::new(bytes.max(4).next_multiple_of(4)),
+                    buffer: b.buffer,
+                    offset: b.offset,
+                    size: wgpu::BufferSize::new(b.size.max(4).next_multiple_of(4)),
                 }),
             });
         }
@@ -560,7 +575,7 @@ impl GpuContext {
             });
         }
         let bind_group = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
-            label: Some(spec.entry),
+            label: Some(spec.entry()),
             layout: &pipeline.layout,
             entries: &entries,
         });
@@ -572,7 +587,7 @@ impl GpuContext {
         });
         {
             let mut pass = encoder.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                label: Some(spec.entry),
+                label: Some(spec.entry()),
                 timestamp_writes: None,
             });
             pass.set_pipeline(&pipeline.pipeline);
@@ -587,9 +602,7 @@ impl GpuContext {
             let secs = t0.elapsed().as_secs_f64();
             let mut profile = self.profile.lock().unwrap_or_else(|p| p.into_inner());
             if let Some(map) = profile.as_mut() {
-                let e = map
-                    .entry(format!("{}::{}", spec.shader.name, spec.entry))
-                    .or_default();
+                let e = map.entry(spec.label()).or_default();
                 e.0 += 1;
                 e.1 += secs;
             }

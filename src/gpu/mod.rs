@@ -2,6 +2,8 @@
 
 pub mod context;
 pub mod error;
+pub mod fill;
+pub mod kernel;
 pub mod pipeline;
 pub mod pool;
 pub mod synthetic;
@@ -10,6 +12,7 @@ pub mod weights;
 
 pub use context::{AdapterClass, ContextOptions, GpuContext, KernelTime, OptionalFeatures};
 pub use error::{GpuError, Result};
+pub use kernel::{Entry, EntryInfo, Kernel};
 pub use pipeline::{KernelSpec, Shader};
-pub use tensor::Tensor;
+pub use tensor::{Binding, Tensor};
 pub use weights::{Scope, WeightError, Weights};

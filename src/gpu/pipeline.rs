@@ -9,22 +9,12 @@ use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
 use super::error::{GpuError, Result};
+use super::kernel::EntryInfo;
 
-/// Shared WGSL helpers that kernels pull in with `//#include "common/<file>"`.
-pub const COMMON_SHADERS: &[(&str, &str)] = &[
-    (
-        "common/activation.wgsl",
-        include_str!("../../shaders/common/activation.wgsl"),
-    ),
-    (
-        "common/grid.wgsl",
-        include_str!("../../shaders/common/grid.wgsl"),
-    ),
-    (
-        "common/matmul.wgsl",
-        include_str!("../../shaders/common/matmul.wgsl"),
-    ),
-];
+/// Every WGSL file under `shaders/` as (path relative to `shaders/`, text),
+/// embedded at build time (build.rs). `//#include "<path>"` names any of them,
+/// so a family keeps its helpers in its own folder (`splat/common/...`).
+pub const SHADER_FILES: &[(&str, &str)] = include!(concat!(env!("OUT_DIR"), "/shader_files.rs"));
 
 /// A WGSL source file under `shaders/`.
 #[derive(Debug)]
@@ -36,13 +26,13 @@ pub struct Shader {
 }
 
 impl Shader {
-    /// The source with every `//#include "common/..."` line replaced by that file.
+    /// The source with every `//#include "<path>"` line replaced by that file.
     pub fn resolved_source(&self) -> Result<String> {
         resolve_includes(self.name, self.source)
     }
 }
 
-/// Resolves `//#include "common/<file>"` lines against [`COMMON_SHADERS`],
+/// Resolves `//#include "<path>"` lines against [`SHADER_FILES`],
 /// recursively (a file included twice is inserted once), then expands
 /// `//#unroll` blocks (see [`expand_unrolls`]).
 pub fn resolve_includes(name: &'static str, source: &str) -> Result<String> {
@@ -147,14 +137,13 @@ fn include_into(
     for line in source.lines() {
         if let Some(rest) = line.trim().strip_prefix("//#include") {
             let path = rest.trim().trim_matches('"');
-            let &(file, text) =
-                COMMON_SHADERS
-                    .iter()
-                    .find(|(p, _)| *p == path)
-                    .ok_or_else(|| GpuError::Shader {
-                        name,
-                        msg: format!("unknown include '{path}'"),
-                    })?;
+            let &(file, text) = SHADER_FILES
+                .iter()
+                .find(|(p, _)| *p == path)
+                .ok_or_else(|| GpuError::Shader {
+                    name,
+                    msg: format!("unknown include '{path}'"),
+                })?;
             if !seen.contains(&file) {
                 seen.push(file);
                 include_into(name, text, out, seen)?;
@@ -287,23 +276,19 @@ pub fn reflect_entry(
     Ok(out)
 }
 
-/// Which pipeline to run: a shader, an entry point and its override constants.
+/// Which pipeline to run: a registered entry point (see [`super::kernel`])
+/// and its override constants. Made only from a declared entry, through
+/// [`super::kernel::Entry::kernel`].
 #[derive(Clone, Debug)]
 pub struct KernelSpec {
-    /// The shader.
-    pub shader: &'static Shader,
-    /// Entry point name.
-    pub entry: &'static str,
-    /// Pipeline-overridable constants (`override` declarations in WGSL).
-    pub constants: Vec<(&'static str, f64)>,
+    info: &'static EntryInfo,
+    constants: Vec<(&'static str, f64)>,
 }
 
 impl KernelSpec {
-    /// A spec without override constants.
-    pub fn new(shader: &'static Shader, entry: &'static str) -> Self {
+    pub(super) fn of(info: &'static EntryInfo) -> Self {
         Self {
-            shader,
-            entry,
+            info,
             constants: Vec::new(),
         }
     }
@@ -314,6 +299,26 @@ impl KernelSpec {
         self
     }
 
+    /// The shader.
+    pub fn shader(&self) -> &'static Shader {
+        self.info.shader
+    }
+
+    /// The entry point name.
+    pub fn entry(&self) -> &'static str {
+        self.info.entry
+    }
+
+    /// The declaration this pipeline comes from.
+    pub fn info(&self) -> &'static EntryInfo {
+        self.info
+    }
+
+    /// `shader::entry`, for messages and profiles.
+    pub fn label(&self) -> String {
+        format!("{}::{}", self.info.shader.name, self.info.entry)
+    }
+
     fn key(&self) -> PipelineKey {
         let mut constants: Vec<(&'static str, u64)> = self
             .constants
@@ -322,8 +327,8 @@ impl KernelSpec {
             .collect();
         constants.sort();
         PipelineKey {
-            shader: self.shader.name,
-            entry: self.entry,
+            shader: self.info.shader.name,
+            entry: self.info.entry,
             constants,
         }
     }
@@ -403,8 +408,20 @@ impl PipelineCache {
         {
             return Ok(p.clone());
         }
-        let shader = self.shader(device, spec.shader)?;
-        let bindings = reflect_entry(spec.shader.name, &shader.naga, &shader.info, spec.entry)?;
+        let shader = self.shader(device, spec.shader())?;
+        let bindings = reflect_entry(spec.shader().name, &shader.naga, &shader.info, spec.entry())?;
+        let declared = spec.info().params_size as u32;
+        if bindings.uniform_size != declared {
+            return Err(GpuError::Shader {
+                name: spec.shader().name,
+                msg: format!(
+                    "'{}': the WGSL uniform block is {} bytes, the declared {} is {declared}",
+                    spec.entry(),
+                    bindings.uniform_size,
+                    spec.info().params
+                ),
+            });
+        }
         let mut entries = Vec::new();
         if let Some(b) = bindings.uniform {
             entries.push(wgpu::BindGroupLayoutEntry {
@@ -443,19 +460,19 @@ impl PipelineCache {
             });
         }
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some(spec.entry),
+            label: Some(spec.entry()),
             entries: &entries,
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some(spec.entry),
+            label: Some(spec.entry()),
             bind_group_layouts: &[Some(&layout)],
             immediate_size: 0,
         });
         let pipeline = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(spec.entry),
+            label: Some(spec.entry()),
             layout: Some(&pipeline_layout),
             module: &shader.module,
-            entry_point: Some(spec.entry),
+            entry_point: Some(spec.entry()),
             compilation_options: wgpu::PipelineCompilationOptions {
                 constants: &spec.constants,
                 zero_initialize_workgroup_memory: false,

@@ -15,22 +15,7 @@ use std::path::Path;
 
 use super::weights::WeightError;
 
-const GOLDEN: u64 = 0x9E37_79B9_7F4A_7C15;
-
-/// FNV-1a over the bytes of `s`.
-pub fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
-}
-
-/// The `i`-th SplitMix64 output of a stream starting at `state`.
-pub fn splitmix64(state: u64, i: u64) -> u64 {
-    let mut z = state.wrapping_add(i.wrapping_add(1).wrapping_mul(GOLDEN));
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+pub use crate::seeded::{fnv1a, splitmix64};
 
 /// `n` values uniform in [-1, 1), exact in f32 (24-bit mantissas).
 pub fn uniform(name: &str, seed: u64, n: usize) -> Vec<f32> {

@@ -22,6 +22,17 @@ impl std::fmt::Debug for Tensor {
     }
 }
 
+/// A range of a buffer bound to one storage binding.
+#[derive(Clone, Copy, Debug)]
+pub struct Binding<'a> {
+    /// The buffer.
+    pub buffer: &'a wgpu::Buffer,
+    /// Start, bytes.
+    pub offset: u64,
+    /// Length, bytes.
+    pub size: u64,
+}
+
 /// Number of elements of a shape.
 pub fn numel(shape: &[usize]) -> usize {
     shape.iter().product()
@@ -35,7 +46,7 @@ impl Tensor {
     pub fn uninit(ctx: &GpuContext, shape: &[usize]) -> Result<Self> {
         let (t, fresh) = Self::alloc(ctx, shape)?;
         if ctx.poisons_pool() && !fresh {
-            crate::ops::elementwise::fill_raw(ctx, &t, f32::NAN)?;
+            super::fill::fill(ctx, &t, f32::NAN)?;
         }
         Ok(t)
     }
@@ -67,7 +78,7 @@ impl Tensor {
     /// A tensor filled with `value`.
     pub fn full(ctx: &GpuContext, shape: &[usize], value: f32) -> Result<Self> {
         let t = Self::uninit(ctx, shape)?;
-        crate::ops::elementwise::fill_raw(ctx, &t, value)?;
+        super::fill::fill(ctx, &t, value)?;
         Ok(t)
     }
 
@@ -204,6 +215,17 @@ impl Tensor {
         Ok(out)
     }
 
+    /// Uploads 32-bit integers (keys, indices, counts): the engine's buffers
+    /// are untyped words, the kernel that reads them says what they hold.
+    pub fn from_u32(ctx: &GpuContext, data: &[u32], shape: &[usize]) -> Result<Self> {
+        Self::from_slice(ctx, bytemuck::cast_slice(data), shape)
+    }
+
+    /// Downloads the words as 32-bit integers.
+    pub fn to_u32_vec(&self, ctx: &GpuContext) -> Result<Vec<u32>> {
+        Ok(bytemuck::cast_slice::<f32, u32>(&self.to_vec(ctx)?).to_vec())
+    }
+
     /// The same data seen with another shape of the same size.
     pub fn reshape(&self, shape: &[usize]) -> Result<Self> {
         if numel(shape) != self.numel() {
@@ -250,8 +272,29 @@ impl Tensor {
     }
 
     /// Buffer and byte length, as a kernel binds it.
-    pub(crate) fn binding(&self) -> (&wgpu::Buffer, u64) {
-        (self.buffer(), self.bytes())
+    pub(crate) fn binding(&self) -> Binding<'_> {
+        Binding {
+            buffer: self.buffer(),
+            offset: 0,
+            size: self.bytes(),
+        }
+    }
+
+    /// Elements `first .. first + len` as a binding: how kernels walk a
+    /// tensor larger than one binding may be, chunk by chunk (`first` times
+    /// 4 bytes must meet the device's offset alignment, 256 bytes on most).
+    pub fn range(&self, first: usize, len: usize) -> Result<Binding<'_>> {
+        if first + len > self.numel() {
+            return Err(GpuError::shape(
+                "Tensor::range",
+                format!("{first}..{} of {} elements", first + len, self.numel()),
+            ));
+        }
+        Ok(Binding {
+            buffer: self.buffer(),
+            offset: first as u64 * 4,
+            size: len as u64 * 4,
+        })
     }
 
     /// Whether two tensors share storage.

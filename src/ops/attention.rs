@@ -5,7 +5,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::check_u32;
 use super::{grid_1d, launch, layout, HostTensor, Matmul, Softmax};
-use crate::gpu::{AdapterClass, GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/attention.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -45,12 +45,8 @@ struct AttentionParams {
     _pad: u32,
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER, "attention_partial", size_of::<AttentionParams>()),
-        (&SHADER, "attention_combine", size_of::<AttentionParams>()),
-    ]
-}
+crate::kernel_entry!(static ATTENTION_PARTIAL: AttentionParams = SHADER, "attention_partial";);
+crate::kernel_entry!(static ATTENTION_COMBINE: AttentionParams = SHADER, "attention_combine";);
 
 /// softmax(scale Q Kᵀ) V per head. Q is `[B, Nq, H·D]`, K and V are
 /// `[B, Nk, H·D]`, the output is `[B, Nq, H·D]` (heads side by side, as
@@ -147,10 +143,11 @@ impl Attention {
         let per_query = b * self.heads * chunks * (d / 4 + 1) * 16;
         let budget = ctx.max_binding_bytes().min(64 << 20) as usize;
         let block = (budget / per_query).clamp(1, nq.max(1));
-        let partial_spec = KernelSpec::new(&SHADER, "attention_partial")
+        let partial_spec = ATTENTION_PARTIAL
+            .kernel()
             .with("WG", WG)
             .with("D4", (d / 4) as u32);
-        let combine_spec = KernelSpec::new(&SHADER, "attention_combine").with("WG", WG);
+        let combine_spec = ATTENTION_COMBINE.kernel().with("WG", WG);
         for q0 in (0..nq).step_by(block) {
             let nqb = block.min(nq - q0);
             let p = AttentionParams {

@@ -6,7 +6,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::check_u32;
 use super::{grid_1d, launch, HostTensor};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{Entry, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/conv.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -43,12 +43,10 @@ struct ConvParams {
     _pad: u32,
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    ["conv2d", "im2col", "conv_transpose2d", "conv1d_depthwise"]
-        .into_iter()
-        .map(|e| (&SHADER, e, size_of::<ConvParams>()))
-        .collect()
-}
+crate::kernel_entry!(static CONV2D: ConvParams = SHADER, "conv2d";);
+crate::kernel_entry!(static IM2COL: ConvParams = SHADER, "im2col";);
+crate::kernel_entry!(static CONV_TRANSPOSE2D: ConvParams = SHADER, "conv_transpose2d";);
+crate::kernel_entry!(static CONV1D_DEPTHWISE: ConvParams = SHADER, "conv1d_depthwise";);
 
 impl ConvParams {
     fn out_shape(&self) -> [usize; 4] {
@@ -65,13 +63,13 @@ impl ConvParams {
 /// (x, weight, bias or placeholder, y).
 fn launch_per_output(
     ctx: &GpuContext,
-    entry: &'static str,
+    entry: &'static Entry<ConvParams>,
     p: &ConvParams,
     [x, w]: [&Tensor; 2],
     bias: Option<&Tensor>,
     y: &Tensor,
 ) -> Result<()> {
-    let spec = KernelSpec::new(&SHADER, entry).with("WG", WG);
+    let spec = entry.kernel().with("WG", WG);
     let bias = bias.unwrap_or(ctx.placeholder());
     launch(ctx, &spec, p, &[x, w, bias, y], grid_1d(ctx, y.numel(), WG))
 }
@@ -186,9 +184,7 @@ impl Conv2d {
         let y = Tensor::uninit(ctx, &p.out_shape())?;
         let window = (p.cin / p.groups) as u64 * (p.kh as u64 * (p.kw as u64 + 1) + 1);
         ctx.check_loop_budget("conv2d (direct)", window)?;
-        let spec = KernelSpec::new(&SHADER, "conv2d")
-            .with("WG_X", WG_X)
-            .with("WG_Y", WG_Y);
+        let spec = CONV2D.kernel().with("WG_X", WG_X).with("WG_Y", WG_Y);
         let groups = [
             p.ow.div_ceil(4).div_ceil(WG_X),
             p.oh.div_ceil(WG_Y),
@@ -232,7 +228,7 @@ impl Conv2d {
         let chunk = chunk_pixels.unwrap_or(fits).clamp(1, fits).min(pixels);
         let w2 = w.reshape(&[cout, kdim])?;
         ctx.check_loop_budget("im2col", (p.kh * (p.kw + 1)) as u64)?;
-        let col_spec = KernelSpec::new(&SHADER, "im2col").with("WG", WG);
+        let col_spec = IM2COL.kernel().with("WG", WG);
         let mm = super::Matmul::linear();
         for b in 0..p.n {
             for p0 in (0..pixels).step_by(chunk) {
@@ -383,7 +379,7 @@ impl ConvTranspose2d {
             "conv_transpose2d",
             taps + p.kh as u64 + taps.div_ceil((p.stride_h * p.stride_w) as u64) * p.cin as u64,
         )?;
-        launch_per_output(ctx, "conv_transpose2d", &p, [x, w], bias, &y)?;
+        launch_per_output(ctx, &CONV_TRANSPOSE2D, &p, [x, w], bias, &y)?;
         Ok(y)
     }
 
@@ -574,7 +570,7 @@ impl Conv1dDepthwise {
         let p = self.params(x.shape(), w.shape(), bias.map(|b| b.shape()))?;
         let y = Tensor::uninit(ctx, x.shape())?;
         ctx.check_loop_budget("conv1d_depthwise", p.kw as u64)?;
-        launch_per_output(ctx, "conv1d_depthwise", &p, [x, w], bias, &y)?;
+        launch_per_output(ctx, &CONV1D_DEPTHWISE, &p, [x, w], bias, &y)?;
         Ok(y)
     }
 

@@ -3,7 +3,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::{grid_1d, launch, Activation, HostTensor};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/elementwise.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -14,13 +14,6 @@ pub static SHADER: Shader = Shader {
 const WG: u32 = 256;
 /// Highest rank the strided kernels address.
 pub const MAX_RANK: usize = 8;
-
-#[repr(C)]
-#[derive(Clone, Copy, Pod, Zeroable)]
-struct FillParams {
-    n: u32,
-    value: f32,
-}
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -43,34 +36,13 @@ struct BinaryParams {
     stride_b: [u32; MAX_RANK],
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER, "fill", size_of::<FillParams>()),
-        (&SHADER, "unary", size_of::<UnaryParams>()),
-        (&SHADER, "binary", size_of::<BinaryParams>()),
-        (&SHADER, "unary4", size_of::<UnaryParams>()),
-        (&SHADER, "binary4", size_of::<BinaryParams>()),
-    ]
-}
-
-fn spec(entry: &'static str) -> KernelSpec {
-    KernelSpec::new(&SHADER, entry).with("WG", WG)
-}
+crate::kernel_entry!(static UNARY: UnaryParams = SHADER, "unary";);
+crate::kernel_entry!(static UNARY4: UnaryParams = SHADER, "unary4";);
+crate::kernel_entry!(static BINARY: BinaryParams = SHADER, "binary";);
+crate::kernel_entry!(static BINARY4: BinaryParams = SHADER, "binary4";);
 
 pub(crate) fn check_u32(op: &'static str, n: usize) -> Result<u32> {
     u32::try_from(n).map_err(|_| GpuError::shape(op, format!("{n} elements exceed u32 indexing")))
-}
-
-/// Overwrites every element of `t` with `value`.
-pub fn fill_raw(ctx: &GpuContext, t: &Tensor, value: f32) -> Result<()> {
-    let n = check_u32("fill", t.numel())?;
-    launch(
-        ctx,
-        &spec("fill"),
-        &FillParams { n, value },
-        &[t],
-        grid_1d(ctx, t.numel(), WG),
-    )
 }
 
 /// y = act(x * scale + shift): scaling, ReLU, GELU, sigmoid.
@@ -108,9 +80,9 @@ impl Unary {
         check_u32("unary", x.numel())?;
         let y = Tensor::uninit(ctx, x.shape())?;
         let (entry, n) = if x.numel() % 4 == 0 {
-            ("unary4", x.numel() / 4)
+            (&UNARY4, x.numel() / 4)
         } else {
-            ("unary", x.numel())
+            (&UNARY, x.numel())
         };
         let params = UnaryParams {
             n: n as u32,
@@ -118,7 +90,13 @@ impl Unary {
             scale: self.scale,
             shift: self.shift,
         };
-        launch(ctx, &spec(entry), &params, &[x, &y], grid_1d(ctx, n, WG))?;
+        launch(
+            ctx,
+            &entry.kernel().with("WG", WG),
+            &params,
+            &[x, &y],
+            grid_1d(ctx, n, WG),
+        )?;
         Ok(y)
     }
 
@@ -232,11 +210,17 @@ impl Binary {
         }
         let (entry, n) = if a.shape() == b.shape() && y.numel() % 4 == 0 {
             params.n /= 4;
-            ("binary4", y.numel() / 4)
+            (&BINARY4, y.numel() / 4)
         } else {
-            ("binary", y.numel())
+            (&BINARY, y.numel())
         };
-        launch(ctx, &spec(entry), &params, &[a, b, &y], grid_1d(ctx, n, WG))?;
+        launch(
+            ctx,
+            &entry.kernel().with("WG", WG),
+            &params,
+            &[a, b, &y],
+            grid_1d(ctx, n, WG),
+        )?;
         Ok(y)
     }
 

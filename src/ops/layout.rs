@@ -4,7 +4,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::{check_u32, MAX_RANK};
 use super::{grid_1d, launch, HostTensor};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/layout.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -25,12 +25,8 @@ struct StridedParams {
     stride: [u32; MAX_RANK],
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER, "gather", size_of::<StridedParams>()),
-        (&SHADER, "scatter", size_of::<StridedParams>()),
-    ]
-}
+crate::kernel_entry!(static GATHER: StridedParams = SHADER, "gather";);
+crate::kernel_entry!(static SCATTER: StridedParams = SHADER, "scatter";);
 
 fn contiguous_strides(shape: &[usize]) -> Vec<usize> {
     let mut s = vec![1; shape.len()];
@@ -155,7 +151,7 @@ pub(crate) fn strided_copy(
 ) -> Result<Tensor> {
     let y = Tensor::uninit(ctx, shape)?;
     let p = params("strided_copy", shape, stride, offset)?;
-    let spec = KernelSpec::new(&SHADER, "gather").with("WG", WG);
+    let spec = GATHER.kernel().with("WG", WG);
     launch(ctx, &spec, &p, &[src, &y], grid_1d(ctx, y.numel(), WG))?;
     Ok(y)
 }
@@ -170,7 +166,7 @@ pub(crate) fn scatter(
     offset: usize,
 ) -> Result<()> {
     let p = params("scatter", shape, stride, offset)?;
-    let spec = KernelSpec::new(&SHADER, "scatter").with("WG", WG);
+    let spec = SCATTER.kernel().with("WG", WG);
     launch(ctx, &spec, &p, &[src, dst], grid_1d(ctx, src.numel(), WG))
 }
 

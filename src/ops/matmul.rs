@@ -3,7 +3,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::{launch, Activation, HostTensor};
-use crate::gpu::{AdapterClass, GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/matmul.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -49,19 +49,11 @@ pub static SHADER_SUBGROUP: Shader = Shader {
     source: include_str!("../../shaders/ops/matmul_subgroup.wgsl"),
 };
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER_SUBGROUP, "matmul_sg", size_of::<MatmulParams>()),
-        (
-            &SHADER_TEXTURE,
-            "matmul_sg_texture",
-            size_of::<MatmulParams>(),
-        ),
-        (&SHADER_VEC4, "matmul_vec4", size_of::<MatmulParams>()),
-        (&SHADER, "matmul_reg", size_of::<MatmulParams>()),
-        (&SHADER, "matmul_tiled", size_of::<MatmulParams>()),
-    ]
-}
+crate::kernel_entry!(static MATMUL_SG: MatmulParams = SHADER_SUBGROUP, "matmul_sg";);
+crate::kernel_entry!(static MATMUL_SG_TEXTURE: MatmulParams = SHADER_TEXTURE, "matmul_sg_texture";);
+crate::kernel_entry!(static MATMUL_VEC4: MatmulParams = SHADER_VEC4, "matmul_vec4";);
+crate::kernel_entry!(static MATMUL_REG: MatmulParams = SHADER, "matmul_reg";);
+crate::kernel_entry!(static MATMUL_TILED: MatmulParams = SHADER, "matmul_tiled";);
 
 /// Which matmul kernel runs, and its tile shape.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -336,7 +328,7 @@ impl Matmul {
                 let layers = |batched: bool| if batched { d.batch } else { 1 };
                 let ta = operand_texture(ctx, a, a_rows, a_cols, layers(d.a_batched));
                 let tb = operand_texture(ctx, b, b_rows, b_cols, layers(d.b_batched));
-                let spec = KernelSpec::new(&SHADER_TEXTURE, "matmul_sg_texture").with("WG", 8);
+                let spec = MATMUL_SG_TEXTURE.kernel().with("WG", 8);
                 let groups = [
                     (d.n as u32).div_ceil(32),
                     (d.m as u32).div_ceil(SUBGROUP_TILE_ROWS),
@@ -349,27 +341,20 @@ impl Matmul {
                 super::launch_with_textures(ctx, &spec, &params, &[bias_t, &c], &views, groups)?;
                 return Ok(c);
             }
-            MatmulKernel::Subgroup8 => (
-                KernelSpec::new(&SHADER_SUBGROUP, "matmul_sg").with("WG", 8),
-                32,
-                SUBGROUP_TILE_ROWS,
-            ),
+            MatmulKernel::Subgroup8 => (MATMUL_SG.kernel().with("WG", 8), 32, SUBGROUP_TILE_ROWS),
             MatmulKernel::Vec4 { wg_x, wg_y } => (
-                KernelSpec::new(&SHADER_VEC4, "matmul_vec4")
-                    .with("WG_X", wg_x)
-                    .with("WG_Y", wg_y),
+                MATMUL_VEC4.kernel().with("WG_X", wg_x).with("WG_Y", wg_y),
                 wg_x * 4,
                 wg_y * 8,
             ),
             MatmulKernel::Register { wg_x, wg_y } => (
-                KernelSpec::new(&SHADER, "matmul_reg")
-                    .with("WG_X", wg_x)
-                    .with("WG_Y", wg_y),
+                MATMUL_REG.kernel().with("WG_X", wg_x).with("WG_Y", wg_y),
                 wg_x * 4,
                 wg_y * 4,
             ),
             MatmulKernel::Tiled { wg_x, wg_y, bk } => (
-                KernelSpec::new(&SHADER, "matmul_tiled")
+                MATMUL_TILED
+                    .kernel()
                     .with("WG_X", wg_x)
                     .with("WG_Y", wg_y)
                     .with("BK", bk),

@@ -12,7 +12,8 @@ pub mod resample;
 
 use bytemuck::Pod;
 
-use crate::gpu::{GpuContext, KernelSpec, Result, Tensor};
+use crate::gpu::kernel::Kernel;
+use crate::gpu::{GpuContext, Result, Tensor};
 
 pub use attention::Attention;
 pub use conv::{Conv1dDepthwise, Conv2d, ConvTranspose2d, Padding1d};
@@ -113,53 +114,44 @@ impl Activation {
     }
 }
 
-/// Workgroup counts covering `invocations` threads of `wg` per group; more
-/// than 65,535 groups fold into y (kernels use `linear_id` from `common/grid.wgsl`).
-pub(crate) fn grid_1d(ctx: &GpuContext, invocations: usize, wg: u32) -> [u32; 3] {
-    let groups = invocations.div_ceil(wg as usize) as u64;
-    let max = ctx.limits().max_compute_workgroups_per_dimension as u64;
-    if groups <= max {
-        [groups as u32, 1, 1]
-    } else {
-        let y = groups.div_ceil(max);
-        [groups.div_ceil(y) as u32, y as u32, 1]
-    }
-}
+pub(crate) use crate::gpu::kernel::grid_1d;
 
 /// Records one kernel launch on tensors, checking each against the binding limit.
 pub(crate) fn launch<P: Pod>(
     ctx: &GpuContext,
-    spec: &KernelSpec,
+    kernel: &Kernel<P>,
     params: &P,
     tensors: &[&Tensor],
     workgroups: [u32; 3],
 ) -> Result<()> {
+    let spec = kernel.spec();
     for t in tensors {
         ctx.check_binding(
-            &format!("{} operand {:?}", spec.entry, t.shape()),
+            &format!("{} operand {:?}", spec.entry(), t.shape()),
             t.bytes(),
         )?;
     }
-    let bufs: Vec<(&wgpu::Buffer, u64)> = tensors.iter().map(|t| t.binding()).collect();
+    let bufs: Vec<_> = tensors.iter().map(|t| t.binding()).collect();
     ctx.dispatch(spec, bytemuck::bytes_of(params), &bufs, workgroups)
 }
 
 /// [`launch`] for kernels that also read textures (bound in binding order).
 pub(crate) fn launch_with_textures<P: Pod>(
     ctx: &GpuContext,
-    spec: &KernelSpec,
+    kernel: &Kernel<P>,
     params: &P,
     tensors: &[&Tensor],
     textures: &[&wgpu::TextureView],
     workgroups: [u32; 3],
 ) -> Result<()> {
+    let spec = kernel.spec();
     for t in tensors {
         ctx.check_binding(
-            &format!("{} operand {:?}", spec.entry, t.shape()),
+            &format!("{} operand {:?}", spec.entry(), t.shape()),
             t.bytes(),
         )?;
     }
-    let bufs: Vec<(&wgpu::Buffer, u64)> = tensors.iter().map(|t| t.binding()).collect();
+    let bufs: Vec<_> = tensors.iter().map(|t| t.binding()).collect();
     ctx.dispatch_with_textures(
         spec,
         bytemuck::bytes_of(params),
@@ -167,20 +159,4 @@ pub(crate) fn launch_with_textures<P: Pod>(
         textures,
         workgroups,
     )
-}
-
-/// Uniform block sizes the Rust side writes, per shader entry (ops and the
-/// tracker's kernels), so a test can
-/// check them against the sizes naga reflects from the WGSL.
-pub fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
-    let mut v = Vec::new();
-    v.extend(elementwise::uniform_layouts());
-    v.extend(layout::uniform_layouts());
-    v.extend(matmul::uniform_layouts());
-    v.extend(reduce::uniform_layouts());
-    v.extend(resample::uniform_layouts());
-    v.extend(conv::uniform_layouts());
-    v.extend(attention::uniform_layouts());
-    v.extend(crate::track::uniform_layouts());
-    v
 }

@@ -4,7 +4,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::check_u32;
 use super::{grid_1d, launch, HostTensor};
-use crate::gpu::{AdapterClass, GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{AdapterClass, Entry, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/reduce.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -12,10 +12,10 @@ pub static SHADER: Shader = Shader {
     source: include_str!("../../shaders/ops/reduce.wgsl"),
 };
 
-/// `shaders/ops/softmax_subgroup.wgsl`.
+/// `shaders/ops/reduce_softmax_subgroup.wgsl`.
 pub static SHADER_SOFTMAX_SUBGROUP: Shader = Shader {
-    name: "ops/softmax_subgroup.wgsl",
-    source: include_str!("../../shaders/ops/softmax_subgroup.wgsl"),
+    name: "ops/reduce_softmax_subgroup.wgsl",
+    source: include_str!("../../shaders/ops/reduce_softmax_subgroup.wgsl"),
 };
 
 /// Lanes per line of the subgroup softmax (llvmpipe's subgroup size).
@@ -34,18 +34,11 @@ struct LineParams {
     y_axis: u32,
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    let mut v: Vec<_> = ["softmax", "mean", "l2_normalize", "normalize"]
-        .into_iter()
-        .map(|e| (&SHADER, e, size_of::<LineParams>()))
-        .collect();
-    v.push((
-        &SHADER_SOFTMAX_SUBGROUP,
-        "softmax_sg",
-        size_of::<LineParams>(),
-    ));
-    v
-}
+crate::kernel_entry!(static SOFTMAX: LineParams = SHADER, "softmax";);
+crate::kernel_entry!(static MEAN: LineParams = SHADER, "mean";);
+crate::kernel_entry!(static L2_NORMALIZE: LineParams = SHADER, "l2_normalize";);
+crate::kernel_entry!(static NORMALIZE: LineParams = SHADER, "normalize";);
+crate::kernel_entry!(static SOFTMAX_SG: LineParams = SHADER_SOFTMAX_SUBGROUP, "softmax_sg";);
 
 /// `shape` seen as `[outer, shape[axis], inner]`.
 fn split(op: &'static str, shape: &[usize], axis: usize) -> Result<(usize, usize, usize)> {
@@ -75,7 +68,7 @@ fn line_params(op: &'static str, outer: usize, axis: usize, inner: usize) -> Res
 
 fn run_line(
     ctx: &GpuContext,
-    entry: &'static str,
+    entry: &'static Entry<LineParams>,
     p: &LineParams,
     x: &Tensor,
     y: &Tensor,
@@ -88,11 +81,11 @@ fn run_line(
         AdapterClass::Cpu => 16,
         AdapterClass::Gpu => 128,
     };
-    ctx.check_loop_budget(entry, 3 * (p.axis.div_ceil(wg) as u64) + 3 * 8)?;
-    let spec = KernelSpec::new(&SHADER, entry).with("WG", wg);
+    ctx.check_loop_budget(entry.info().entry, 3 * (p.axis.div_ceil(wg) as u64) + 3 * 8)?;
+    let spec = entry.kernel().with("WG", wg);
     let lines = (p.outer * p.inner) as usize;
     let mut bound: Vec<&Tensor> = vec![x, y];
-    if entry == "normalize" {
+    if std::ptr::eq(entry, &NORMALIZE) {
         bound.push(gamma.unwrap_or(ctx.placeholder()));
         bound.push(beta.unwrap_or(ctx.placeholder()));
     }
@@ -146,12 +139,11 @@ impl Softmax {
             && info.subgroup_min_size >= SOFTMAX_SG_WG
             && ctx.check_loop_budget("softmax_sg", sg_iterations).is_ok()
         {
-            let spec =
-                KernelSpec::new(&SHADER_SOFTMAX_SUBGROUP, "softmax_sg").with("WG", SOFTMAX_SG_WG);
+            let spec = SOFTMAX_SG.kernel().with("WG", SOFTMAX_SG_WG);
             let lines = o * i;
             launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, lines, 1))?;
         } else {
-            run_line(ctx, "softmax", &p, x, &y, None, None)?;
+            run_line(ctx, &SOFTMAX, &p, x, &y, None, None)?;
         }
         Ok(y)
     }
@@ -194,7 +186,7 @@ impl Mean {
         let y = Tensor::uninit(ctx, &self.out_shape(x.shape()))?;
         run_line(
             ctx,
-            "mean",
+            &MEAN,
             &line_params("mean", o, a, i)?,
             x,
             &y,
@@ -234,7 +226,7 @@ impl L2Normalize {
             eps: self.eps,
             ..line_params("l2_normalize", o, a, i)?
         };
-        run_line(ctx, "l2_normalize", &p, x, &y, None, None)?;
+        run_line(ctx, &L2_NORMALIZE, &p, x, &y, None, None)?;
         Ok(y)
     }
 
@@ -311,7 +303,7 @@ impl LayerNorm {
             has_beta: beta.is_some() as u32,
             ..line_params("layer_norm", x.numel() / c.max(1), c, 1)?
         };
-        run_line(ctx, "normalize", &p, x, &y, Some(gamma), beta)?;
+        run_line(ctx, &NORMALIZE, &p, x, &y, Some(gamma), beta)?;
         Ok(y)
     }
 
@@ -372,7 +364,7 @@ impl InstanceNorm {
         };
         run_line(
             ctx,
-            "normalize",
+            &NORMALIZE,
             &p,
             x,
             &y,

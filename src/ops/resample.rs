@@ -5,7 +5,7 @@ use bytemuck::{Pod, Zeroable};
 
 use super::elementwise::check_u32;
 use super::{grid_1d, launch, HostTensor};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor};
+use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/resample.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -44,15 +44,11 @@ struct GridParams {
     _pad: u32,
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER, "bilinear", size_of::<ResizeParams>()),
-        (&SHADER, "bicubic", size_of::<ResizeParams>()),
-        (&SHADER, "avg_pool2", size_of::<ResizeParams>()),
-        (&SHADER, "grid_sample", size_of::<GridParams>()),
-        (&SHADER, "sample_points", size_of::<PointParams>()),
-    ]
-}
+crate::kernel_entry!(static BILINEAR: ResizeParams = SHADER, "bilinear";);
+crate::kernel_entry!(static BICUBIC: ResizeParams = SHADER, "bicubic";);
+crate::kernel_entry!(static AVG_POOL2: ResizeParams = SHADER, "avg_pool2";);
+crate::kernel_entry!(static GRID_SAMPLE: GridParams = SHADER, "grid_sample";);
+crate::kernel_entry!(static SAMPLE_POINTS: PointParams = SHADER, "sample_points";);
 
 fn nchw(op: &'static str, shape: &[usize]) -> Result<(usize, usize, usize)> {
     match shape {
@@ -163,10 +159,10 @@ impl Resize {
         let s = x.shape();
         let y = Tensor::uninit(ctx, &[s[0], s[1], rows, self.out.1])?;
         let entry = match self.mode {
-            ResizeMode::Bilinear => "bilinear",
-            ResizeMode::Bicubic => "bicubic",
+            ResizeMode::Bilinear => &BILINEAR,
+            ResizeMode::Bicubic => &BICUBIC,
         };
-        let spec = KernelSpec::new(&SHADER, entry).with("WG", WG);
+        let spec = entry.kernel().with("WG", WG);
         launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
         Ok(y)
     }
@@ -293,7 +289,7 @@ impl GridSample {
     pub fn forward(&self, ctx: &GpuContext, x: &Tensor, grid: &Tensor) -> Result<Tensor> {
         let (p, out) = self.params(x.shape(), grid.shape())?;
         let y = Tensor::uninit(ctx, &out)?;
-        let spec = KernelSpec::new(&SHADER, "grid_sample").with("WG", WG);
+        let spec = GRID_SAMPLE.kernel().with("WG", WG);
         launch(ctx, &spec, &p, &[x, grid, &y], grid_1d(ctx, y.numel(), WG))?;
         Ok(y)
     }
@@ -405,7 +401,7 @@ impl SamplePoints {
         let p = self.params(volume.shape(), points.shape())?;
         let c = volume.dim(-1);
         let y = Tensor::uninit(ctx, &[p.batch as usize, p.points as usize, c])?;
-        let spec = KernelSpec::new(&SHADER, "sample_points").with("WG", WG);
+        let spec = SAMPLE_POINTS.kernel().with("WG", WG);
         let n = (p.batch * p.points * p.c4) as usize;
         launch(ctx, &spec, &p, &[volume, points, &y], grid_1d(ctx, n, WG))?;
         Ok(y)
@@ -480,7 +476,7 @@ impl AvgPool2 {
         let p = Self::params(x.shape())?;
         let s = x.shape();
         let y = Tensor::uninit(ctx, &[s[0], s[1], s[2] / 2, s[3] / 2])?;
-        let spec = KernelSpec::new(&SHADER, "avg_pool2").with("WG", WG);
+        let spec = AVG_POOL2.kernel().with("WG", WG);
         launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
         Ok(y)
     }

@@ -8,16 +8,15 @@
 pub mod scene;
 
 use std::path::{Path, PathBuf};
-use std::str::FromStr;
 
 use glam::{DVec2, DVec3, Vec3};
 use image::RgbImage;
 
-use crate::camera::{Camera, Distortion};
 use crate::datasets::tum::{write_calibration, CALIBRATION_FILE, DEPTH_SCALE};
-use crate::datasets::DepthMap;
-use crate::eval::{Pose, Trajectory};
 use crate::fileio::{write_atomically, write_png, FileError};
+use crate::geometry::camera::{Camera, Distortion};
+use crate::geometry::{DepthMap, DepthUnit};
+use crate::geometry::{Pose, Trajectory};
 use scene::{Cuboid, Material, Scene, Sphere};
 
 /// Which sequence to render.
@@ -31,28 +30,6 @@ pub enum SceneKind {
     Forward,
     /// Textured room, the camera orbiting the objects in its middle.
     Orbit,
-}
-
-impl SceneKind {
-    /// The names the command line takes.
-    pub const NAMES: [&'static str; 4] = ["textured-room", "textureless-room", "forward", "orbit"];
-}
-
-impl FromStr for SceneKind {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        match s {
-            "textured-room" => Ok(SceneKind::TexturedRoom),
-            "textureless-room" => Ok(SceneKind::TexturelessRoom),
-            "forward" => Ok(SceneKind::Forward),
-            "orbit" => Ok(SceneKind::Orbit),
-            other => Err(format!(
-                "'{other}': expected one of {}",
-                SceneKind::NAMES.join(", ")
-            )),
-        }
-    }
 }
 
 /// What to render.
@@ -315,9 +292,10 @@ pub fn render(scene: &Scene, rays: &RayTable, pose: &Pose) -> (RgbImage, DepthMa
     (
         image,
         DepthMap {
-            width: w,
-            height: h,
+            width: w as usize,
+            height: h as usize,
             data: depth,
+            unit: DepthUnit::Metres,
         },
     )
 }
@@ -348,10 +326,7 @@ pub fn corrupt_depth(depth: &DepthMap, frame: usize) -> DepthMap {
             if d <= 0.0 {
                 return 0.0;
             }
-            let (u, v) = (
-                (k as u32 % depth.width) as f32 / w,
-                (k as u32 / depth.width) as f32 / h,
-            );
+            let (u, v) = ((k % depth.width) as f32 / w, (k / depth.width) as f32 / h);
             let bias = 0.08
                 * (std::f32::consts::TAU * (0.7 * u + 0.4 * v) + phase).sin()
                 * (2.0 * v - 0.5 + 0.3 * u).cos();
@@ -368,6 +343,7 @@ pub fn corrupt_depth(depth: &DepthMap, frame: usize) -> DepthMap {
         width: depth.width,
         height: depth.height,
         data,
+        unit: DepthUnit::Metres,
     }
 }
 

@@ -42,6 +42,15 @@ pub enum TapirVariant {
     BootsTapir,
 }
 
+/// Whether the mixer's temporal convolutions see the future.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Temporal {
+    /// Centred convolutions over the whole clip (TAPIR, BootsTAPIR).
+    Offline,
+    /// Causal convolutions, frame by frame (the online BootsTAPIR).
+    Causal,
+}
+
 /// Hyper-parameters of a tracker, as tapnet's `TAPIR(...)` takes them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TapirConfig {
@@ -77,10 +86,10 @@ const EXTRA_CONV_BLOCKS: usize = 5;
 
 impl TapirConfig {
     /// The reference defaults for a variant.
-    pub fn new(variant: TapirVariant, causal: bool) -> Self {
+    pub fn new(variant: TapirVariant, temporal: Temporal) -> Self {
         Self {
             variant,
-            causal,
+            causal: temporal == Temporal::Causal,
             softmax_temperature: 20.0,
             pips_iterations: 4,
             patch_size: 7,
@@ -116,7 +125,7 @@ impl TapirConfig {
     pub fn detect(
         weights: &Weights,
         expected: Option<TapirVariant>,
-        causal: bool,
+        temporal: Temporal,
     ) -> Result<Self, TrackError> {
         let err = |msg: String| TrackError::Variant {
             path: weights.path().to_path_buf(),
@@ -132,8 +141,8 @@ impl TapirConfig {
                 ))
             })?;
         let extra = weights.contains("extra_convs.blocks.0.conv.weight");
-        let tapir = Self::new(TapirVariant::Tapir, causal);
-        let boots = Self::new(TapirVariant::BootsTapir, causal);
+        let tapir = Self::new(TapirVariant::Tapir, temporal);
+        let boots = Self::new(TapirVariant::BootsTapir, temporal);
         let found = match (mixer_in, extra) {
             (n, false) if n == tapir.mixer_input() => tapir,
             (n, true) if n == boots.mixer_input() => boots,

@@ -6,7 +6,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::config::TrackError;
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor, Weights};
+use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor, Weights};
 use crate::ops::elementwise::check_u32;
 use crate::ops::{grid_1d, launch, Activation, Conv2d, HostTensor, Matmul, Mean, Unary};
 
@@ -37,13 +37,9 @@ struct ArgmaxParams {
     _pad: [u32; 2],
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER, "soft_argmax", size_of::<ArgmaxParams>()),
-        (&SHADER, "head_tile", size_of::<HeadParams>()),
-        (&SHADER, "occlusion_head", size_of::<MlpParams>()),
-    ]
-}
+crate::kernel_entry!(static SOFT_ARGMAX: ArgmaxParams = SHADER, "soft_argmax";);
+crate::kernel_entry!(static HEAD_TILE: HeadParams = SHADER, "head_tile";);
+crate::kernel_entry!(static OCCLUSION_HEAD: MlpParams = SHADER, "occlusion_head";);
 
 /// Soft-argmax of heatmaps `[queries, frames, h, w]` (logits before the
 /// temperature) as tapnet computes it: softmax of `logits · temperature`,
@@ -111,7 +107,7 @@ impl SoftArgmax {
     ) -> Result<()> {
         let p = self.params(heat.shape(), queries.shape(), points.shape(), frame0)?;
         let images = (p.queries * p.frames) as usize;
-        let spec = KernelSpec::new(&SHADER, "soft_argmax").with("WG", WG);
+        let spec = SOFT_ARGMAX.kernel().with("WG", WG);
         launch(
             ctx,
             &spec,
@@ -308,7 +304,7 @@ impl CostVolumeHead {
             inv_cells: 1.0 / (oh * ow) as f32,
             _pad: [0; 2],
         };
-        let spec = KernelSpec::new(&SHADER, "occlusion_head").with("WG", WG);
+        let spec = OCCLUSION_HEAD.kernel().with("WG", WG);
         launch(
             ctx,
             &spec,
@@ -345,7 +341,7 @@ impl CostVolumeHead {
             ow: ow as u32,
             _pad: 0,
         };
-        let spec = KernelSpec::new(&SHADER, "head_tile");
+        let spec = HEAD_TILE.kernel();
         launch(
             ctx,
             &spec,
@@ -376,7 +372,7 @@ impl CostVolumeHead {
             inv_cells: 1.0 / (oh * ow) as f32,
             _pad: [0; 2],
         };
-        let spec = KernelSpec::new(&SHADER, "occlusion_head").with("WG", WG);
+        let spec = OCCLUSION_HEAD.kernel().with("WG", WG);
         launch(
             ctx,
             &spec,

@@ -13,6 +13,7 @@
 pub mod backbone;
 pub mod config;
 pub mod cost_volume;
+pub mod files;
 pub mod online;
 pub mod overlay;
 pub mod points;
@@ -20,14 +21,10 @@ pub mod refine;
 pub mod tracker;
 
 pub use backbone::{Backbone, FeatureGrids};
-pub use config::{TapirConfig, TapirVariant, TrackError};
+pub use config::{TapirConfig, TapirVariant, Temporal, TrackError};
 pub use online::OnlineTracker;
-pub use points::{read_queries, Observation, QuerySpec, VisibleTracks};
+pub use points::{
+    encode_queries, read_queries, Observation, Query, QuerySpec, TrackId, VisibleTracks,
+};
 pub use refine::PatchSampling;
 pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, TrackTimes, Tracker, Tracks};
-
-pub(crate) fn uniform_layouts() -> Vec<(&'static crate::gpu::Shader, &'static str, usize)> {
-    let mut v = cost_volume::uniform_layouts();
-    v.extend(refine::uniform_layouts());
-    v
-}

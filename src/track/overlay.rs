@@ -5,6 +5,7 @@
 
 use image::{Rgb, RgbImage};
 
+use super::points::Query;
 use super::tracker::Tracks;
 
 /// Drawing options.
@@ -79,7 +80,7 @@ fn line(img: &mut RgbImage, (x0, y0): (f32, f32), (x1, y1): (f32, f32), c: [f32;
 pub fn draw(
     frames: &[RgbImage],
     tracks: &Tracks,
-    queries: &[[f32; 3]],
+    queries: &[Query],
     style: &OverlayStyle,
 ) -> Vec<RgbImage> {
     let t = tracks.frames;
@@ -97,7 +98,7 @@ pub fn draw(
         .map(|(f, frame)| {
             let mut img = frame.clone();
             for n in 0..tracks.points {
-                let colour = hue(queries[n][2] / width * 0.85);
+                let colour = hue(queries[n].x / width * 0.85);
                 let first = f.saturating_sub(style.trail);
                 for g in first..f {
                     if visible[n * t + g] && visible[n * t + g + 1] {

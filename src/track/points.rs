@@ -5,11 +5,33 @@ use std::path::Path;
 
 use super::config::TrackError;
 use super::tracker::Tracks;
-use crate::gpu::synthetic::{fnv1a, splitmix64};
+use crate::geometry::ImageSize;
+use crate::seeded::{fnv1a, splitmix64, unit_f32 as unit};
 
-/// How query points are chosen. Queries are (t, y, x): a frame index and
-/// raster pixels of that frame ((0, 0) is the top-left corner of the
-/// top-left pixel), tapnet's convention.
+/// Identifies a track: the index of its query.
+pub type TrackId = u32;
+
+/// A point to track: a frame and raster pixels of that frame ((0, 0) is the
+/// top-left corner of the top-left pixel). Query files keep tapnet's
+/// `(t, y, x)` row order; only the TAPIR code uses that order inside.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Query {
+    /// Frame index.
+    pub frame: usize,
+    /// Column, in pixels.
+    pub x: f32,
+    /// Row, in pixels.
+    pub y: f32,
+}
+
+impl Query {
+    /// tapnet's `(t, y, x)`.
+    pub fn tyx(&self) -> [f32; 3] {
+        [self.frame as f32, self.y, self.x]
+    }
+}
+
+/// How query points are chosen (frame index and raster pixels, see [`Query`]).
 #[derive(Clone, Debug, PartialEq)]
 pub enum QuerySpec {
     /// `count` points uniform over the frames and the image, from `seed`.
@@ -30,22 +52,21 @@ pub enum QuerySpec {
     },
 }
 
-/// Uniform in [0, 1) from stream `name` at index `i`.
-fn unit(state: u64, i: u64) -> f32 {
-    (splitmix64(state, i) >> 40) as f32 / (1u32 << 24) as f32
-}
-
 impl QuerySpec {
-    /// The queries for `frames` frames of `size` (height, width).
-    pub fn generate(&self, frames: usize, size: (usize, usize)) -> Vec<[f32; 3]> {
-        let (h, w) = (size.0 as f32, size.1 as f32);
+    /// The queries for `frames` frames of `size`.
+    pub fn generate(&self, frames: usize, size: ImageSize) -> Vec<Query> {
+        let (h, w) = (size.height as f32, size.width as f32);
         match *self {
             QuerySpec::Uniform { count, seed } => {
                 let s = fnv1a("queries.uniform") ^ seed;
                 (0..count as u64)
                     .map(|i| {
                         let t = ((unit(s, 3 * i) * frames as f32) as usize).min(frames - 1);
-                        [t as f32, unit(s, 3 * i + 1) * h, unit(s, 3 * i + 2) * w]
+                        Query {
+                            frame: t,
+                            y: unit(s, 3 * i + 1) * h,
+                            x: unit(s, 3 * i + 2) * w,
+                        }
                     })
                     .collect()
             }
@@ -72,7 +93,11 @@ impl QuerySpec {
                         let y = (r as f32 + unit(s, draw)) * h / rows as f32;
                         let x = (col as f32 + unit(s, draw + 1)) * w / cols as f32;
                         draw += 2;
-                        out.push([f as f32, y.min(h - 1e-3), x.min(w - 1e-3)]);
+                        out.push(Query {
+                            frame: f,
+                            y: y.min(h - 1e-3),
+                            x: x.min(w - 1e-3),
+                        });
                     }
                 }
                 out
@@ -82,7 +107,7 @@ impl QuerySpec {
 }
 
 /// Reads queries from a `.npy` file of float32 `N × 3` rows (t, y, x).
-pub fn read_queries(path: &Path) -> Result<Vec<[f32; 3]>, TrackError> {
+pub fn read_queries(path: &Path) -> Result<Vec<Query>, TrackError> {
     let bytes = std::fs::read(path)
         .map_err(|e| TrackError::Input(format!("cannot read queries {}: {e}", path.display())))?;
     let (shape, data) = crate::npy::decode_f32(&bytes)
@@ -93,14 +118,45 @@ pub fn read_queries(path: &Path) -> Result<Vec<[f32; 3]>, TrackError> {
             path.display()
         )));
     }
-    Ok(data.chunks(3).map(|c| [c[0], c[1], c[2]]).collect())
+    data.chunks(3)
+        .enumerate()
+        .map(|(row, c)| {
+            let bad = |what: String| {
+                TrackError::Input(format!(
+                    "{}: row {row} ({}, {}, {}): {what}",
+                    path.display(),
+                    c[0],
+                    c[1],
+                    c[2]
+                ))
+            };
+            if !(c[0].is_finite() && c[0] >= 0.0 && c[0].fract() == 0.0) {
+                return Err(bad(format!("t = {} is not a frame index", c[0])));
+            }
+            if !(c[1].is_finite() && c[2].is_finite()) {
+                return Err(bad("y and x must be finite pixel coordinates".into()));
+            }
+            Ok(Query {
+                frame: c[0] as usize,
+                y: c[1],
+                x: c[2],
+            })
+        })
+        .collect()
+}
+
+/// The bytes of a queries file: float32 `N x 3` rows of (t, y, x), as
+/// [`read_queries`] reads and tapnet takes them.
+pub fn encode_queries(queries: &[Query]) -> Vec<u8> {
+    let rows: Vec<f32> = queries.iter().flat_map(Query::tyx).collect();
+    crate::npy::encode_f32(&[queries.len(), 3], &rows)
 }
 
 /// One visible track point on one frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Observation {
-    /// Index of the query (the track).
-    pub track: usize,
+    /// The track (its query's index).
+    pub track: TrackId,
     /// x in input pixels.
     pub x: f32,
     /// y in input pixels.
@@ -118,8 +174,8 @@ pub struct VisibleTracks {
 }
 
 impl VisibleTracks {
-    /// Keeps the visible, in-image points of `tracks` on frames of `size` (height, width).
-    pub fn new(tracks: &Tracks, size: (usize, usize)) -> Self {
+    /// Keeps the visible, in-image points of `tracks` on frames of `size`.
+    pub fn new(tracks: &Tracks, size: ImageSize) -> Self {
         let visible = tracks.visible();
         let t = tracks.frames;
         let frames = (0..t)
@@ -128,9 +184,11 @@ impl VisibleTracks {
                     .filter_map(|n| {
                         let i = n * t + f;
                         let (x, y) = (tracks.tracks[2 * i], tracks.tracks[2 * i + 1]);
-                        let inside =
-                            (0.0..size.1 as f32).contains(&x) && (0.0..size.0 as f32).contains(&y);
-                        (visible[i] && inside).then_some(Observation { track: n, x, y })
+                        (visible[i] && size.contains(x, y)).then_some(Observation {
+                            track: n as TrackId,
+                            x,
+                            y,
+                        })
                     })
                     .collect()
             })

@@ -5,7 +5,7 @@
 use bytemuck::{Pod, Zeroable};
 
 use super::config::{TapirConfig, TrackError};
-use crate::gpu::{GpuContext, GpuError, KernelSpec, Result, Shader, Tensor, Weights};
+use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor, Weights};
 use crate::ops::elementwise::check_u32;
 use crate::ops::{grid_1d, launch, Activation, Binary, BinaryOp, HostTensor, LayerNorm, Matmul};
 
@@ -71,15 +71,11 @@ struct TileParams {
     _pad: [u32; 2],
 }
 
-pub(crate) fn uniform_layouts() -> Vec<(&'static Shader, &'static str, usize)> {
-    vec![
-        (&SHADER, "mixer_input", size_of::<InputParams>()),
-        (&SHADER, "temporal_mix", size_of::<MixParams>()),
-        (&SHADER, "update", size_of::<UpdateParams>()),
-        (&SHADER, "tile_queries", size_of::<TileParams>()),
-        (&SHADER, "temporal_step", size_of::<StepParams>()),
-    ]
-}
+crate::kernel_entry!(static MIXER_INPUT: InputParams = SHADER, "mixer_input";);
+crate::kernel_entry!(static TEMPORAL_MIX: MixParams = SHADER, "temporal_mix";);
+crate::kernel_entry!(static UPDATE_KERNEL: UpdateParams = SHADER, "update";);
+crate::kernel_entry!(static TILE_QUERIES: TileParams = SHADER, "tile_queries";);
+crate::kernel_entry!(static TEMPORAL_STEP: StepParams = SHADER, "temporal_step";);
 
 /// How patch coordinates are normalised before bilinear sampling.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
@@ -215,7 +211,7 @@ impl MixerInput {
         // 4 bilinear corners x up to 256 / 4 texels per correlation.
         ctx.check_loop_budget("mixer_input", 4 * (FEATURE - HIRES) as u64 / 4)?;
         let g = |l: usize| grids[l.min(grids.len() - 1)];
-        let spec = KernelSpec::new(&SHADER, "mixer_input").with("WG", WG);
+        let spec = MIXER_INPUT.kernel().with("WG", WG);
         let n = (p.queries * p.frames * p.width) as usize;
         launch(
             ctx,
@@ -357,7 +353,7 @@ impl TemporalMix {
             ));
         }
         let y = Tensor::uninit(ctx, normed.shape())?;
-        let spec = KernelSpec::new(&SHADER, "temporal_mix").with("WG", WG);
+        let spec = TEMPORAL_MIX.kernel().with("WG", WG);
         launch(
             ctx,
             &spec,
@@ -433,7 +429,7 @@ impl TemporalMix {
             channels: c as u32,
             _pad: [0; 2],
         };
-        let spec = KernelSpec::new(&SHADER, "temporal_step").with("WG", WG);
+        let spec = TEMPORAL_STEP.kernel().with("WG", WG);
         launch(
             ctx,
             &spec,
@@ -514,7 +510,7 @@ pub fn update(ctx: &GpuContext, res: &Tensor, state: &TrackState, scale: (f32, f
         scale_x: scale.0,
         scale_y: scale.1,
     };
-    let spec = KernelSpec::new(&SHADER, "update").with("WG", WG);
+    let spec = UPDATE_KERNEL.kernel().with("WG", WG);
     launch(
         ctx,
         &spec,
@@ -549,7 +545,7 @@ pub fn tile_queries(
         frames: t as u32,
         _pad: [0; 2],
     };
-    let spec = KernelSpec::new(&SHADER, "tile_queries").with("WG", WG);
+    let spec = TILE_QUERIES.kernel().with("WG", WG);
     launch(
         ctx,
         &spec,

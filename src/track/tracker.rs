@@ -7,9 +7,11 @@ use std::path::Path;
 use image::RgbImage;
 
 use super::backbone::{Backbone, FeatureGrids};
-use super::config::{TapirConfig, TapirVariant, TrackError};
+use super::config::{TapirConfig, TapirVariant, Temporal, TrackError};
 use super::cost_volume::{CostVolumeHead, SoftArgmax};
+use super::points::Query;
 use super::refine::{tile_queries, update, Mixer, MixerInput, PatchSampling, TrackState, FEATURE};
+use crate::geometry::ImageSize;
 use crate::gpu::{GpuContext, Result as GpuResult, Tensor, Weights};
 use crate::ops::{AvgPool2, Permute, Unary};
 
@@ -23,16 +25,16 @@ pub struct Tapir {
 
 impl Tapir {
     /// Opens a safetensors checkpoint (tapnet's torch state_dict names),
-    /// detects the variant and uploads it. `causal` selects the online
-    /// model's temporal convolutions; it must match the checkpoint.
+    /// detects the variant and uploads it. `temporal` selects the online
+    /// model's causal convolutions; it must match the checkpoint.
     pub fn load(
         ctx: &GpuContext,
         path: impl AsRef<Path>,
         variant: Option<TapirVariant>,
-        causal: bool,
+        temporal: Temporal,
     ) -> Result<Self, TrackError> {
         let weights = Weights::open(path)?;
-        let config = TapirConfig::detect(&weights, variant, causal)?;
+        let config = TapirConfig::detect(&weights, variant, temporal)?;
         Self::from_weights(ctx, &weights, config)
     }
 
@@ -101,10 +103,9 @@ impl Clip {
         self.frames.is_empty()
     }
 
-    /// (height, width) in pixels.
-    pub fn size(&self) -> (usize, usize) {
-        let (w, h) = self.frames[0].dimensions();
-        (h as usize, w as usize)
+    /// The frames' size.
+    pub fn size(&self) -> ImageSize {
+        ImageSize::of(&self.frames[0])
     }
 
     /// The frames.
@@ -118,7 +119,10 @@ impl Clip {
         ctx: &GpuContext,
         range: std::ops::Range<usize>,
     ) -> GpuResult<Tensor> {
-        let (h, w) = self.size();
+        let ImageSize {
+            width: w,
+            height: h,
+        } = self.size();
         let mut data = vec![0f32; range.len() * 3 * h * w];
         for (k, f) in self.frames[range.clone()].iter().enumerate() {
             let planes = &mut data[k * 3 * h * w..(k + 1) * 3 * h * w];
@@ -282,15 +286,26 @@ pub struct Tracker<'m> {
     timings: std::cell::Cell<TrackTimes>,
 }
 
+/// What [`Tracker::run`] returns.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Keep {
+    /// Only the final tracks.
+    Final,
+    /// Every estimate: the cost volume's, each refinement iteration's, the final.
+    Iterations,
+}
+
 impl<'m> Tracker<'m> {
-    /// Plans tracking of `frames` frames of `size` (height, width).
+    /// Plans tracking of `frames` frames of `size`.
     pub fn new(
         ctx: &GpuContext,
         model: &'m Tapir,
         frames: usize,
-        size: (usize, usize),
+        size: ImageSize,
         options: TrackOptions,
     ) -> Result<Self, TrackError> {
+        // (height, width), as tapnet sizes its grids, from here on.
+        let size = (size.height, size.width);
         let initial = model.config.initial_resolution;
         let refinement = options
             .refinement_resolutions
@@ -352,12 +367,12 @@ impl<'m> Tracker<'m> {
         self.chunk
     }
 
-    /// Tracks `queries` (t, y, x) in input pixels (t a frame index) through `clip`.
+    /// Tracks `queries` through `clip`.
     pub fn track(
         &self,
         ctx: &GpuContext,
         clip: &Clip,
-        queries: &[[f32; 3]],
+        queries: &[Query],
     ) -> Result<Tracks, TrackError> {
         self.track_with_progress(ctx, clip, queries, &mut |_, _| {})
     }
@@ -368,11 +383,11 @@ impl<'m> Tracker<'m> {
         &self,
         ctx: &GpuContext,
         clip: &Clip,
-        queries: &[[f32; 3]],
+        queries: &[Query],
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Tracks, TrackError> {
         Ok(self
-            .run(ctx, clip, queries, false, progress)?
+            .run(ctx, clip, queries, Keep::Final, progress)?
             .pop()
             .expect("final tracks"))
     }
@@ -385,20 +400,21 @@ impl<'m> Tracker<'m> {
         &self,
         ctx: &GpuContext,
         clip: &Clip,
-        queries: &[[f32; 3]],
+        queries: &[Query],
     ) -> Result<Vec<Tracks>, TrackError> {
-        self.run(ctx, clip, queries, true, &mut |_, _| {})
+        self.run(ctx, clip, queries, Keep::Iterations, &mut |_, _| {})
     }
 
     fn run(
         &self,
         ctx: &GpuContext,
         clip: &Clip,
-        queries: &[[f32; 3]],
-        keep: bool,
+        queries: &[Query],
+        keep: Keep,
         progress: &mut dyn FnMut(usize, usize),
     ) -> Result<Vec<Tracks>, TrackError> {
-        if (clip.len(), clip.size()) != (self.frames, self.size) {
+        let clip_size = clip.size();
+        if (clip.len(), (clip_size.height, clip_size.width)) != (self.frames, self.size) {
             return Err(TrackError::Input(format!(
                 "the tracker was built for {} frames of {:?}, the clip has {} of {:?}",
                 self.frames,
@@ -407,14 +423,19 @@ impl<'m> Tracker<'m> {
                 clip.size()
             )));
         }
-        if let Some(q) = queries.iter().find(|q| {
-            !q.iter().all(|v| v.is_finite()) || q[0] < 0.0 || q[0] > (self.frames - 1) as f32
-        }) {
+        if let Some((i, q)) = queries
+            .iter()
+            .enumerate()
+            .find(|(_, q)| !(q.x.is_finite() && q.y.is_finite()) || q.frame >= self.frames)
+        {
             return Err(TrackError::Input(format!(
-                "query {q:?} is not (t, y, x) with t in 0..{}",
+                "query {i} {q:?} is not on a frame 0..{} at finite pixels",
                 self.frames
             )));
         }
+        // tapnet's (t, y, x) from here on.
+        let queries: Vec<[f32; 3]> = queries.iter().map(Query::tyx).collect();
+        let queries = &queries[..];
         // Grids once per distinct resolution (256 is usually both the
         // initial and the first refinement resolution).
         let mut unique: Vec<((usize, usize), usize)> = Vec::new();
@@ -450,7 +471,7 @@ impl<'m> Tracker<'m> {
         let (t, n_all) = (self.frames, queries.len());
         let mut outputs: Vec<Tracks> = Vec::new();
         let iterations = 1 + cfg.pips_iterations * (self.resolutions.len() - 1);
-        if keep {
+        if keep == Keep::Iterations {
             outputs = (0..iterations).map(|_| self.empty(n_all)).collect();
         }
         let mut fin = self.empty(n_all);
@@ -506,7 +527,7 @@ impl<'m> Tracker<'m> {
             let initial_logits = copy.forward(ctx, &state.logits)?;
             let scale = (vw / initial.1 as f32, vh / initial.0 as f32);
             let refinements = (self.resolutions.len() - 1) as f32;
-            if keep {
+            if keep == Keep::Iterations {
                 outputs[0].set(q0, &download(ctx, &state, scale)?, 1.0, false);
             }
             for r in 1..self.resolutions.len() {
@@ -533,7 +554,7 @@ impl<'m> Tracker<'m> {
                         &state,
                         (initial.1 as f32 / rw as f32, initial.0 as f32 / rh as f32),
                     )?;
-                    if keep {
+                    if keep == Keep::Iterations {
                         let k = 1 + (r - 1) * cfg.pips_iterations + it;
                         outputs[k].set(q0, &download(ctx, &state, scale)?, 1.0, false);
                     }

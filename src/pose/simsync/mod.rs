@@ -24,12 +24,13 @@ use std::time::{Duration, Instant};
 
 use glam::DMat3;
 
+pub use crate::geometry::Sim3;
 pub use certificate::{certify, Certificate};
 pub use clarabel_ref::ClarabelOptions;
 pub use gnc::{GncOptions, GncReport, GncScope};
 pub use graph::{Correspondence, Edge, FrameObservations, GraphConfig, GraphSummary, ViewGraph};
 pub use newton::NewtonOptions;
-pub use output::{FusedPoint, Sim3};
+pub use output::FusedPoint;
 pub use problem::SyncProblem;
 pub use rounding::{round_gram, Rounded};
 pub use staircase::StaircaseOptions;

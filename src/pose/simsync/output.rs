@@ -2,27 +2,11 @@
 
 use std::collections::{HashMap, HashSet};
 
-use glam::{DMat3, DVec3};
+use glam::DVec3;
+
+use crate::geometry::Sim3;
 
 use super::graph::{FrameObservations, ViewGraph};
-
-/// A similarity transform mapping frame coordinates to world coordinates: `x_w = s R p + t`.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Sim3 {
-    /// Scale `s > 0`.
-    pub scale: f64,
-    /// Rotation `R` in SO(3).
-    pub rotation: DMat3,
-    /// Translation `t`.
-    pub translation: DVec3,
-}
-
-impl Sim3 {
-    /// Maps a point from frame to world coordinates.
-    pub fn apply(&self, p: DVec3) -> DVec3 {
-        self.rotation * p * self.scale + self.translation
-    }
-}
 
 /// One track of the fused point cloud.
 #[derive(Debug, Clone, Copy, PartialEq)]

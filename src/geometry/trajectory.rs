@@ -1,54 +1,13 @@
-//! Timestamped camera-to-world poses and the TUM trajectory format
-//! (`timestamp tx ty tz qx qy qz qw`, one pose per line, `#` comments).
+//! Timestamped camera-to-world poses, the TUM trajectory format
+//! (`timestamp tx ty tz qx qy qz qw`, one pose per line, `#` comments), KITTI
+//! odometry poses, and the TUM benchmark's timestamp association.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use glam::{DMat3, DQuat, DVec3};
-use thiserror::Error;
 
-/// A rigid camera-to-world pose.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pose {
-    /// Rotation (camera to world).
-    pub rotation: DMat3,
-    /// Camera centre in the world.
-    pub translation: DVec3,
-}
-
-impl Pose {
-    /// A camera at `eye` looking at `target` (OpenCV axes: x right, y down,
-    /// z forward), with image "up" (−y) towards `up`.
-    pub fn look_at(eye: DVec3, target: DVec3, up: DVec3) -> Pose {
-        let z = (target - eye).normalize();
-        let x = z.cross(up).normalize();
-        Pose {
-            rotation: DMat3::from_cols(x, z.cross(x), z),
-            translation: eye,
-        }
-    }
-
-    /// `self⁻¹ · other`: `other` expressed in `self`'s frame.
-    pub fn relative_to(&self, other: &Pose) -> Pose {
-        let rt = self.rotation.transpose();
-        Pose {
-            rotation: rt * other.rotation,
-            translation: rt * (other.translation - self.translation),
-        }
-    }
-
-    /// Rotation angle in degrees (0..=180), from sin and cos together so
-    /// small angles keep full precision (acos of the trace alone does not).
-    pub fn angle_deg(&self) -> f64 {
-        let r = &self.rotation;
-        let axis = DVec3::new(
-            r.y_axis.z - r.z_axis.y,
-            r.z_axis.x - r.x_axis.z,
-            r.x_axis.y - r.y_axis.x,
-        );
-        let cos = 0.5 * (r.x_axis.x + r.y_axis.y + r.z_axis.z - 1.0);
-        (0.5 * axis.length()).atan2(cos).to_degrees()
-    }
-}
+use super::Pose;
+use crate::fileio::{read_text, write_atomically, FileError};
 
 /// A trajectory: poses with timestamps (seconds).
 #[derive(Clone, Debug, Default, PartialEq)]
@@ -57,29 +16,6 @@ pub struct Trajectory {
     pub timestamps: Vec<f64>,
     /// Poses.
     pub poses: Vec<Pose>,
-}
-
-/// Problems reading or writing trajectories, naming the file and line.
-#[derive(Debug, Error)]
-pub enum TrajectoryError {
-    /// The file could not be read or written.
-    #[error("{path}: {error}")]
-    Io {
-        /// File.
-        path: PathBuf,
-        /// OS error.
-        error: std::io::Error,
-    },
-    /// A line is not `timestamp tx ty tz qx qy qz qw`.
-    #[error("{path}:{line}: {msg} (expected 'timestamp tx ty tz qx qy qz qw')")]
-    Parse {
-        /// File.
-        path: PathBuf,
-        /// 1-based line number.
-        line: usize,
-        /// What is wrong.
-        msg: String,
-    },
 }
 
 impl Trajectory {
@@ -105,9 +41,9 @@ impl Trajectory {
 
     /// The poses of `self` and `other` whose timestamps associate within
     /// `max_difference` seconds (the TUM benchmark's greedy association,
-    /// [`crate::datasets::associate`]), as two trajectories of equal length.
+    /// [`associate`]), as two trajectories of equal length.
     pub fn associate(&self, other: &Trajectory, max_difference: f64) -> (Trajectory, Trajectory) {
-        let pairs = crate::datasets::associate(&self.timestamps, &other.timestamps, max_difference);
+        let pairs = associate(&self.timestamps, &other.timestamps, max_difference);
         (
             self.select(pairs.iter().map(|p| p.0)),
             other.select(pairs.iter().map(|p| p.1)),
@@ -115,17 +51,19 @@ impl Trajectory {
     }
 
     /// Parses TUM text; `path` only labels errors.
-    pub fn parse_tum(text: &str, path: &Path) -> Result<Self, TrajectoryError> {
+    pub fn parse_tum(text: &str, path: &Path) -> Result<Self, FileError> {
         let mut t = Trajectory::default();
         for (i, raw) in text.lines().enumerate() {
             let line = raw.trim();
             if line.is_empty() || line.starts_with('#') {
                 continue;
             }
-            let err = |msg: String| TrajectoryError::Parse {
-                path: path.to_path_buf(),
-                line: i + 1,
-                msg,
+            let err = |msg: String| {
+                FileError::parse(
+                    path,
+                    i + 1,
+                    format!("{msg} (expected 'timestamp tx ty tz qx qy qz qw')"),
+                )
             };
             let values: Vec<f64> = line
                 .split_whitespace()
@@ -160,12 +98,9 @@ impl Trajectory {
     }
 
     /// Reads a TUM trajectory file.
-    pub fn read_tum(path: impl AsRef<Path>) -> Result<Self, TrajectoryError> {
+    pub fn read_tum(path: impl AsRef<Path>) -> Result<Self, FileError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Io {
-            path: path.to_path_buf(),
-            error,
-        })?;
+        let text = read_text(path)?;
         Self::parse_tum(&text, path)
     }
 
@@ -185,17 +120,19 @@ impl Trajectory {
 
     /// Parses KITTI odometry poses: one row-major 3x4 `[R | t]` per line
     /// (camera to world), no timestamps; poses get timestamps 0, 1, 2, ….
-    pub fn parse_kitti(text: &str, path: &Path) -> Result<Self, TrajectoryError> {
+    pub fn parse_kitti(text: &str, path: &Path) -> Result<Self, FileError> {
         let mut t = Trajectory::default();
         for (i, raw) in text.lines().enumerate() {
             let line = raw.trim();
             if line.is_empty() {
                 continue;
             }
-            let err = |msg: String| TrajectoryError::Parse {
-                path: path.to_path_buf(),
-                line: i + 1,
-                msg: format!("{msg} (KITTI poses need 12 numbers: a row-major 3x4 [R|t])"),
+            let err = |msg: String| {
+                FileError::parse(
+                    path,
+                    i + 1,
+                    format!("{msg} (KITTI poses need 12 numbers: a row-major 3x4 [R|t])"),
+                )
             };
             let v: Vec<f64> = line
                 .split_whitespace()
@@ -225,12 +162,9 @@ impl Trajectory {
     }
 
     /// Reads a KITTI poses file (`poses/NN.txt`).
-    pub fn read_kitti(path: impl AsRef<Path>) -> Result<Self, TrajectoryError> {
+    pub fn read_kitti(path: impl AsRef<Path>) -> Result<Self, FileError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Io {
-            path: path.to_path_buf(),
-            error,
-        })?;
+        let text = read_text(path)?;
         Self::parse_kitti(&text, path)
     }
 
@@ -254,17 +188,14 @@ impl Trajectory {
     }
 
     /// Writes a KITTI poses file atomically.
-    pub fn write_kitti(&self, path: impl AsRef<Path>) -> Result<(), TrajectoryError> {
+    pub fn write_kitti(&self, path: impl AsRef<Path>) -> Result<(), FileError> {
         write_atomically(path.as_ref(), self.to_kitti().as_bytes())
     }
 
     /// Reads a trajectory, TUM unless the file holds 12 numbers per line (KITTI).
-    pub fn read_any(path: impl AsRef<Path>) -> Result<Self, TrajectoryError> {
+    pub fn read_any(path: impl AsRef<Path>) -> Result<Self, FileError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|error| TrajectoryError::Io {
-            path: path.to_path_buf(),
-            error,
-        })?;
+        let text = read_text(path)?;
         let first = text
             .lines()
             .map(str::trim)
@@ -276,16 +207,46 @@ impl Trajectory {
     }
 
     /// Writes a TUM file atomically (temporary file, then rename).
-    pub fn write_tum(&self, path: impl AsRef<Path>) -> Result<(), TrajectoryError> {
+    pub fn write_tum(&self, path: impl AsRef<Path>) -> Result<(), FileError> {
         write_atomically(path.as_ref(), self.to_tum().as_bytes())
     }
 }
 
-/// Writes `bytes` to a temporary file beside `path`, then renames it over
-/// `path`, so readers never see a half-written file.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), TrajectoryError> {
-    crate::fileio::replace_file(path, bytes).map_err(|error| TrajectoryError::Io {
-        path: path.to_path_buf(),
-        error,
-    })
+/// Associates two sorted or unsorted timestamp lists as the benchmark's
+/// `associate.py` does: every pair closer than `max_difference`, taken
+/// greedily by increasing |difference| (ties by first, then second
+/// timestamp), each timestamp used at most once. Returns index pairs sorted
+/// by the first list's timestamps.
+pub fn associate(first: &[f64], second: &[f64], max_difference: f64) -> Vec<(usize, usize)> {
+    let mut order: Vec<usize> = (0..second.len()).collect();
+    order.sort_by(|&a, &b| second[a].total_cmp(&second[b]));
+    let sorted: Vec<f64> = order.iter().map(|&i| second[i]).collect();
+    let mut candidates = Vec::new();
+    for (i, &a) in first.iter().enumerate() {
+        let lo = sorted.partition_point(|&b| b <= a - max_difference);
+        for (k, &b) in sorted.iter().enumerate().skip(lo) {
+            if b >= a + max_difference {
+                break;
+            }
+            if (a - b).abs() < max_difference {
+                candidates.push(((a - b).abs(), a, b, i, order[k]));
+            }
+        }
+    }
+    candidates.sort_by(|x, y| {
+        x.0.total_cmp(&y.0)
+            .then(x.1.total_cmp(&y.1))
+            .then(x.2.total_cmp(&y.2))
+    });
+    let (mut used_a, mut used_b) = (vec![false; first.len()], vec![false; second.len()]);
+    let mut matches = Vec::new();
+    for (_, _, _, i, j) in candidates {
+        if !used_a[i] && !used_b[j] {
+            used_a[i] = true;
+            used_b[j] = true;
+            matches.push((i, j));
+        }
+    }
+    matches.sort_by(|x, y| first[x.0].total_cmp(&first[y.0]).then(x.0.cmp(&y.0)));
+    matches
 }

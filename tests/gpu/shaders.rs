@@ -3,10 +3,11 @@
 
 use std::path::Path;
 
+use splatting_tapir::gpu::kernel::registered_entries;
 use splatting_tapir::gpu::pipeline::{
-    expand_unrolls, reflect_entry, resolve_includes, validate_wgsl,
+    expand_unrolls, reflect_entry, resolve_includes, validate_wgsl, SHADER_FILES,
 };
-use splatting_tapir::ops::{uniform_layouts, Activation};
+use splatting_tapir::ops::Activation;
 
 fn wgsl_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for entry in std::fs::read_dir(dir).expect("shaders/ is readable") {
@@ -24,34 +25,69 @@ fn every_shader_file_validates() {
     let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("shaders");
     let mut files = Vec::new();
     wgsl_files(&root, &mut files);
-    assert!(files.len() >= 3, "found only {files:?}");
+    // The embedded table (what `//#include` resolves against) is every file on disk.
+    let mut on_disk: Vec<String> = files
+        .iter()
+        .map(|p| {
+            p.strip_prefix(&root)
+                .unwrap()
+                .to_string_lossy()
+                .replace('\\', "/")
+        })
+        .collect();
+    on_disk.sort();
+    let mut embedded: Vec<String> = SHADER_FILES.iter().map(|(p, _)| p.to_string()).collect();
+    embedded.sort();
+    assert_eq!(embedded, on_disk, "shader table vs shaders/");
+    let mut validated = 0;
     for path in &files {
         let text = std::fs::read_to_string(path).expect("readable shader");
         let source = resolve_includes("test", &text).expect("includes resolve");
         if let Err(e) = validate_wgsl("test", &source) {
             panic!("{}: {e}", path.display());
         }
+        validated += 1;
     }
-    eprintln!("validated {} WGSL files", files.len());
+    assert_eq!(validated, on_disk.len());
+    eprintln!("validated {validated} WGSL files");
 }
 
 #[test]
 fn uniform_blocks_match_rust_params() {
-    for (shader, entry, rust_size) in uniform_layouts() {
-        let source = shader.resolved_source().expect("includes resolve");
-        let (module, info) = validate_wgsl(shader.name, &source).expect("valid");
-        let b = reflect_entry(shader.name, &module, &info, entry).expect("entry exists");
+    let entries: Vec<_> = registered_entries().collect();
+    // Every family registers its entries (a declaration outside the registry
+    // cannot be launched, see gpu::kernel).
+    for family in ["gpu/", "ops/", "track/"] {
         assert!(
-            b.uniform.is_some(),
-            "{}::{entry} has no uniform block",
-            shader.name
-        );
-        assert_eq!(
-            b.uniform_size as usize, rust_size,
-            "{}::{entry}: WGSL uniform block is {} bytes, Rust writes {rust_size}",
-            shader.name, b.uniform_size
+            entries.iter().any(|e| e.shader.name.starts_with(family)),
+            "no registered entry under shaders/{family}"
         );
     }
+    let mut seen = std::collections::HashSet::new();
+    for e in &entries {
+        assert!(
+            seen.insert((e.shader.name, e.entry)),
+            "{}::{} declared twice",
+            e.shader.name,
+            e.entry
+        );
+        let source = e.shader.resolved_source().expect("includes resolve");
+        let (module, info) = validate_wgsl(e.shader.name, &source).expect("valid");
+        let b = reflect_entry(e.shader.name, &module, &info, e.entry).expect("entry exists");
+        assert_eq!(
+            b.uniform_size as usize, e.params_size,
+            "{}::{}: WGSL uniform block is {} bytes, Rust writes {} ({} bytes)",
+            e.shader.name, e.entry, b.uniform_size, e.params, e.params_size
+        );
+        assert_eq!(
+            b.uniform.is_some(),
+            e.params_size > 0,
+            "{}::{}",
+            e.shader.name,
+            e.entry
+        );
+    }
+    eprintln!("{} registered kernel entries", entries.len());
 }
 
 #[test]

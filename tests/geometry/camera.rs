@@ -1,7 +1,7 @@
 //! Camera model: distortion round trips, lifting and depth sampling.
 
 use glam::{DVec2, DVec3};
-use splatting_tapir::camera::{sample_depth, undistort_image, Camera, Distortion};
+use splatting_tapir::geometry::camera::{sample_depth, undistort_image, Camera, Distortion};
 
 /// TUM RGB-D Freiburg 1 (the benchmark's published calibration): strong
 /// radial distortion, a demanding case for the inverse.

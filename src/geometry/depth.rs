@@ -1,25 +1,38 @@
-//! Depth maps and their 16-bit PNG encoding (TUM: value = metres × 5000,
-//! 0 = no measurement).
+//! The one depth map type of every stage (sensor depth, Depth-Anything's
+//! predictions, rendered depth) and the TUM 16-bit PNG encoding (value =
+//! metres × 5000, 0 = no measurement).
 
 use std::path::Path;
 
 use crate::fileio::{write_png, FileError};
 
-/// A row-major depth map in metres; 0 marks pixels without a measurement.
+/// What the values of a [`DepthMap`] mean.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum DepthUnit {
+    /// Metres along the optical axis (sensors, metric models); 0 marks
+    /// pixels without a measurement.
+    Metres,
+    /// A relative model's raw output (affine-invariant, larger is nearer).
+    Relative,
+}
+
+/// A row-major depth map, `height` rows of `width` values.
 #[derive(Clone, Debug, PartialEq)]
 pub struct DepthMap {
     /// Width in pixels.
-    pub width: u32,
+    pub width: usize,
     /// Height in pixels.
-    pub height: u32,
-    /// `width * height` depths, row by row.
+    pub height: usize,
+    /// `width * height` values, row by row.
     pub data: Vec<f32>,
+    /// What the values mean.
+    pub unit: DepthUnit,
 }
 
 impl DepthMap {
     /// Depth at pixel `(x, y)`.
-    pub fn at(&self, x: u32, y: u32) -> f32 {
-        self.data[(y * self.width + x) as usize]
+    pub fn at(&self, x: usize, y: usize) -> f32 {
+        self.data[y * self.width + x]
     }
 
     /// Reads a 16-bit single-channel PNG; metres = value / `scale`.
@@ -49,9 +62,10 @@ impl DepthMap {
             .map(|v| (v as f64 / scale) as f32)
             .collect();
         Ok(Self {
-            width,
-            height,
+            width: width as usize,
+            height: height as usize,
             data,
+            unit: DepthUnit::Metres,
         })
     }
 
@@ -71,8 +85,8 @@ impl DepthMap {
             })
             .collect();
         let img = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::from_raw(
-            self.width,
-            self.height,
+            self.width as u32,
+            self.height as u32,
             raw,
         )
         .expect("data has width*height values");

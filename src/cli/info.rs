@@ -1,0 +1,9 @@
+//! `splatting-tapir info`: the adapter the engine picks, its limits and features.
+
+use splatting_tapir::gpu::GpuContext;
+
+/// Runs the command.
+pub fn run(ctx: &GpuContext) -> anyhow::Result<()> {
+    println!("{}", ctx.describe());
+    Ok(())
+}

@@ -1,0 +1,5 @@
+//! What joins the stages: the stage cache every stage resumes through.
+
+pub mod cache;
+
+pub use cache::StageCache;

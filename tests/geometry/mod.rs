@@ -1,0 +1,3 @@
+//! The geometry vocabulary.
+
+mod camera;

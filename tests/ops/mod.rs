@@ -1,0 +1,9 @@
+//! The kernel library: every op against its CPU reference.
+
+mod attention;
+mod conv;
+mod elementwise;
+mod layout;
+mod matmul;
+mod reduce;
+mod resample;

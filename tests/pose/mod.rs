@@ -1,0 +1,3 @@
+//! Poses: SIM-Sync.
+
+mod simsync;

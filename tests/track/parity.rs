@@ -1,0 +1,218 @@
+//! The tracker against tapnet's torch outputs on fixtures.
+
+use super::*;
+
+#[test]
+fn feature_grids_and_query_features_match_tapnet() {
+    let dir = tempfile::tempdir().unwrap();
+    // TAPIR at 256x256 on two frames (and the queries on them); BootsTAPIR
+    // (extra convs) at its native 192x320 size, the first frame. A frame
+    // costs tens of GFLOP, so the test stays short on lavapipe.
+    for (name, variant, folder, frames, resolution, level) in [
+        (
+            "tapir_256x256",
+            TapirVariant::Tapir,
+            "orbit_256x256",
+            2,
+            (256, 256),
+            0,
+        ),
+        (
+            "bootstapir_192x320",
+            TapirVariant::BootsTapir,
+            "forward_192x320",
+            1,
+            (192, 320),
+            2,
+        ),
+    ] {
+        let config = TapirConfig::new(variant, Temporal::Offline);
+        let path = dir.path().join(format!("{name}.safetensors"));
+        synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
+        let weights = Weights::open(&path).unwrap();
+        let backbone = Backbone::load(ctx(), &weights, &config).unwrap();
+        let clip = video(folder, frames);
+        let grids = backbone
+            .forward(ctx(), &clip.to_gpu(ctx()).unwrap(), resolution)
+            .unwrap();
+        let fx = fixture(name);
+        for (grid, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
+            let want = read(&fx, &format!("{grid}_sub.{level}"));
+            let got = sub4(&HostTensor::from_gpu(ctx(), got).unwrap());
+            assert_close(&got, &want, 1e-4, &format!("{name} {grid} grid"));
+        }
+        if frames > 1 {
+            let q = read(&fx, "query_points");
+            let rows: Vec<usize> = (0..q.shape[1])
+                .filter(|&i| q.data[3 * i] < frames as f32)
+                .collect();
+            assert!(rows.len() >= 4, "queries on the computed frames");
+            let queries: Vec<[f32; 3]> = rows
+                .iter()
+                .map(|&i| [q.data[3 * i], q.data[3 * i + 1], q.data[3 * i + 2]])
+                .collect();
+            let (h, w) = (clip.shape[2], clip.shape[3]);
+            let (lo, hi) = grids.sample(ctx(), &queries, (h, w)).unwrap();
+            for (key, got) in [("query_lowres.0", lo), ("query_hires.0", hi)] {
+                let all = read(&fx, key);
+                let c = all.shape[2];
+                let want: Vec<f32> = rows
+                    .iter()
+                    .flat_map(|&i| all.data[i * c..(i + 1) * c].to_vec())
+                    .collect();
+                let want = HostTensor::new(&[1, rows.len(), c], want);
+                let got = HostTensor::from_gpu(ctx(), &got).unwrap();
+                assert_close(&got, &want, 1e-4, &format!("{name} {key}"));
+            }
+        }
+    }
+}
+
+/// The whole tracker against tapnet: the cost-volume estimate, every
+/// refinement iteration and the outputs (tracks 0.05 px, logits 1e-2).
+fn tracker_parity(name: &str, variant: TapirVariant, options: TrackOptions) -> Vec<Tracks> {
+    let dir = tempfile::tempdir().unwrap();
+    let m = meta(name);
+    let mut config = TapirConfig::new(variant, Temporal::Offline);
+    config.softmax_temperature = m.softmax_temperature;
+    let path = dir.path().join("model.safetensors");
+    synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
+    let model = Tapir::load(ctx(), &path, Some(variant), Temporal::Offline).unwrap();
+    let video = clip(&m.frames);
+    let fx = fixture(name);
+    let q = read(&fx, "query_points");
+    let queries = queries_from_tyx(&q.data);
+    let tracker = Tracker::new(ctx(), &model, video.len(), video.size(), options).unwrap();
+    assert_eq!(
+        tracker.resolutions(),
+        m.resolutions.as_slice(),
+        "{name} resolutions"
+    );
+    let all = tracker.track_iterations(ctx(), &video, &queries).unwrap();
+    let check = |got: &Tracks, prefix: &str, suffix: &str| {
+        let t = max_diff(
+            &got.tracks,
+            &read(&fx, &format!("{prefix}tracks{suffix}")).data,
+        );
+        let o = max_diff(
+            &got.occlusion,
+            &read(&fx, &format!("{prefix}occlusion{suffix}")).data,
+        );
+        let e = max_diff(
+            &got.expected_dist,
+            &read(&fx, &format!("{prefix}expected_dist{suffix}")).data,
+        );
+        eprintln!(
+            "{name} {prefix}{suffix}: tracks {t:.2e} px, occlusion {o:.2e}, expected_dist {e:.2e}"
+        );
+        assert!(
+            t <= 0.05 && o <= 1e-2 && e <= 1e-2,
+            "{name} {prefix}{suffix}"
+        );
+    };
+    let (last, iterations) = all.split_last().unwrap();
+    for (i, it) in iterations[..iterations.len() - 1].iter().enumerate() {
+        check(it, "unrefined_", &format!(".{i}"));
+    }
+    check(last, "", "");
+    all
+}
+
+#[test]
+fn tapir_matches_tapnet_at_256() {
+    tracker_parity(
+        "tapir_256x256",
+        TapirVariant::Tapir,
+        TrackOptions::default(),
+    );
+}
+
+#[test]
+fn tapir_matches_tapnet_off_square_in_chunks_and_slabs() {
+    // torch's patch sampling, 16 queries in chunks of 7 (the last one short)
+    // and grids in slabs of 4 frames: every split must leave the result as
+    // the reference computed it in one piece.
+    tracker_parity(
+        "tapir_192x320",
+        TapirVariant::Tapir,
+        TrackOptions {
+            query_chunk_size: 7,
+            max_slab_frames: Some(4),
+            sampling: PatchSampling::TorchHeightOnly,
+            ..TrackOptions::default()
+        },
+    );
+    // The default raster sampling against the torch model with its x
+    // normalisation corrected.
+    tracker_parity(
+        "tapir_192x320_raster",
+        TapirVariant::Tapir,
+        TrackOptions::default(),
+    );
+}
+
+#[test]
+fn bootstapir_matches_tapnet() {
+    for name in ["bootstapir_256x256", "bootstapir_192x320"] {
+        tracker_parity(
+            name,
+            TapirVariant::BootsTapir,
+            TrackOptions {
+                sampling: PatchSampling::TorchHeightOnly,
+                ..TrackOptions::default()
+            },
+        );
+    }
+}
+
+#[test]
+fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
+    // An application's device allowing only 8 MiB per storage binding (64x
+    // smaller than lavapipe's; 50 frames of 512x512 against 128 MiB need the
+    // same splitting as these 6 frames do here): grids go in one-frame slabs
+    // and every dispatch still fits, with tapnet's result unchanged.
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle_from_env();
+    desc.backends = wgpu::Backends::PRIMARY;
+    let instance = wgpu::Instance::new(desc);
+    let adapter =
+        pollster::block_on(instance.request_adapter(&wgpu::RequestAdapterOptions::default()))
+            .expect("an adapter (install mesa-vulkan-drivers for lavapipe)");
+    let limits = wgpu::Limits {
+        max_storage_buffer_binding_size: 8 << 20,
+        ..adapter.limits()
+    };
+    let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+        label: Some("small bindings"),
+        required_limits: limits,
+        ..Default::default()
+    }))
+    .expect("device");
+    let small = splatting_tapir::gpu::GpuContext::from_device(device, queue);
+    assert_eq!(small.max_binding_bytes(), 8 << 20);
+    let name = "tapir_192x320_raster";
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("tapir.safetensors");
+    synthetic::write_checkpoint(
+        &path,
+        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
+        SEED,
+    )
+    .unwrap();
+    let model = Tapir::load(&small, &path, None, Temporal::Offline).unwrap();
+    let video = clip(&meta(name).frames);
+    let fx = fixture(name);
+    let q = read(&fx, "query_points");
+    let queries = queries_from_tyx(&q.data);
+    let tracker = Tracker::new(
+        &small,
+        &model,
+        video.len(),
+        video.size(),
+        TrackOptions::default(),
+    )
+    .unwrap();
+    let got = tracker.track(&small, &video, &queries).unwrap();
+    let d = max_diff(&got.tracks, &read(&fx, "tracks").data);
+    assert!(d <= 0.05, "tracks {d} px off under an 8 MiB binding limit");
+    assert!(max_diff(&got.occlusion, &read(&fx, "occlusion").data) <= 1e-2);
+}
