@@ -21,6 +21,7 @@ pub mod pipeline;
 pub mod pose;
 pub mod seeded;
 pub mod selftest;
+pub mod splat;
 pub mod synth;
 pub mod track;
 

@@ -13,5 +13,6 @@ mod gpu;
 mod ops;
 mod pipeline;
 mod pose;
+mod splat;
 mod synth;
 mod track;

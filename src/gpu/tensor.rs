@@ -272,7 +272,8 @@ impl Tensor {
     }
 
     /// Buffer and byte length, as a kernel binds it.
-    pub(crate) fn binding(&self) -> Binding<'_> {
+    /// The whole tensor as a binding.
+    pub fn binding(&self) -> Binding<'_> {
         Binding {
             buffer: self.buffer(),
             offset: 0,

@@ -9,6 +9,8 @@ pub mod layout;
 pub mod matmul;
 pub mod reduce;
 pub mod resample;
+pub mod scan;
+pub mod sort;
 
 use bytemuck::Pod;
 
@@ -22,6 +24,8 @@ pub use layout::{narrow, Concat, Permute};
 pub use matmul::Matmul;
 pub use reduce::{InstanceNorm, L2Normalize, LayerNorm, Mean, Softmax};
 pub use resample::{AvgPool2, GridPadding, GridSample, Resize, ResizeMode, SamplePoints};
+pub use scan::ExclusiveScan;
+pub use sort::RadixSort;
 
 /// A CPU tensor: the reference side of every op.
 #[derive(Clone, Debug, PartialEq)]

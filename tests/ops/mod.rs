@@ -7,3 +7,4 @@ mod layout;
 mod matmul;
 mod reduce;
 mod resample;
+mod sort;
