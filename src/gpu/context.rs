@@ -610,8 +610,14 @@ impl GpuContext {
         Ok(())
     }
 
-    /// Records a buffer-to-buffer copy into the pending batch.
-    pub(crate) fn copy_buffer(&self, src: &wgpu::Buffer, dst: &wgpu::Buffer, bytes: u64) {
+    /// Records a copy of `bytes` from `src` at byte `offset` to the start of `dst`.
+    pub(crate) fn copy_buffer_range(
+        &self,
+        src: &wgpu::Buffer,
+        offset: u64,
+        dst: &wgpu::Buffer,
+        bytes: u64,
+    ) {
         let mut batch = self.batch.lock().unwrap_or_else(|p| p.into_inner());
         let encoder = batch.encoder.get_or_insert_with(|| {
             self.device
@@ -619,7 +625,7 @@ impl GpuContext {
                     label: Some("batch"),
                 })
         });
-        encoder.copy_buffer_to_buffer(src, 0, dst, 0, bytes);
+        encoder.copy_buffer_to_buffer(src, offset, dst, 0, bytes);
     }
 
     /// Records a copy of a buffer into a texture (rows of `bytes_per_row`,

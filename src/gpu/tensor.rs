@@ -185,7 +185,19 @@ impl Tensor {
 
     /// Downloads the tensor (submits pending work and waits for it).
     pub fn to_vec(&self, ctx: &GpuContext) -> Result<Vec<f32>> {
-        let bytes = self.bytes();
+        self.read_range(ctx, 0, self.numel())
+    }
+
+    /// Downloads elements `first .. first + len` (a few counters of a large
+    /// buffer without copying all of it).
+    pub fn read_range(&self, ctx: &GpuContext, first: usize, len: usize) -> Result<Vec<f32>> {
+        if first + len > self.numel() {
+            return Err(GpuError::shape(
+                "Tensor::read_range",
+                format!("{first}..{} of {} elements", first + len, self.numel()),
+            ));
+        }
+        let bytes = len as u64 * 4;
         if bytes == 0 {
             return Ok(Vec::new());
         }
@@ -195,7 +207,7 @@ impl Tensor {
             usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        ctx.copy_buffer(self.buffer(), &staging, bytes);
+        ctx.copy_buffer_range(self.buffer(), first as u64 * 4, &staging, bytes);
         ctx.flush();
         let (tx, rx) = std::sync::mpsc::channel();
         staging.map_async(wgpu::MapMode::Read, .., move |r| {

@@ -38,20 +38,21 @@ impl Splats {
         host.check()
             .map_err(|e| GpuError::shape("Splats::upload", e))?;
         let n = host.len();
-        let flat3 = |v: &[[f32; 3]]| -> Vec<f32> { v.iter().flatten().copied().collect() };
         let k = host.coeffs();
+        // Buffers hold at least one splat (an empty scene is valid).
+        let upload = |data: Vec<f32>, width: usize| {
+            let mut data = data;
+            data.resize(n.max(1) * width, 0.0);
+            Tensor::from_slice(ctx, &data, &[n.max(1), width])
+        };
         Ok(Self {
             len: n,
             sh_degree: host.sh_degree,
-            means: Tensor::from_slice(ctx, &flat3(&host.means), &[n.max(1), 3])?,
-            log_scales: Tensor::from_slice(ctx, &flat3(&host.log_scales), &[n.max(1), 3])?,
-            quats: Tensor::from_slice(
-                ctx,
-                &host.quats.iter().flatten().copied().collect::<Vec<_>>(),
-                &[n.max(1), 4],
-            )?,
-            opacity_logits: Tensor::from_slice(ctx, &host.opacity_logits, &[n.max(1)])?,
-            sh: Tensor::from_slice(ctx, &host.sh, &[n.max(1), k, 3])?,
+            means: upload(host.means.iter().flatten().copied().collect(), 3)?,
+            log_scales: upload(host.log_scales.iter().flatten().copied().collect(), 3)?,
+            quats: upload(host.quats.iter().flatten().copied().collect(), 4)?,
+            opacity_logits: upload(host.opacity_logits.clone(), 1)?,
+            sh: upload(host.sh.clone(), k * 3)?.reshape(&[n.max(1), k, 3])?,
         })
     }
 

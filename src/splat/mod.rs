@@ -5,12 +5,14 @@
 pub mod camera;
 pub mod gpu;
 pub mod project;
+pub mod rasterize;
 pub mod reference;
 pub mod sh;
 pub mod splats;
 
 pub use camera::SplatCamera;
 pub use gpu::Splats;
+pub use rasterize::{Atomics, Rasterizer, Render};
 pub use splats::{sh_coeffs, HostSplats, MAX_SH_DEGREE, SH_C0};
 
 /// Tile side in pixels.

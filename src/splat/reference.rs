@@ -208,6 +208,7 @@ pub fn rasterize(projected: &[Projected], camera: &SplatCamera, options: &Render
             let mut t = 1.0f64;
             let mut rgb = [0.0f64; 3];
             let mut depth = 0.0;
+            let mut weight = 0.0;
             for (&i, r) in order.iter().zip(&ranges) {
                 if !(r[0] <= tx && tx < r[1] && r[2] <= ty && ty < r[3]) {
                     continue;
@@ -231,14 +232,16 @@ pub fn rasterize(projected: &[Projected], camera: &SplatCamera, options: &Render
                     *acc += c * alpha * t;
                 }
                 depth += s.depth * alpha * t;
+                weight += alpha * t;
                 t = next;
             }
             let p = y * w + x;
             for (c, acc) in rgb.iter().enumerate() {
                 img.rgb[3 * p + c] = acc + t * options.background[c] as f64;
             }
-            img.alpha[p] = 1.0 - t;
-            img.depth[p] = if t < 1.0 { depth / (1.0 - t) } else { 0.0 };
+            // Σ αᵢ Tᵢ, which is 1 - T.
+            img.alpha[p] = weight;
+            img.depth[p] = if weight > 0.0 { depth / weight } else { 0.0 };
         }
     }
     img

@@ -39,16 +39,37 @@ fn every_shader_file_validates() {
     let mut embedded: Vec<String> = SHADER_FILES.iter().map(|(p, _)| p.to_string()).collect();
     embedded.sort();
     assert_eq!(embedded, on_disk, "shader table vs shaders/");
+    // `*.part.wgsl` files are fragments, valid only inside the files that
+    // include them (a kernel body shared by variants); every other file
+    // validates on its own, and every fragment is included by one of them.
     let mut validated = 0;
+    let mut fragments = Vec::new();
+    let mut included = String::new();
     for path in &files {
         let text = std::fs::read_to_string(path).expect("readable shader");
+        if path.to_string_lossy().ends_with(".part.wgsl") {
+            fragments.push(
+                path.strip_prefix(&root)
+                    .unwrap()
+                    .to_string_lossy()
+                    .replace('\\', "/"),
+            );
+            continue;
+        }
+        included.push_str(&text);
         let source = resolve_includes("test", &text).expect("includes resolve");
         if let Err(e) = validate_wgsl("test", &source) {
             panic!("{}: {e}", path.display());
         }
         validated += 1;
     }
-    assert_eq!(validated, on_disk.len());
+    for f in &fragments {
+        assert!(
+            included.contains(&format!("//#include \"{f}\"")),
+            "fragment {f} is included by no shader"
+        );
+    }
+    assert_eq!(validated + fragments.len(), on_disk.len());
     eprintln!("validated {validated} WGSL files");
 }
 

@@ -3,6 +3,7 @@
 //! against the reference.
 
 mod project;
+mod rasterize;
 mod reference;
 
 use std::collections::HashMap;

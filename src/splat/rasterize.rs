@@ -1,0 +1,380 @@
+//! The GPU renderer: projection, depth sort, tile binning, tile-sorted
+//! intersection lists and front-to-back compositing
+//! (`shaders/splat/tiles.wgsl`, `rasterize.wgsl`), and the backward pass
+//! (`rasterize_backward.wgsl`, or its compare-and-swap twin on adapters
+//! without float atomics). The CPU twin is [`super::reference::render`].
+
+use bytemuck::{Pod, Zeroable};
+
+use super::camera::SplatCamera;
+use super::gpu::Splats;
+use super::project::{
+    project, project_backward, tile_grid, Projection, SplatGrads, V_PROJECTED_STRIDE,
+};
+use super::RenderOptions;
+use crate::gpu::kernel::{grid_1d, Kernel};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
+use crate::ops::{ExclusiveScan, RadixSort};
+
+/// `shaders/splat/tiles.wgsl`.
+pub static TILES: Shader = Shader {
+    name: "splat/tiles.wgsl",
+    source: include_str!("../../shaders/splat/tiles.wgsl"),
+};
+/// `shaders/splat/rasterize.wgsl`.
+pub static RASTERIZE: Shader = Shader {
+    name: "splat/rasterize.wgsl",
+    source: include_str!("../../shaders/splat/rasterize.wgsl"),
+};
+/// `shaders/splat/rasterize_backward.wgsl` (native f32 atomics).
+pub static BACKWARD: Shader = Shader {
+    name: "splat/rasterize_backward.wgsl",
+    source: include_str!("../../shaders/splat/rasterize_backward.wgsl"),
+};
+/// `shaders/splat/rasterize_backward_cas.wgsl` (compare-and-swap).
+pub static BACKWARD_CAS: Shader = Shader {
+    name: "splat/rasterize_backward_cas.wgsl",
+    source: include_str!("../../shaders/splat/rasterize_backward_cas.wgsl"),
+};
+
+const WG: u32 = 256;
+/// Intersections per tile a CPU adapter composites in one dispatch: the
+/// kernels' loops then stay under llvmpipe's 65,535 iterations per
+/// invocation (one per entry and one per batch of 256).
+const CPU_WINDOW: u32 = 240 * 256;
+const FORWARD_STATE: usize = 8;
+const BACKWARD_STATE: usize = 5;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct TileParams {
+    n: u32,
+    tiles_x: u32,
+    tiles_y: u32,
+    isects: u32,
+}
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct RasterParams {
+    background: [f32; 4],
+    width: u32,
+    height: u32,
+    tiles_x: u32,
+    window_start: u32,
+    window_len: u32,
+    first_window: u32,
+    last_window: u32,
+    _pad0: u32,
+    max_alpha: f32,
+    alpha_threshold: f32,
+    transmittance_min: f32,
+    _pad1: u32,
+}
+
+crate::kernel_entry!(static IOTA: TileParams = TILES, "iota";);
+crate::kernel_entry!(static GATHER_COUNTS: TileParams = TILES, "gather_counts";);
+crate::kernel_entry!(static WRITE_ISECTS: TileParams = TILES, "write_isects";);
+crate::kernel_entry!(static TILE_BOUNDS: TileParams = TILES, "tile_bounds";);
+crate::kernel_entry!(static RASTERIZE_FORWARD: RasterParams = RASTERIZE, "rasterize_forward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD: RasterParams = BACKWARD, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_CAS: RasterParams = BACKWARD_CAS, "rasterize_backward";);
+
+/// How the backward pass adds gradients from many pixels into one splat.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Atomics {
+    /// `atomicAdd` on `atomic<f32>` (the adapter has SHADER_FLOAT32_ATOMIC).
+    Native,
+    /// A compare-and-swap loop on the bits (any adapter).
+    CompareExchange,
+}
+
+/// Renders splats and differentiates the render.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rasterizer {
+    /// Constants of the renderer.
+    pub options: RenderOptions,
+    /// Float atomics or compare-and-swap in the backward pass.
+    pub atomics: Atomics,
+}
+
+/// A render and what its backward pass needs.
+pub struct Render {
+    /// Image width.
+    pub width: usize,
+    /// Image height.
+    pub height: usize,
+    /// `[H, W, 3]` colour, background included.
+    pub rgb: Tensor,
+    /// `[H, W]` expected depth (0 where nothing was drawn).
+    pub depth: Tensor,
+    /// `[H, W]` accumulated alpha `1 - T`.
+    pub alpha: Tensor,
+    /// (tile, splat) intersections.
+    pub intersections: usize,
+    /// The projected splats.
+    pub projection: Projection,
+    isect_splats: Tensor,
+    tile_ranges: Tensor,
+    last: Tensor,
+    windows: Vec<(u32, u32)>,
+}
+
+impl Rasterizer {
+    /// A rasterizer with `options`, float atomics where the adapter has them.
+    pub fn new(ctx: &GpuContext, options: RenderOptions) -> Self {
+        Self {
+            options,
+            atomics: if ctx.features().f32_atomics {
+                Atomics::Native
+            } else {
+                Atomics::CompareExchange
+            },
+        }
+    }
+
+    fn raster_params(
+        &self,
+        camera: &SplatCamera,
+        window: (u32, u32),
+        first: bool,
+        last: bool,
+    ) -> RasterParams {
+        let o = &self.options;
+        RasterParams {
+            background: [o.background[0], o.background[1], o.background[2], 0.0],
+            width: camera.size.width as u32,
+            height: camera.size.height as u32,
+            tiles_x: tile_grid(camera)[0],
+            window_start: window.0,
+            window_len: window.1,
+            first_window: first as u32,
+            last_window: last as u32,
+            _pad0: 0,
+            max_alpha: o.max_alpha,
+            alpha_threshold: o.alpha_threshold,
+            transmittance_min: o.transmittance_min,
+            _pad1: 0,
+        }
+    }
+
+    /// Renders `splats` through `camera`.
+    pub fn render(
+        &self,
+        ctx: &GpuContext,
+        splats: &Splats,
+        camera: &SplatCamera,
+    ) -> Result<Render> {
+        let (w, h) = (camera.size.width, camera.size.height);
+        if w == 0 || h == 0 {
+            return Err(GpuError::shape(
+                "render",
+                format!("image size {}", camera.size),
+            ));
+        }
+        let tiles = tile_grid(camera);
+        let num_tiles = (tiles[0] * tiles[1]) as usize;
+        let n = splats.len;
+        let projection = project(ctx, splats, camera, &self.options)?;
+        let tp = |isects: usize| TileParams {
+            n: n as u32,
+            tiles_x: tiles[0],
+            tiles_y: tiles[1],
+            isects: isects as u32,
+        };
+        let launch = |k: &Kernel<TileParams>, p: &TileParams, bufs: &[&Tensor], threads: usize| {
+            let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
+            ctx.dispatch(
+                k.spec(),
+                bytemuck::bytes_of(p),
+                &bindings,
+                grid_1d(ctx, threads, WG),
+            )
+        };
+        // Depth order of the splats (culled ones last, with no tiles).
+        let ids = Tensor::uninit(ctx, &[n.max(1)])?;
+        launch(&IOTA.kernel().with("WG", WG), &tp(0), &[&ids], n)?;
+        let (_, order) = RadixSort { bits: 32 }.forward(ctx, &projection.depth_keys, &ids, n)?;
+        // Intersection offsets in depth order; the word after the last is the total.
+        let offsets = Tensor::uninit(ctx, &[n + 1])?;
+        let p = tp(0);
+        let gather = GATHER_COUNTS.kernel().with("WG", WG);
+        let bindings = [
+            order.binding(),
+            projection.tile_counts.binding(),
+            offsets.binding(),
+        ];
+        ctx.dispatch(
+            gather.spec(),
+            bytemuck::bytes_of(&p),
+            &bindings,
+            grid_1d(ctx, n + 1, WG),
+        )?;
+        ExclusiveScan.forward(ctx, &offsets, n + 1)?;
+        let total = bytemuck::cast_slice::<f32, u32>(&offsets.read_range(ctx, n, 1)?)[0] as usize;
+        let tile_keys = Tensor::uninit(ctx, &[total.max(1)])?;
+        let isect_splats = Tensor::uninit(ctx, &[total.max(1)])?;
+        let p = tp(total);
+        let write = WRITE_ISECTS.kernel().with("WG", WG);
+        let bindings = [
+            order.binding(),
+            projection.tile_counts.binding(),
+            projection.projected.binding(),
+            offsets.binding(),
+            tile_keys.binding(),
+            isect_splats.binding(),
+        ];
+        ctx.dispatch(
+            write.spec(),
+            bytemuck::bytes_of(&p),
+            &bindings,
+            grid_1d(ctx, n, WG),
+        )?;
+        // Stable sort on the tile bits only: each tile stays in depth order.
+        let bits = (usize::BITS - (num_tiles.max(2) - 1).leading_zeros()).max(1);
+        let (sorted_tiles, sorted_splats) =
+            RadixSort { bits }.forward(ctx, &tile_keys, &isect_splats, total)?;
+        let tile_ranges = Tensor::from_u32(ctx, &vec![0; 2 * num_tiles], &[2 * num_tiles])?;
+        let bounds = TILE_BOUNDS.kernel().with("WG", WG);
+        let bindings = [sorted_tiles.binding(), tile_ranges.binding()];
+        ctx.dispatch(
+            bounds.spec(),
+            bytemuck::bytes_of(&p),
+            &bindings,
+            grid_1d(ctx, total, WG),
+        )?;
+        let windows = self.windows(ctx, &tile_ranges, total)?;
+        // Composite.
+        let rgb = Tensor::uninit(ctx, &[h, w, 3])?;
+        let depth = Tensor::uninit(ctx, &[h, w])?;
+        let alpha = Tensor::uninit(ctx, &[h, w])?;
+        let last = Tensor::uninit(ctx, &[h, w, 2])?;
+        let state = if windows.len() > 1 {
+            Tensor::uninit(ctx, &[h * w, FORWARD_STATE])?
+        } else {
+            Tensor::uninit(ctx, &[1])?
+        };
+        let kernel = RASTERIZE_FORWARD.kernel();
+        for (k, &window) in windows.iter().enumerate() {
+            let rp = self.raster_params(camera, window, k == 0, k + 1 == windows.len());
+            let bindings = [
+                projection.projected.binding(),
+                sorted_splats.binding(),
+                tile_ranges.binding(),
+                state.binding(),
+                rgb.binding(),
+                depth.binding(),
+                alpha.binding(),
+                last.binding(),
+            ];
+            ctx.dispatch(
+                kernel.spec(),
+                bytemuck::bytes_of(&rp),
+                &bindings,
+                [tiles[0], tiles[1], 1],
+            )?;
+        }
+        Ok(Render {
+            width: w,
+            height: h,
+            rgb,
+            depth,
+            alpha,
+            intersections: total,
+            projection,
+            isect_splats: sorted_splats,
+            tile_ranges,
+            last,
+            windows,
+        })
+    }
+
+    /// Windows of each tile's list, one dispatch each: the whole list on a
+    /// GPU, bounded pieces on a CPU adapter (its loop budget).
+    fn windows(
+        &self,
+        ctx: &GpuContext,
+        tile_ranges: &Tensor,
+        total: usize,
+    ) -> Result<Vec<(u32, u32)>> {
+        let longest = if ctx.adapter_class() == AdapterClass::Cpu {
+            let r = tile_ranges.to_u32_vec(ctx)?;
+            r.chunks(2)
+                .map(|c| c[1].saturating_sub(c[0]))
+                .max()
+                .unwrap_or(0)
+        } else {
+            total as u32
+        };
+        let window = match ctx.adapter_class() {
+            AdapterClass::Cpu => CPU_WINDOW,
+            AdapterClass::Gpu => longest.max(1),
+        };
+        let count = longest.div_ceil(window).max(1);
+        Ok((0..count).map(|k| (k * window, window)).collect())
+    }
+
+    /// Gradients of the splat parameters from the gradient of the image:
+    /// `v_image` is `[H, W, 5]` (d rgb, d depth, d alpha per pixel).
+    pub fn backward(
+        &self,
+        ctx: &GpuContext,
+        splats: &Splats,
+        camera: &SplatCamera,
+        render: &Render,
+        v_image: &Tensor,
+    ) -> Result<(SplatGrads, Tensor)> {
+        let (w, h) = (render.width, render.height);
+        if v_image.numel() != w * h * 5 {
+            return Err(GpuError::shape(
+                "render backward",
+                format!(
+                    "image gradient {:?}, expected [{h}, {w}, 5]",
+                    v_image.shape()
+                ),
+            ));
+        }
+        let n = splats.len;
+        let v_projected = Tensor::zeros(ctx, &[n.max(1), V_PROJECTED_STRIDE])?;
+        let state = if render.windows.len() > 1 {
+            Tensor::uninit(ctx, &[h * w, BACKWARD_STATE])?
+        } else {
+            Tensor::uninit(ctx, &[1])?
+        };
+        let kernel = match self.atomics {
+            Atomics::Native => RASTERIZE_BACKWARD.kernel(),
+            Atomics::CompareExchange => RASTERIZE_BACKWARD_CAS.kernel(),
+        };
+        let tiles = tile_grid(camera);
+        let count = render.windows.len();
+        for (k, &window) in render.windows.iter().rev().enumerate() {
+            let rp = self.raster_params(camera, window, k == 0, k + 1 == count);
+            let bindings = [
+                render.projection.projected.binding(),
+                render.isect_splats.binding(),
+                render.tile_ranges.binding(),
+                state.binding(),
+                render.depth.binding(),
+                render.alpha.binding(),
+                render.last.binding(),
+                v_image.binding(),
+                v_projected.binding(),
+            ];
+            ctx.dispatch(
+                kernel.spec(),
+                bytemuck::bytes_of(&rp),
+                &bindings,
+                [tiles[0], tiles[1], 1],
+            )?;
+        }
+        let grads = project_backward(
+            ctx,
+            splats,
+            camera,
+            &self.options,
+            &render.projection,
+            &v_projected,
+        )?;
+        Ok((grads, v_projected))
+    }
+}

@@ -1,0 +1,280 @@
+//! The GPU renderer against the f64 reference, and its backward pass against
+//! central finite differences of the reference (cut-offs off, so the render
+//! is smooth) and between the two atomics variants.
+
+use rand::{Rng, SeedableRng};
+use splatting_tapir::gpu::Tensor;
+use splatting_tapir::splat::reference;
+use splatting_tapir::splat::{Atomics, HostSplats, Rasterizer, RenderOptions, SplatCamera, Splats};
+
+use super::project::random_scene;
+use super::rel_max;
+use crate::common::ctx;
+
+fn gpu_render(
+    splats: &HostSplats,
+    camera: &SplatCamera,
+    options: RenderOptions,
+) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
+    let gpu = Splats::upload(ctx(), splats).unwrap();
+    let r = Rasterizer::new(ctx(), options)
+        .render(ctx(), &gpu, camera)
+        .unwrap();
+    let f = |t: &Tensor| {
+        t.to_vec(ctx())
+            .unwrap()
+            .iter()
+            .map(|&v| v as f64)
+            .collect::<Vec<_>>()
+    };
+    (f(&r.rgb), f(&r.depth), f(&r.alpha))
+}
+
+#[test]
+fn render_matches_the_reference() {
+    for (seed, n, background, antialiased) in
+        [(1, 200, [0.0; 3], false), (2, 600, [0.2, 0.5, 0.9], true)]
+    {
+        let (splats, camera) = random_scene(n, seed);
+        let options = RenderOptions {
+            background,
+            antialiased,
+            ..RenderOptions::default()
+        };
+        let want = reference::render(&splats, &camera, &options);
+        let (rgb, depth, alpha) = gpu_render(&splats, &camera, options);
+        // f32 against f64: a pixel can take a splat right at a cut-off the
+        // other way, so compare the error distribution, not only the worst.
+        let err: Vec<f64> = rgb
+            .iter()
+            .zip(&want.rgb)
+            .map(|(a, b)| (a - b).abs())
+            .collect();
+        let mut sorted = err.clone();
+        sorted.sort_by(f64::total_cmp);
+        let p99 = sorted[sorted.len() * 99 / 100];
+        assert!(
+            p99 < 1e-4,
+            "seed {seed}: 99th percentile colour error {p99}"
+        );
+        assert!(
+            sorted[sorted.len() - 1] < 2e-2,
+            "seed {seed}: worst colour error {}",
+            sorted[sorted.len() - 1]
+        );
+        assert!(rel_max(&alpha, &want.alpha, 1.0) < 2e-2);
+        let drawn: Vec<usize> = (0..alpha.len()).filter(|&i| want.alpha[i] > 0.5).collect();
+        assert!(drawn.len() > 100, "seed {seed}: the scene covers little");
+        let depth_err = drawn
+            .iter()
+            .map(|&i| (depth[i] - want.depth[i]).abs() / want.depth[i])
+            .fold(0.0, f64::max);
+        assert!(depth_err < 1e-3, "seed {seed}: depth error {depth_err}");
+        // Not trivially black: a negative control against the background.
+        let bg_err = rgb
+            .iter()
+            .enumerate()
+            .map(|(i, v)| (v - background[i % 3] as f64).abs())
+            .fold(0.0, f64::max);
+        assert!(bg_err > 0.3);
+    }
+}
+
+#[test]
+fn an_empty_or_invisible_scene_renders_the_background() {
+    let (mut splats, camera) = random_scene(50, 3);
+    // Everything behind the camera.
+    for m in &mut splats.means {
+        m[2] = -m[2];
+    }
+    let options = RenderOptions {
+        background: [0.25, 0.5, 0.75],
+        ..RenderOptions::default()
+    };
+    let (rgb, _, alpha) = gpu_render(&splats, &camera, options);
+    assert!(alpha.iter().all(|&a| a == 0.0));
+    assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
+    let empty = HostSplats::default();
+    let (rgb, _, _) = gpu_render(&empty, &camera, options);
+    assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
+}
+
+#[test]
+fn a_tile_list_longer_than_the_loop_budget_is_composited_in_windows() {
+    // 70,000 faint splats on one 16x16 tile: more than llvmpipe's 65,535
+    // loop iterations per invocation; a silently cut loop would differ.
+    let (mut splats, mut camera) = random_scene(70_000, 4);
+    camera.size = splatting_tapir::geometry::ImageSize::new(16, 16);
+    camera.cx = 8.0;
+    camera.cy = 8.0;
+    for (i, m) in splats.means.iter_mut().enumerate() {
+        let z = 3.0 + (i % 100) as f32 * 0.01;
+        *m = [0.0, 0.0, z];
+    }
+    for s in &mut splats.log_scales {
+        *s = [0.5; 3];
+    }
+    let camera = {
+        let mut c = camera;
+        c.rotation = glam::DMat3::IDENTITY;
+        c.translation = glam::DVec3::ZERO;
+        c
+    };
+    for l in &mut splats.opacity_logits {
+        *l = -11.0; // opacity 1.7e-5
+    }
+    let options = RenderOptions {
+        alpha_threshold: 0.0,
+        transmittance_min: 0.0,
+        sh_degree: Some(0),
+        ..RenderOptions::default()
+    };
+    let want = reference::render(&splats, &camera, &options);
+    let (rgb, _, alpha) = gpu_render(&splats, &camera, options);
+    assert!(want.alpha.iter().all(|&a| a > 0.3), "the splats do add up");
+    assert!(rel_max(&alpha, &want.alpha, 1.0) < 1e-3, "alpha");
+    assert!(rel_max(&rgb, &want.rgb, 1.0) < 1e-3, "colour");
+}
+
+/// Σ v · (rgb, depth, alpha) of the smooth reference render.
+fn image_loss(
+    splats: &HostSplats,
+    camera: &SplatCamera,
+    options: &RenderOptions,
+    v: &[f64],
+) -> f64 {
+    let img = reference::render(splats, camera, options);
+    let px = img.width * img.height;
+    (0..px)
+        .map(|i| {
+            let c = &img.rgb[3 * i..3 * i + 3];
+            v[5 * i] * c[0]
+                + v[5 * i + 1] * c[1]
+                + v[5 * i + 2] * c[2]
+                + v[5 * i + 3] * img.depth[i]
+                + v[5 * i + 4] * img.alpha[i]
+        })
+        .sum()
+}
+
+fn smooth() -> RenderOptions {
+    RenderOptions {
+        alpha_threshold: 0.0,
+        transmittance_min: 0.0,
+        max_alpha: 1.0,
+        background: [0.3, 0.1, 0.6],
+        ..RenderOptions::default()
+    }
+}
+
+#[test]
+fn render_backward_matches_finite_differences() {
+    let (splats, mut camera) = random_scene(12, 21);
+    camera.size = splatting_tapir::geometry::ImageSize::new(40, 30);
+    camera.fx *= 0.5;
+    camera.fy *= 0.5;
+    camera.cx = 20.0;
+    camera.cy = 15.0;
+    let options = smooth();
+    let n = splats.len();
+    let px = 40 * 30;
+    let mut rng = rand::rngs::StdRng::seed_from_u64(22);
+    let mut v: Vec<f64> = (0..px * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
+    // The normalised depth Σ wz / Σ w is ill-conditioned where almost
+    // nothing is drawn: its cotangent only where a pixel is covered.
+    let coverage = reference::render(&splats, &camera, &options).alpha;
+    for (i, a) in coverage.iter().enumerate() {
+        if *a < 0.05 {
+            v[5 * i + 3] = 0.0;
+        }
+    }
+    let vf: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+    let gpu = Splats::upload(ctx(), &splats).unwrap();
+    let rast = Rasterizer::new(ctx(), options);
+    let render = rast.render(ctx(), &gpu, &camera).unwrap();
+    let vt = Tensor::from_slice(ctx(), &vf, &[30, 40, 5]).unwrap();
+    let (grads, _) = rast.backward(ctx(), &gpu, &camera, &render, &vt).unwrap();
+    let got: Vec<Vec<f32>> = grads
+        .params()
+        .iter()
+        .map(|t| t.to_vec(ctx()).unwrap())
+        .collect();
+    let eps = 1e-3f32;
+    let mut failures = Vec::new();
+    for (p, name) in ["means", "log_scales", "quats", "opacity_logits", "sh"]
+        .iter()
+        .enumerate()
+    {
+        let len = [3, 3, 4, 1, 48][p] * n;
+        let mut fd = Vec::with_capacity(len);
+        for j in 0..len {
+            let (mut plus, mut minus) = (splats.clone(), splats.clone());
+            for (s, d) in [(&mut plus, eps), (&mut minus, -eps)] {
+                match p {
+                    0 => s.means[j / 3][j % 3] += d,
+                    1 => s.log_scales[j / 3][j % 3] += d,
+                    2 => s.quats[j / 4][j % 4] += d,
+                    3 => s.opacity_logits[j] += d,
+                    _ => s.sh[j] += d,
+                }
+            }
+            let lp = image_loss(&plus, &camera, &options, &v);
+            let lm = image_loss(&minus, &camera, &options, &v);
+            fd.push((lp - lm) / (2.0 * eps as f64));
+        }
+        let g: Vec<f64> = got[p][..len].iter().map(|&x| x as f64).collect();
+        let dot: f64 = g.iter().zip(&fd).map(|(a, b)| a * b).sum();
+        let ng = g.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let nf = fd.iter().map(|a| a * a).sum::<f64>().sqrt();
+        let diff = g
+            .iter()
+            .zip(&fd)
+            .map(|(a, b)| (a - b).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        eprintln!(
+            "{name}: relative L2 {:.2e}, cosine {:.6}",
+            diff / nf,
+            dot / (ng * nf)
+        );
+        if std::env::var("FD_DEBUG").is_ok() {
+            for j in 0..len.min(24) {
+                eprintln!("  {j}: gpu {:.6} fd {:.6}", g[j], fd[j]);
+            }
+        }
+        failures.push((
+            name,
+            nf > 0.0 && diff / nf <= 1e-3 && dot / (ng * nf) >= 0.999,
+        ));
+    }
+    assert!(failures.iter().all(|f| f.1), "{failures:?}");
+}
+
+#[test]
+fn compare_and_swap_gradients_equal_native_atomics() {
+    let (splats, camera) = random_scene(150, 31);
+    let gpu = Splats::upload(ctx(), &splats).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(32);
+    let px = camera.size.pixels();
+    let v: Vec<f32> = (0..px * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let vt = Tensor::from_slice(ctx(), &v, &[px, 5]).unwrap();
+    let mut out = Vec::new();
+    for atomics in [Atomics::Native, Atomics::CompareExchange] {
+        let rast = Rasterizer {
+            options: RenderOptions::default(),
+            atomics,
+        };
+        let render = rast.render(ctx(), &gpu, &camera).unwrap();
+        let (_, vp) = rast.backward(ctx(), &gpu, &camera, &render, &vt).unwrap();
+        out.push(
+            vp.to_vec(ctx())
+                .unwrap()
+                .iter()
+                .map(|&x| x as f64)
+                .collect::<Vec<_>>(),
+        );
+    }
+    // Same terms, summed in another order.
+    assert!(rel_max(&out[1], &out[0], 1e-6) < 1e-4);
+    assert!(out[0].iter().any(|&x| x != 0.0));
+}
