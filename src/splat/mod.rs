@@ -2,8 +2,10 @@
 //! renderer, on the CPU in f64 ([`reference`]) as the oracle of the GPU
 //! kernels.
 
+pub mod adam;
 pub mod camera;
 pub mod gpu;
+pub mod loss;
 pub mod project;
 pub mod rasterize;
 pub mod reference;

@@ -2,6 +2,7 @@
 //! functions (fixtures from tools/splat_fixtures.py), then the GPU kernels
 //! against the reference.
 
+mod loss;
 mod project;
 mod rasterize;
 mod reference;
