@@ -89,11 +89,13 @@ fn colmap_text_model_round_trips() {
     model.write(dir.path()).unwrap();
     let cams = std::fs::read_to_string(dir.path().join("cameras.txt")).unwrap();
     assert!(
-        cams.contains("\n1 OPENCV 640 480 517.3 516.5 318.6 255.3 0.1 -0.05 0.001 -0.002\n"),
+        // COLMAP's principal point is half a pixel from OpenCV's (pixel
+        // centres at 0.5): 318.6 and 255.3 here are 319.1 and 255.8 there.
+        cams.contains("\n1 OPENCV 640 480 517.3 516.5 319.1 255.8 0.1 -0.05 0.001 -0.002\n"),
         "{cams}"
     );
     assert!(
-        cams.contains("\n2 PINHOLE 640 480 517.3 516.5 318.6 255.3\n"),
+        cams.contains("\n2 PINHOLE 640 480 517.3 516.5 319.1 255.8\n"),
         "{cams}"
     );
     assert!(cams.contains("\n3 FULL_OPENCV 640 480 "), "{cams}");
@@ -212,6 +214,9 @@ fn nerfstudio_transforms_round_trip() {
         assert!(doc[key].is_number(), "{key} missing");
     }
     assert_eq!(doc["camera_model"], "OPENCV");
+    // nerfstudio's pixel centres are at 0.5, as COLMAP's.
+    assert_eq!(doc["cx"].as_f64().unwrap(), t.camera.cx + 0.5);
+    assert_eq!(doc["cy"].as_f64().unwrap(), t.camera.cy + 0.5);
     assert_eq!(doc["frames"][2]["file_path"], "images/frame_00002.png");
     assert_eq!(
         doc["frames"][0]["transform_matrix"][3],

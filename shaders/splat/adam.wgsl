@@ -1,12 +1,16 @@
 // Adam on one parameter buffer (a chunk of it at a time): the moments and the
-// parameters updated in place, with bias correction as PyTorch's Adam.
+// parameters updated in place, with bias correction as PyTorch's Adam. The
+// first `head` values of every row of `row` values take their own rate (the
+// SH DC beside the higher degrees, in one buffer).
 //#include "common/grid.wgsl"
 
 override WG: u32 = 256u;
 
 struct AdamParams {
     n: u32,
-    _pad: u32,
+    row: u32,
+    head: u32,
+    head_lr: f32,
     lr: f32,
     beta1: f32,
     beta2: f32,
@@ -14,6 +18,8 @@ struct AdamParams {
     // 1 - beta1^t and sqrt(1 - beta2^t).
     correction1: f32,
     correction2_sqrt: f32,
+    _pad0: u32,
+    _pad1: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: AdamParams;
@@ -34,5 +40,6 @@ fn adam_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
     m[i] = m1;
     v[i] = v1;
     // PyTorch: p -= lr / (1 - b1^t) * m / (sqrt(v) / sqrt(1 - b2^t) + eps).
-    param[i] -= p.lr / p.correction1 * m1 / (sqrt(v1) / p.correction2_sqrt + p.eps);
+    let lr = select(p.lr, p.head_lr, i % p.row < p.head);
+    param[i] -= lr / p.correction1 * m1 / (sqrt(v1) / p.correction2_sqrt + p.eps);
 }

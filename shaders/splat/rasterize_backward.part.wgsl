@@ -2,7 +2,8 @@
 // starts from its final transmittance and walks its splats from the last
 // one it took, recovering T_i = T_{i+1} / (1 - alpha_i) and the colour and
 // depth still to come, and adds its share of d(loss)/d(projected splat) with
-// `grad_add` (f32 atomics or compare-and-swap, from the including file).
+// `grad_push` from the including file (f32 atomics per lane, summed over the
+// subgroup first, or compare-and-swap).
 // For C = Σ c_i α_i T_i + T_N bg, D = Σ z_i α_i T_i / A, A = 1 - T_N:
 //   dC/dc_i = α_i T_i,  dC/dα_i = c_i T_i - rest_i / (1 - α_i),
 //   dA/dα_i = T_N / (1 - α_i),
@@ -99,53 +100,53 @@ fn rasterize_backward(
             color_s[t] = vec4<f32>(projected[at + 7u], projected[at + 8u], projected[at + 9u], 0.0);
         }
         workgroupBarrier();
+        // With SUBGROUP_SUM (from the including file) every lane must reach
+        // grad_push for every entry, live or not; otherwise lanes skip early.
         for (var b = count; b > 0u; b--) {
             let j = bottom + b - 1u;
-            if !inside || j >= last {
+            var live = inside && j < last;
+            if !SUBGROUP_SUM && !live {
                 continue;
             }
             let g = xy_opacity_depth[b - 1u];
             let c = conic_s[b - 1u].xyz;
             let d = g.xy - centre;
             let sigma = 0.5 * (c.x * d.x * d.x + c.z * d.y * d.y) + c.y * d.x * d.y;
-            if sigma < 0.0 {
+            live = live && sigma >= 0.0;
+            if !SUBGROUP_SUM && !live {
                 continue;
             }
             let raw = g.z * exp(-sigma);
             let alpha = min(p.max_alpha, raw);
-            if alpha < p.alpha_threshold {
-                continue;
+            live = live && alpha >= p.alpha_threshold;
+            var ga = vec4<f32>(0.0);
+            var gb = vec4<f32>(0.0);
+            var gc = vec2<f32>(0.0);
+            if live {
+                let t_i = trans / (1.0 - alpha);
+                let color = color_s[b - 1u].xyz;
+                let w = alpha * t_i;
+                let v_a = dot(v_rgb, color * t_i - rest_rgb / (1.0 - alpha))
+                    + v_dacc * (g.w * t_i - rest_depth / (1.0 - alpha))
+                    + v_alpha * t_final / (1.0 - alpha);
+                var v_opacity = 0.0;
+                var v_sigma = 0.0;
+                if raw <= p.max_alpha {
+                    v_opacity = v_a * exp(-sigma);
+                    v_sigma = -v_a * alpha;
+                }
+                let v_mean = v_sigma * vec2<f32>(c.x * d.x + c.y * d.y, c.z * d.y + c.y * d.x);
+                let v_conic = v_sigma * vec3<f32>(0.5 * d.x * d.x, d.x * d.y, 0.5 * d.y * d.y);
+                let v_color = v_rgb * w;
+                // The V_PROJECTED layout: mean2d, conic, opacity, rgb, depth.
+                ga = vec4<f32>(v_mean, v_conic.xy);
+                gb = vec4<f32>(v_conic.z, v_opacity, v_color.xy);
+                gc = vec2<f32>(v_color.z, v_dacc * w);
+                rest_rgb += color * w;
+                rest_depth += g.w * w;
+                trans = t_i;
             }
-            let t_i = trans / (1.0 - alpha);
-            let color = color_s[b - 1u].xyz;
-            let w = alpha * t_i;
-            let v_color = v_rgb * w;
-            let v_z = v_dacc * w;
-            let v_a = dot(v_rgb, color * t_i - rest_rgb / (1.0 - alpha))
-                + v_dacc * (g.w * t_i - rest_depth / (1.0 - alpha))
-                + v_alpha * t_final / (1.0 - alpha);
-            var v_opacity = 0.0;
-            var v_sigma = 0.0;
-            if raw <= p.max_alpha {
-                v_opacity = v_a * exp(-sigma);
-                v_sigma = -v_a * alpha;
-            }
-            let v_mean = v_sigma * vec2<f32>(c.x * d.x + c.y * d.y, c.z * d.y + c.y * d.x);
-            let v_conic = v_sigma * vec3<f32>(0.5 * d.x * d.x, d.x * d.y, 0.5 * d.y * d.y);
-            let at = ids[b - 1u] * V_PROJECTED_STRIDE;
-            grad_add(at, v_mean.x);
-            grad_add(at + 1u, v_mean.y);
-            grad_add(at + 2u, v_conic.x);
-            grad_add(at + 3u, v_conic.y);
-            grad_add(at + 4u, v_conic.z);
-            grad_add(at + 5u, v_opacity);
-            grad_add(at + 6u, v_color.x);
-            grad_add(at + 7u, v_color.y);
-            grad_add(at + 8u, v_color.z);
-            grad_add(at + 9u, v_z);
-            rest_rgb += color * w;
-            rest_depth += g.w * w;
-            trans = t_i;
+            grad_push(ids[b - 1u] * V_PROJECTED_STRIDE, ga, gb, gc, live);
         }
         top = bottom;
     }

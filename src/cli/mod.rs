@@ -4,7 +4,9 @@
 pub mod depth;
 pub mod eval;
 pub mod info;
+pub mod render;
 pub mod selftest;
+pub mod splat;
 pub mod synth;
 pub mod track;
 

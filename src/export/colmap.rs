@@ -53,8 +53,18 @@ pub struct ColmapModel {
     pub points: Vec<ColmapPoint>,
 }
 
+/// COLMAP puts the top-left pixel's centre at (0.5, 0.5), this crate's
+/// cameras (OpenCV's convention) at (0, 0): the principal point moves by
+/// half a pixel on export and import.
+const PIXEL_CENTRE: f64 = 0.5;
+
 fn camera_line(id: u32, c: &Camera) -> String {
     let d = c.distortion;
+    let c = &Camera {
+        cx: c.cx + PIXEL_CENTRE,
+        cy: c.cy + PIXEL_CENTRE,
+        ..*c
+    };
     let (model, params) = if d.is_none() {
         ("PINHOLE", vec![c.fx, c.fy, c.cx, c.cy])
     } else if d.k3 == 0.0 {
@@ -254,8 +264,8 @@ fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
                 height,
                 fx: p[0],
                 fy: p[1],
-                cx: p[2],
-                cy: p[3],
+                cx: p[2] - PIXEL_CENTRE,
+                cy: p[3] - PIXEL_CENTRE,
                 distortion: Distortion {
                     k1: d(4),
                     k2: d(5),

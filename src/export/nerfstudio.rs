@@ -11,6 +11,10 @@ use crate::fileio::{read_text, write_atomically, FileError};
 use crate::geometry::camera::{Camera, Distortion};
 use crate::geometry::Pose;
 
+/// nerfstudio (like COLMAP, from which its files usually come) puts the
+/// top-left pixel's centre at (0.5, 0.5), this crate (OpenCV) at (0, 0).
+const PIXEL_CENTRE: f64 = 0.5;
+
 /// One frame: its image and camera-to-world pose (OpenCV axes, as everywhere in this crate).
 #[derive(Clone, Debug, PartialEq)]
 pub struct NerfstudioFrame {
@@ -71,7 +75,7 @@ impl NerfstudioTransforms {
             .collect();
         let mut doc = json!({
             "camera_model": "OPENCV",
-            "fl_x": c.fx, "fl_y": c.fy, "cx": c.cx, "cy": c.cy,
+            "fl_x": c.fx, "fl_y": c.fy, "cx": c.cx + PIXEL_CENTRE, "cy": c.cy + PIXEL_CENTRE,
             "w": c.width, "h": c.height,
             "k1": d.k1, "k2": d.k2, "k3": d.k3, "p1": d.p1, "p2": d.p2,
             "frames": frames,
@@ -104,8 +108,8 @@ impl NerfstudioTransforms {
             height: num(&doc, "h")? as u32,
             fx: num(&doc, "fl_x")?,
             fy: num(&doc, "fl_y")?,
-            cx: num(&doc, "cx")?,
-            cy: num(&doc, "cy")?,
+            cx: num(&doc, "cx")? - PIXEL_CENTRE,
+            cy: num(&doc, "cy")? - PIXEL_CENTRE,
             distortion: Distortion {
                 k1: opt("k1"),
                 k2: opt("k2"),

@@ -19,13 +19,16 @@ const WG: u32 = 256;
 #[derive(Clone, Copy, Pod, Zeroable)]
 struct AdamParams {
     n: u32,
-    _pad: u32,
+    row: u32,
+    head: u32,
+    head_lr: f32,
     lr: f32,
     beta1: f32,
     beta2: f32,
     eps: f32,
     correction1: f32,
     correction2_sqrt: f32,
+    _pad: [u32; 2],
 }
 
 crate::kernel_entry!(static ADAM_STEP: AdamParams = SHADER, "adam_step";);
@@ -51,6 +54,41 @@ impl Default for Adam {
     }
 }
 
+/// The learning rates of one parameter buffer: `lr` for every value but the
+/// first `head` of each row of `row` values, which take `head_lr` (the SH
+/// DC and the higher degrees share a buffer but not a rate).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Rates {
+    /// Rate of most values.
+    pub lr: f32,
+    /// Values per row (one splat's values).
+    pub row: usize,
+    /// Leading values of each row with `head_lr`.
+    pub head: usize,
+    /// Their rate.
+    pub head_lr: f32,
+}
+
+impl Rates {
+    /// One rate for every value.
+    pub fn uniform(lr: f32) -> Self {
+        Self {
+            lr,
+            row: 1,
+            head: 0,
+            head_lr: lr,
+        }
+    }
+
+    fn at(&self, i: usize) -> f32 {
+        if i % self.row.max(1) < self.head {
+            self.head_lr
+        } else {
+            self.lr
+        }
+    }
+}
+
 /// The moments of one parameter buffer.
 pub struct AdamState {
     /// First moments.
@@ -71,7 +109,8 @@ impl AdamState {
 
 impl Adam {
     /// Step `t` (1-based) of `param -= lr · m̂ / (√v̂ + eps)` on the first `n`
-    /// values, `chunk` at a time (a multiple of the offset alignment, in values).
+    /// values, `chunk` at a time (a multiple of the offset alignment and of
+    /// the rates' row, in values).
     #[allow(clippy::too_many_arguments)]
     pub fn step(
         &self,
@@ -79,13 +118,16 @@ impl Adam {
         param: &Tensor,
         grad: &Tensor,
         state: &AdamState,
-        lr: f32,
+        rates: Rates,
         t: u32,
         n: usize,
         chunk: usize,
     ) -> Result<()> {
-        if t == 0 || chunk == 0 {
-            return Err(GpuError::shape("adam", format!("step {t}, chunk {chunk}")));
+        if t == 0 || chunk == 0 || chunk % rates.row.max(1) != 0 {
+            return Err(GpuError::shape(
+                "adam",
+                format!("step {t}, chunk {chunk}, row {}", rates.row),
+            ));
         }
         let c1 = 1.0 - (self.beta1 as f64).powi(t as i32);
         let c2 = (1.0 - (self.beta2 as f64).powi(t as i32)).sqrt();
@@ -94,13 +136,16 @@ impl Adam {
             let len = chunk.min(n - first);
             let p = AdamParams {
                 n: len as u32,
-                _pad: 0,
-                lr,
+                row: rates.row.max(1) as u32,
+                head: rates.head as u32,
+                head_lr: rates.head_lr,
+                lr: rates.lr,
                 beta1: self.beta1,
                 beta2: self.beta2,
                 eps: self.eps,
                 correction1: c1 as f32,
                 correction2_sqrt: c2 as f32,
+                _pad: [0; 2],
             };
             let bindings = [
                 param.range(first, len)?,
@@ -125,7 +170,7 @@ impl Adam {
         grad: &[f64],
         m: &mut [f64],
         v: &mut [f64],
-        lr: f64,
+        rates: Rates,
         t: u32,
     ) {
         let (b1, b2) = (self.beta1 as f64, self.beta2 as f64);
@@ -134,6 +179,7 @@ impl Adam {
         for i in 0..param.len() {
             m[i] = b1 * m[i] + (1.0 - b1) * grad[i];
             v[i] = b2 * v[i] + (1.0 - b2) * grad[i] * grad[i];
+            let lr = rates.at(i) as f64;
             param[i] -= lr / c1 * m[i] / (v[i].sqrt() / c2 + self.eps as f64);
         }
     }

@@ -4,13 +4,19 @@
 
 pub mod adam;
 pub mod camera;
+pub mod checkpoint;
 pub mod gpu;
 pub mod loss;
+pub mod metrics;
+pub mod path;
+pub mod ply;
 pub mod project;
 pub mod rasterize;
 pub mod reference;
+pub mod scene;
 pub mod sh;
 pub mod splats;
+pub mod train;
 
 pub use camera::SplatCamera;
 pub use gpu::Splats;

@@ -31,6 +31,11 @@ pub static BACKWARD: Shader = Shader {
     name: "splat/rasterize_backward.wgsl",
     source: include_str!("../../shaders/splat/rasterize_backward.wgsl"),
 };
+/// `shaders/splat/rasterize_backward_subgroup.wgsl` (subgroup sums, then f32 atomics).
+pub static BACKWARD_SUBGROUP: Shader = Shader {
+    name: "splat/rasterize_backward_subgroup.wgsl",
+    source: include_str!("../../shaders/splat/rasterize_backward_subgroup.wgsl"),
+};
 /// `shaders/splat/rasterize_backward_cas.wgsl` (compare-and-swap).
 pub static BACKWARD_CAS: Shader = Shader {
     name: "splat/rasterize_backward_cas.wgsl",
@@ -79,11 +84,15 @@ crate::kernel_entry!(static TILE_BOUNDS: TileParams = TILES, "tile_bounds";);
 crate::kernel_entry!(static RASTERIZE_FORWARD: RasterParams = RASTERIZE, "rasterize_forward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD: RasterParams = BACKWARD, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_CAS: RasterParams = BACKWARD_CAS, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_SUBGROUP: RasterParams = BACKWARD_SUBGROUP, "rasterize_backward";);
 
 /// How the backward pass adds gradients from many pixels into one splat.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Atomics {
-    /// `atomicAdd` on `atomic<f32>` (the adapter has SHADER_FLOAT32_ATOMIC).
+    /// Summed over each subgroup, then `atomicAdd` on `atomic<f32>` by one
+    /// lane (the adapter has subgroups and SHADER_FLOAT32_ATOMIC).
+    Subgroup,
+    /// `atomicAdd` on `atomic<f32>` per lane (SHADER_FLOAT32_ATOMIC).
     Native,
     /// A compare-and-swap loop on the bits (any adapter).
     CompareExchange,
@@ -125,10 +134,18 @@ impl Rasterizer {
     pub fn new(ctx: &GpuContext, options: RenderOptions) -> Self {
         Self {
             options,
-            atomics: if ctx.features().f32_atomics {
-                Atomics::Native
-            } else {
-                Atomics::CompareExchange
+            // Summing over subgroups first is what gsplat does on CUDA (a warp
+            // sum before each atomic); on llvmpipe the subgroup ops cost more
+            // than the atomics they save (BENCHMARKS.md), so CPU adapters add
+            // per lane.
+            atomics: match (
+                ctx.features().f32_atomics,
+                ctx.features().subgroups,
+                ctx.adapter_class(),
+            ) {
+                (true, true, AdapterClass::Gpu) => Atomics::Subgroup,
+                (true, _, _) => Atomics::Native,
+                _ => Atomics::CompareExchange,
             },
         }
     }
@@ -342,6 +359,7 @@ impl Rasterizer {
             Tensor::uninit(ctx, &[1])?
         };
         let kernel = match self.atomics {
+            Atomics::Subgroup => RASTERIZE_BACKWARD_SUBGROUP.kernel(),
             Atomics::Native => RASTERIZE_BACKWARD.kernel(),
             Atomics::CompareExchange => RASTERIZE_BACKWARD_CAS.kernel(),
         };

@@ -3,7 +3,7 @@
 
 use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
-use splatting_tapir::splat::adam::{Adam, AdamState};
+use splatting_tapir::splat::adam::{Adam, AdamState, Rates};
 use splatting_tapir::splat::loss::{PhotometricLoss, Target};
 
 use super::rel_max;
@@ -88,7 +88,7 @@ fn loss_gradient_matches_finite_differences() {
 
 #[test]
 fn adam_matches_the_reference_across_chunks() {
-    let n = 1000;
+    let n = 1008;
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let mut p: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
@@ -109,8 +109,16 @@ fn adam_matches_the_reference_across_chunks() {
         )
         .unwrap();
         // Chunks of 192 values: several dispatches with aligned offsets.
-        adam.step(ctx(), &pt, &gt, &state, 0.01, t, n, 192).unwrap();
-        adam.reference(&mut p, &g, &mut m, &mut v, 0.01, t);
+        // Rows of 12 values whose first 3 take their own rate (the SH layout).
+        let rates = Rates {
+            lr: 0.01,
+            row: 12,
+            head: 3,
+            head_lr: 0.05,
+        };
+        adam.step(ctx(), &pt, &gt, &state, rates, t, n, 192)
+            .unwrap();
+        adam.reference(&mut p, &g, &mut m, &mut v, rates, t);
     }
     let got: Vec<f64> = pt
         .to_vec(ctx())

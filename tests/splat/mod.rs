@@ -3,6 +3,7 @@
 //! against the reference.
 
 mod loss;
+mod ply;
 mod project;
 mod rasterize;
 mod reference;

@@ -251,7 +251,7 @@ fn render_backward_matches_finite_differences() {
 }
 
 #[test]
-fn compare_and_swap_gradients_equal_native_atomics() {
+fn subgroup_and_compare_and_swap_gradients_equal_native_atomics() {
     let (splats, camera) = random_scene(150, 31);
     let gpu = Splats::upload(ctx(), &splats).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(32);
@@ -259,7 +259,7 @@ fn compare_and_swap_gradients_equal_native_atomics() {
     let v: Vec<f32> = (0..px * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
     let vt = Tensor::from_slice(ctx(), &v, &[px, 5]).unwrap();
     let mut out = Vec::new();
-    for atomics in [Atomics::Native, Atomics::CompareExchange] {
+    for atomics in [Atomics::Native, Atomics::CompareExchange, Atomics::Subgroup] {
         let rast = Rasterizer {
             options: RenderOptions::default(),
             atomics,
@@ -276,5 +276,6 @@ fn compare_and_swap_gradients_equal_native_atomics() {
     }
     // Same terms, summed in another order.
     assert!(rel_max(&out[1], &out[0], 1e-6) < 1e-4);
+    assert!(rel_max(&out[2], &out[0], 1e-6) < 1e-4);
     assert!(out[0].iter().any(|&x| x != 0.0));
 }

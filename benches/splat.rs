@@ -1,0 +1,110 @@
+//! The splat trainer's cost: milliseconds per training step (render, loss,
+//! backward, Adam) and per forward-only render, on random scenes of
+//! `SPLAT_COUNTS` splats (default 100000,500000) at `SPLAT_SIZE` (default
+//! 640x480), SH degree 3, with the per-kernel profile of one step.
+//! `cargo bench --bench splat`.
+
+use std::time::Instant;
+
+use glam::DVec3;
+use splatting_tapir::geometry::{Camera, Pose};
+use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime};
+use splatting_tapir::seeded::unit_f32;
+use splatting_tapir::splat::loss::Target;
+use splatting_tapir::splat::train::{TrainConfig, Trainer};
+use splatting_tapir::splat::{HostSplats, Rasterizer, RenderOptions, SplatCamera, Splats};
+
+fn scene(n: usize, seed: u64) -> HostSplats {
+    let mut s = HostSplats {
+        sh_degree: 3,
+        ..Default::default()
+    };
+    let u = |k: u64| unit_f32(seed, k);
+    for i in 0..n as u64 {
+        let z = 2.0 + 4.0 * u(8 * i);
+        s.means
+            .push([(u(8 * i + 1) - 0.5) * z, (u(8 * i + 2) - 0.5) * 0.75 * z, z]);
+        let ls = -4.5 + 1.5 * u(8 * i + 3);
+        s.log_scales.push([ls, ls + 0.3 * u(8 * i + 4), ls]);
+        s.quats.push([1.0, u(8 * i + 5) - 0.5, 0.0, 0.2]);
+        s.opacity_logits.push(2.0 * u(8 * i + 6) - 1.0);
+        for k in 0..48 {
+            s.sh.push(if k < 3 { u(8 * i + 7) } else { 0.05 });
+        }
+    }
+    s
+}
+
+fn main() {
+    let ctx = GpuContext::new(&ContextOptions::default()).expect("GPU context");
+    println!("{}\n", ctx.describe());
+    let counts: Vec<usize> = std::env::var("SPLAT_COUNTS")
+        .unwrap_or_else(|_| "100000,500000".into())
+        .split(',')
+        .filter_map(|s| s.trim().parse().ok())
+        .collect();
+    let (w, h): (u32, u32) = std::env::var("SPLAT_SIZE")
+        .ok()
+        .and_then(|s| {
+            s.split_once('x')
+                .and_then(|(a, b)| Some((a.parse().ok()?, b.parse().ok()?)))
+        })
+        .unwrap_or((640, 480));
+    let intrinsics = Camera::from_fov(w, h, 60.0);
+    let camera = SplatCamera::from_camera(
+        &intrinsics,
+        &Pose::look_at(
+            DVec3::ZERO,
+            DVec3::new(0.0, 0.0, 1.0),
+            DVec3::new(0.0, -1.0, 0.0),
+        ),
+    );
+    let target = Target::upload(
+        &ctx,
+        &image::RgbImage::from_pixel(w, h, image::Rgb([128, 100, 60])),
+    )
+    .expect("target");
+    println!("| splats | image | render ms | step ms | intersections | bytes/splat |");
+    println!("|---|---|---|---|---|---|");
+    for &n in &counts {
+        let host = scene(n, 1);
+        let splats = Splats::upload(&ctx, &host).expect("upload");
+        let rast = Rasterizer::new(&ctx, RenderOptions::default());
+        let _ = rast.render(&ctx, &splats, &camera).expect("warm-up");
+        ctx.sync().expect("sync");
+        let t = Instant::now();
+        let r = rast.render(&ctx, &splats, &camera).expect("render");
+        ctx.sync().expect("sync");
+        let render_ms = t.elapsed().as_secs_f64() * 1e3;
+        let mut trainer = Trainer::new(&ctx, &host, 5.0, TrainConfig::default()).expect("trainer");
+        trainer
+            .step(&ctx, &camera, &target, false)
+            .expect("warm-up step");
+        ctx.sync().expect("sync");
+        let steps = 3;
+        let t = Instant::now();
+        for _ in 0..steps {
+            trainer.step(&ctx, &camera, &target, false).expect("step");
+        }
+        ctx.sync().expect("sync");
+        let step_ms = t.elapsed().as_secs_f64() * 1e3 / steps as f64;
+        // Parameters 59 floats, Adam 2 x 59, gradients 59, projected 12 + 10, stats 3.
+        let bytes = 4 * (59 * 4 + 22 + 3);
+        println!(
+            "| {n} | {w}x{h} | {render_ms:.0} | {step_ms:.0} | {} | {bytes} |",
+            r.intersections
+        );
+        if n == counts[0] {
+            ctx.set_kernel_profiling(true);
+            trainer
+                .step(&ctx, &camera, &target, false)
+                .expect("profiled step");
+            let times: Vec<KernelTime> = ctx.kernel_profile();
+            ctx.set_kernel_profiling(false);
+            println!(
+                "\nper-kernel profile of one step with {n} splats:\n{}",
+                KernelTime::table(&times)
+            );
+        }
+    }
+}

@@ -1,0 +1,252 @@
+//! `splatting-tapir render`: renders a splat PLY from cameras (a COLMAP
+//! model, a transforms.json, or a TUM trajectory with intrinsics), each view
+//! written as `<out>/<the camera's image name>`, and optionally a smooth
+//! fly-through video through them (ffmpeg).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+
+use anyhow::{bail, Context};
+
+use splatting_tapir::datasets::tum::read_calibration;
+use splatting_tapir::export::{ColmapModel, NerfstudioTransforms};
+use splatting_tapir::fileio::write_png;
+use splatting_tapir::geometry::{Camera, Distortion, Pose, Trajectory};
+use splatting_tapir::gpu::GpuContext;
+use splatting_tapir::splat::path::fly_through;
+use splatting_tapir::splat::{ply, Rasterizer, RenderOptions, SplatCamera, Splats};
+
+/// Options of the `render` command.
+#[derive(clap::Args)]
+pub struct RenderArgs {
+    /// A splat PLY (INRIA layout or SuperSplat compressed).
+    splats: PathBuf,
+    /// Cameras: a COLMAP model folder, a transforms.json, or a TUM trajectory
+    /// (with --intrinsics).
+    #[arg(long)]
+    cameras: PathBuf,
+    /// For a TUM trajectory: a calibration.txt, or fx,fy,cx,cy (OpenCV
+    /// convention) with --size.
+    #[arg(long)]
+    intrinsics: Option<String>,
+    /// Image size WxH for a TUM trajectory.
+    #[arg(long, value_parser = parse_size)]
+    size: Option<(u32, u32)>,
+    /// Output folder.
+    #[arg(long)]
+    out: PathBuf,
+    /// Background colour r,g,b in 0..1 (INRIA's default: black).
+    #[arg(long, value_parser = super::splat::parse_rgb, default_value = "0,0,0")]
+    background: [f32; 3],
+    /// Also render a fly-through through the cameras into this video (ffmpeg).
+    #[arg(long)]
+    video: Option<PathBuf>,
+    /// Frames of the fly-through.
+    #[arg(long, default_value_t = 240)]
+    video_frames: usize,
+}
+
+fn parse_size(s: &str) -> Result<(u32, u32), String> {
+    let (w, h) = s.split_once('x').ok_or("expected WxH")?;
+    Ok((
+        w.parse().map_err(|_| format!("width '{w}'"))?,
+        h.parse().map_err(|_| format!("height '{h}'"))?,
+    ))
+}
+
+/// Named camera views read from `path`.
+fn cameras(a: &RenderArgs) -> anyhow::Result<Vec<(String, Camera, Pose)>> {
+    let path = &a.cameras;
+    if path.is_dir()
+        && [path.join("images.txt"), path.join("sparse/0/images.txt")]
+            .iter()
+            .any(|p| p.exists())
+    {
+        let dir = if path.join("images.txt").exists() {
+            path.clone()
+        } else {
+            path.join("sparse/0")
+        };
+        let m = ColmapModel::read(&dir)?;
+        return m
+            .images
+            .iter()
+            .map(|img| {
+                let cam = m
+                    .cameras
+                    .iter()
+                    .find(|(id, _)| *id == img.camera_id)
+                    .map(|(_, c)| *c)
+                    .with_context(|| {
+                        format!(
+                            "{}: image {} names camera {}, absent from cameras.txt",
+                            dir.display(),
+                            img.name,
+                            img.camera_id
+                        )
+                    })?;
+                Ok((img.name.clone(), cam, img.pose))
+            })
+            .collect();
+    }
+    let json = if path.is_dir() {
+        path.join("transforms.json")
+    } else {
+        path.clone()
+    };
+    if json.extension().is_some_and(|e| e == "json") {
+        let t = NerfstudioTransforms::read(&json)?;
+        return Ok(t
+            .frames
+            .iter()
+            .map(|f| {
+                let name = Path::new(&f.file_path)
+                    .file_name()
+                    .map(|n| n.to_string_lossy().into_owned())
+                    .unwrap_or_else(|| f.file_path.clone());
+                (name, t.camera, f.pose)
+            })
+            .collect());
+    }
+    let traj = Trajectory::read_any(path)?;
+    let Some(spec) = &a.intrinsics else {
+        bail!(
+            "{}: a trajectory needs --intrinsics (calibration.txt, or fx,fy,cx,cy with --size)",
+            path.display()
+        );
+    };
+    let camera = if Path::new(spec).is_file() {
+        let (w, h) = a
+            .size
+            .context("--size WxH is needed with a calibration.txt")?;
+        read_calibration(Path::new(spec), w, h)?
+    } else {
+        let v: Vec<f64> = spec
+            .split(',')
+            .map(|x| x.trim().parse::<f64>())
+            .collect::<Result<_, _>>()
+            .with_context(|| format!("--intrinsics '{spec}': expected a file or fx,fy,cx,cy"))?;
+        let [fx, fy, cx, cy] = v[..] else {
+            bail!("--intrinsics '{spec}': expected fx,fy,cx,cy");
+        };
+        let (width, height) = a
+            .size
+            .context("--size WxH is needed with --intrinsics fx,fy,cx,cy")?;
+        Camera {
+            width,
+            height,
+            fx,
+            fy,
+            cx,
+            cy,
+            distortion: Distortion::default(),
+        }
+    };
+    Ok(traj
+        .poses
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (format!("frame_{i:06}.png"), camera, *p))
+        .collect())
+}
+
+/// Runs the command.
+pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
+    let host = ply::read_ply(&a.splats)?;
+    let views = cameras(&a)?;
+    if views.is_empty() {
+        bail!("{}: no cameras", a.cameras.display());
+    }
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let splats = Splats::upload(ctx, &host)?;
+    let rast = Rasterizer::new(
+        ctx,
+        RenderOptions {
+            background: a.background,
+            ..RenderOptions::default()
+        },
+    );
+    for (name, camera, pose) in &views {
+        if !camera.distortion.is_none() {
+            log::warn!(
+                "{name}: the camera's distortion is ignored (splats render through a pinhole)"
+            );
+        }
+        let (_, img) = super::splat::render_view(
+            ctx,
+            &rast,
+            &splats,
+            &SplatCamera::from_camera(&camera.pinhole(), pose),
+        )?;
+        let file = Path::new(name)
+            .file_name()
+            .map(PathBuf::from)
+            .unwrap_or_else(|| PathBuf::from(name));
+        write_png(&a.out.join(file).with_extension("png"), &img)?;
+    }
+    println!(
+        "{} views of {} splats rendered to {}",
+        views.len(),
+        host.len(),
+        a.out.display()
+    );
+    if let Some(video) = &a.video {
+        let camera = views[0].1.pinhole();
+        let keys: Vec<Pose> = views.iter().map(|v| v.2).collect();
+        let path = fly_through(&keys, a.video_frames.max(2));
+        write_video(ctx, &rast, &splats, &camera, &path, video)?;
+        println!("fly-through of {} frames: {}", path.len(), video.display());
+    }
+    Ok(())
+}
+
+/// Renders `path` through `camera` and encodes it with ffmpeg (H.264, 30 fps)
+/// into `video`, written under a temporary name and renamed when complete.
+pub fn write_video(
+    ctx: &GpuContext,
+    rast: &Rasterizer,
+    splats: &Splats,
+    camera: &Camera,
+    path: &[Pose],
+    video: &Path,
+) -> anyhow::Result<()> {
+    // H.264 in yuv420p needs even sizes.
+    let (w, h) = (camera.width & !1, camera.height & !1);
+    let tmp = video.with_extension("partial.mp4");
+    let mut child = Command::new("ffmpeg")
+        .args([
+            "-y",
+            "-loglevel",
+            "error",
+            "-f",
+            "rawvideo",
+            "-pix_fmt",
+            "rgb24",
+            "-s",
+        ])
+        .arg(format!("{w}x{h}"))
+        .args([
+            "-r", "30", "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p",
+        ])
+        .arg(&tmp)
+        .stdin(Stdio::piped())
+        .spawn()
+        .context("the fly-through needs ffmpeg on the PATH (install it, or leave out --video)")?;
+    let mut stdin = child.stdin.take().context("ffmpeg's stdin")?;
+    for pose in path {
+        let (_, img) =
+            super::splat::render_view(ctx, rast, splats, &SplatCamera::from_camera(camera, pose))?;
+        let cropped = image::imageops::crop_imm(&img, 0, 0, w, h).to_image();
+        stdin
+            .write_all(cropped.as_raw())
+            .context("writing frames to ffmpeg")?;
+    }
+    drop(stdin);
+    let status = child.wait()?;
+    if !status.success() {
+        bail!("ffmpeg failed ({status}) writing {}", video.display());
+    }
+    std::fs::rename(&tmp, video).with_context(|| format!("renaming to {}", video.display()))?;
+    Ok(())
+}

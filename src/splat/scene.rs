@@ -1,0 +1,299 @@
+//! Posed training images for the splat trainer, from a TUM RGB-D folder
+//! (poses from `groundtruth.txt`, initial points from the depth maps), a
+//! COLMAP text model, or a nerfstudio `transforms.json`. Distorted images
+//! are undistorted into the pinhole camera first (the rasterizer is a
+//! pinhole), and every camera leaves here in the splat convention
+//! ([`SplatCamera`]: pixel centres at +0.5).
+
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+use image::RgbImage;
+
+use super::camera::SplatCamera;
+use crate::datasets::TumDataset;
+use crate::export::{ColmapModel, NerfstudioTransforms};
+use crate::fileio::FileError;
+use crate::geometry::camera::undistort_image;
+use crate::geometry::{Camera, Pose};
+
+/// One posed image.
+#[derive(Clone, Debug)]
+pub struct View {
+    /// The image's file stem (held-out renders are named after it).
+    pub name: String,
+    /// Its camera.
+    pub camera: SplatCamera,
+    /// The pixels (undistorted, downscaled).
+    pub image: RgbImage,
+}
+
+/// Training views, an initial coloured point cloud, and the scene's extent.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    /// Every view, in input order.
+    pub views: Vec<View>,
+    /// Points to initialise splats from (may be empty: random init).
+    pub points: Vec<(DVec3, [f32; 3])>,
+    /// INRIA's camera extent: 1.1 × the largest distance of a camera
+    /// centre from their mean.
+    pub extent: f32,
+}
+
+/// Which input a path is.
+#[derive(Clone, Debug, PartialEq)]
+pub enum SceneSource {
+    /// A TUM RGB-D folder (`rgb.txt`).
+    Tum(PathBuf),
+    /// A COLMAP text model folder (`cameras.txt`, `images.txt`,
+    /// `points3D.txt`) and the folder of its images.
+    Colmap {
+        /// The model.
+        model: PathBuf,
+        /// The images.
+        images: PathBuf,
+    },
+    /// A nerfstudio `transforms.json`.
+    Transforms(PathBuf),
+}
+
+impl SceneSource {
+    /// Tells the input apart by its files; `images` overrides where a COLMAP
+    /// model's images are (default: `images/` beside `sparse/`, or beside
+    /// the model).
+    pub fn detect(input: &Path, images: Option<&Path>) -> Result<Self, FileError> {
+        if input.is_file() {
+            return Ok(SceneSource::Transforms(input.to_path_buf()));
+        }
+        if input.join("transforms.json").is_file() {
+            return Ok(SceneSource::Transforms(input.join("transforms.json")));
+        }
+        if input.join("rgb.txt").is_file() {
+            return Ok(SceneSource::Tum(input.to_path_buf()));
+        }
+        for model in [
+            input.to_path_buf(),
+            input.join("sparse/0"),
+            input.join("sparse"),
+        ] {
+            if model.join("images.txt").is_file() {
+                let images = match images {
+                    Some(p) => p.to_path_buf(),
+                    None => [input.join("images"), model.join("images")]
+                        .into_iter()
+                        .find(|p| p.is_dir())
+                        .unwrap_or_else(|| input.join("images")),
+                };
+                return Ok(SceneSource::Colmap { model, images });
+            }
+        }
+        Err(FileError::invalid(
+            input,
+            "not a scene: expected a TUM RGB-D folder (rgb.txt), a COLMAP text model \
+             (cameras.txt, images.txt, points3D.txt, also under sparse/0), or a nerfstudio \
+             transforms.json",
+        ))
+    }
+}
+
+fn stem(name: &str) -> String {
+    Path::new(name)
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| name.to_string())
+}
+
+fn read_image(path: &Path) -> Result<RgbImage, FileError> {
+    Ok(image::open(path)
+        .map_err(|e| FileError::invalid(path, format!("cannot read image: {e}")))?
+        .to_rgb8())
+}
+
+/// The view of `image` taken by `camera` at `pose`: undistorted into the
+/// pinhole, downscaled by `factor`.
+fn make_view(name: String, image: RgbImage, camera: &Camera, pose: &Pose, factor: usize) -> View {
+    let pinhole = camera.pinhole();
+    let image = if camera.distortion.is_none() {
+        image
+    } else {
+        undistort_image(&image, camera, &pinhole)
+    };
+    let full = SplatCamera::from_camera(&pinhole, pose);
+    let camera = full.downscaled(factor);
+    let image = if factor > 1 {
+        image::imageops::resize(
+            &image,
+            camera.size.width as u32,
+            camera.size.height as u32,
+            image::imageops::FilterType::Triangle,
+        )
+    } else {
+        image
+    };
+    View {
+        name,
+        camera,
+        image,
+    }
+}
+
+impl Scene {
+    /// Reads a scene from `source`, images downscaled `factor` times; at
+    /// most `max_points` initial points.
+    pub fn load(source: &SceneSource, factor: usize, max_points: usize) -> Result<Self, FileError> {
+        let mut scene = match source {
+            SceneSource::Tum(root) => Self::from_tum(root, factor, max_points)?,
+            SceneSource::Colmap { model, images } => {
+                let m = ColmapModel::read(model)?;
+                let mut views = Vec::new();
+                for img in &m.images {
+                    let camera = m
+                        .cameras
+                        .iter()
+                        .find(|(id, _)| *id == img.camera_id)
+                        .map(|(_, c)| c)
+                        .ok_or_else(|| {
+                            FileError::invalid(
+                                &model.join("images.txt"),
+                                format!(
+                                    "image {} names camera {}, which cameras.txt lacks",
+                                    img.name, img.camera_id
+                                ),
+                            )
+                        })?;
+                    let pixels = read_image(&images.join(&img.name))?;
+                    views.push(make_view(
+                        stem(&img.name),
+                        pixels,
+                        camera,
+                        &img.pose,
+                        factor,
+                    ));
+                }
+                let points = m
+                    .points
+                    .iter()
+                    .map(|p| (p.position, p.color.map(|c| c as f32 / 255.0)))
+                    .collect();
+                Self::new(views, points)
+            }
+            SceneSource::Transforms(path) => {
+                let t = NerfstudioTransforms::read(path)?;
+                let dir = path.parent().unwrap_or(Path::new("."));
+                let mut views = Vec::new();
+                for f in &t.frames {
+                    let pixels = read_image(&dir.join(&f.file_path))?;
+                    views.push(make_view(
+                        stem(&f.file_path),
+                        pixels,
+                        &t.camera,
+                        &f.pose,
+                        factor,
+                    ));
+                }
+                let points = match &t.ply_file_path {
+                    Some(p) => crate::export::ply::read(&dir.join(p))?
+                        .iter()
+                        .map(|q| (q.position.as_dvec3(), q.color.map(|c| c as f32 / 255.0)))
+                        .collect(),
+                    None => Vec::new(),
+                };
+                Self::new(views, points)
+            }
+        };
+        subsample(&mut scene.points, max_points);
+        Ok(scene)
+    }
+
+    fn new(views: Vec<View>, points: Vec<(DVec3, [f32; 3])>) -> Self {
+        let extent = camera_extent(&views);
+        Self {
+            views,
+            points,
+            extent,
+        }
+    }
+
+    fn from_tum(root: &Path, factor: usize, max_points: usize) -> Result<Self, FileError> {
+        let data = TumDataset::open(root)?;
+        let camera = data.camera;
+        let mut views = Vec::new();
+        let mut depth_frames = Vec::new();
+        for (i, f) in data.frames.iter().enumerate() {
+            let Some(pose) = f.pose else {
+                continue;
+            };
+            let image = data.read_rgb(i)?;
+            if f.depth.is_some() {
+                depth_frames.push((i, pose, image.clone()));
+            }
+            views.push(make_view(
+                stem(&f.rgb.to_string_lossy()),
+                image,
+                &camera,
+                &pose,
+                factor,
+            ));
+        }
+        if views.is_empty() {
+            return Err(FileError::invalid(
+                &root.join("groundtruth.txt"),
+                "no frame has a ground-truth pose: training needs posed frames",
+            ));
+        }
+        // Initial points from the depth maps of a spread of frames.
+        let per_frame = max_points / depth_frames.len().clamp(1, 12);
+        let stride = depth_frames.len().div_ceil(12).max(1);
+        let mut points = Vec::new();
+        for (i, pose, image) in depth_frames.iter().step_by(stride) {
+            let Some(depth) = data.read_depth(*i)? else {
+                continue;
+            };
+            let (w, h) = (depth.width, depth.height);
+            let step = ((w * h) as f64 / per_frame.max(1) as f64)
+                .sqrt()
+                .ceil()
+                .max(1.0) as usize;
+            for y in (step / 2..h).step_by(step) {
+                for x in (step / 2..w).step_by(step) {
+                    let z = depth.at(x, y) as f64;
+                    let Some(p) = camera.lift(glam::DVec2::new(x as f64, y as f64), z) else {
+                        continue;
+                    };
+                    let world = pose.rotation * p + pose.translation;
+                    let c = image.get_pixel(x as u32, y as u32).0;
+                    points.push((world, c.map(|v| v as f32 / 255.0)));
+                }
+            }
+        }
+        Ok(Self::new(views, points))
+    }
+
+    /// Indices of the training and held-out views: every `every`-th view
+    /// (0, every, 2·every, …) is held out, as 3DGS papers do; 0 holds out none.
+    pub fn split(&self, every: usize) -> (Vec<usize>, Vec<usize>) {
+        (0..self.views.len()).partition(|&i| every == 0 || i % every != 0)
+    }
+}
+
+/// INRIA's `cameras_extent`: 1.1 × the largest distance from the mean
+/// camera centre (at least a small positive value).
+pub fn camera_extent(views: &[View]) -> f32 {
+    if views.is_empty() {
+        return 1.0;
+    }
+    let centres: Vec<DVec3> = views.iter().map(|v| v.camera.centre()).collect();
+    let mean = centres.iter().sum::<DVec3>() / centres.len() as f64;
+    let r = centres.iter().map(|c| c.distance(mean)).fold(0.0, f64::max);
+    (1.1 * r).max(1e-3) as f32
+}
+
+/// Keeps an even spread of at most `max` points (every k-th).
+fn subsample(points: &mut Vec<(DVec3, [f32; 3])>, max: usize) {
+    if points.len() > max && max > 0 {
+        let step = points.len() as f64 / max as f64;
+        *points = (0..max)
+            .map(|i| points[(i as f64 * step) as usize])
+            .collect();
+    }
+}
