@@ -7,6 +7,7 @@ mod ply;
 mod project;
 mod rasterize;
 mod reference;
+mod train;
 
 use std::collections::HashMap;
 use std::path::Path;

@@ -1,0 +1,211 @@
+//! The trainer on a synthetic scene with exact poses: held-out PSNR must rise
+//! from a grey start well above what the start gives; densification and the
+//! MCMC relocation change the set as their rules say; a checkpoint resumes.
+
+use glam::DVec3;
+use splatting_tapir::splat::loss::Target;
+use splatting_tapir::splat::metrics::{psnr, to_unit};
+use splatting_tapir::splat::scene::{Scene, SceneSource};
+use splatting_tapir::splat::train::{
+    relocated, view_for_step, DefaultStrategy, McmcStrategy, Strategy, TrainConfig, Trainer,
+};
+use splatting_tapir::splat::{checkpoint, HostSplats, Rasterizer, Splats};
+use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
+
+use crate::common::ctx;
+
+fn synth_scene(dir: &std::path::Path, frames: usize) -> Scene {
+    let options = SynthOptions {
+        scene: SceneKind::TexturedRoom,
+        frames,
+        width: 80,
+        height: 60,
+        distortion: false,
+        corrupt_depth: false,
+    };
+    let summary = write_sequence(&dir.join("room"), &options).unwrap();
+    Scene::load(&SceneSource::Tum(summary.root), 1, 6000).unwrap()
+}
+
+fn held_out_psnr(trainer: &Trainer, scene: &Scene, test: &[usize]) -> f64 {
+    let rast: Rasterizer = trainer.rasterizer(ctx());
+    let mut total = 0.0;
+    for &i in test {
+        let v = &scene.views[i];
+        let r = rast.render(ctx(), trainer.splats(), &v.camera).unwrap();
+        let rgb: Vec<f64> = r
+            .rgb
+            .to_vec(ctx())
+            .unwrap()
+            .iter()
+            .map(|&x| x as f64)
+            .collect();
+        total += psnr(&rgb, &to_unit(&v.image));
+    }
+    total / test.len() as f64
+}
+
+/// Trains `steps` steps over the training views.
+fn train(trainer: &mut Trainer, scene: &Scene, train: &[usize], targets: &[Target], steps: usize) {
+    for _ in 0..steps {
+        let k = view_for_step(trainer.config.seed, trainer.steps(), train.len());
+        trainer
+            .step(ctx(), &scene.views[train[k]].camera, &targets[k], false)
+            .unwrap();
+    }
+}
+
+#[test]
+fn held_out_psnr_rises_from_a_grey_start() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = synth_scene(dir.path(), 24);
+    let (train_ids, test) = scene.split(8);
+    assert_eq!(test, vec![0, 8, 16]);
+    // Geometry from the depth points, colour unknown (all grey): the PSNR
+    // has to come from training, not from the initialisation.
+    let grey: Vec<(DVec3, [f32; 3])> = scene.points.iter().map(|p| (p.0, [0.5; 3])).collect();
+    let init = HostSplats::from_points(&grey, 0);
+    let config = TrainConfig {
+        iterations: 400,
+        sh_degree: 1,
+        sh_every: 200,
+        strategy: Strategy::Default(DefaultStrategy {
+            refine_start: 100,
+            refine_every: 100,
+            ..DefaultStrategy::default()
+        }),
+        ..TrainConfig::default()
+    };
+    let mut trainer = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+    let targets: Vec<Target> = train_ids
+        .iter()
+        .map(|&i| Target::upload(ctx(), &scene.views[i].image).unwrap())
+        .collect();
+    let before = held_out_psnr(&trainer, &scene, &test);
+    train(&mut trainer, &scene, &train_ids, &targets, 400);
+    let after = held_out_psnr(&trainer, &scene, &test);
+    eprintln!(
+        "held-out PSNR {before:.2} -> {after:.2} dB, {} -> {} splats",
+        init.len(),
+        trainer.splats().len
+    );
+    assert!(
+        before < 16.0,
+        "the grey start is already good ({before:.2} dB)"
+    );
+    assert!(
+        after > 24.0,
+        "held-out PSNR only {after:.2} dB after 400 steps"
+    );
+    assert_ne!(trainer.splats().len, init.len(), "densification never ran");
+}
+
+#[test]
+fn a_resumed_run_continues_where_the_checkpoint_stopped() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = synth_scene(dir.path(), 8);
+    let (train_ids, _) = scene.split(0);
+    let init = HostSplats::from_points(&scene.points, 0);
+    let config = TrainConfig {
+        iterations: 40,
+        ..TrainConfig::default()
+    };
+    let targets: Vec<Target> = train_ids
+        .iter()
+        .map(|&i| Target::upload(ctx(), &scene.views[i].image).unwrap())
+        .collect();
+    let mut straight = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+    train(&mut straight, &scene, &train_ids, &targets, 20);
+    let mut first = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+    train(&mut first, &scene, &train_ids, &targets, 10);
+    let path = dir.path().join("checkpoint.safetensors");
+    checkpoint::save(&path, &first.state(ctx()).unwrap()).unwrap();
+    let state = checkpoint::load(&path).unwrap();
+    assert_eq!(
+        state,
+        first.state(ctx()).unwrap(),
+        "the checkpoint round-trips"
+    );
+    let mut resumed = Trainer::resume(ctx(), &state, scene.extent, config).unwrap();
+    assert_eq!(resumed.steps(), 10);
+    train(&mut resumed, &scene, &train_ids, &targets, 10);
+    let a = straight.splats().download(ctx()).unwrap();
+    let b = resumed.splats().download(ctx()).unwrap();
+    // Float atomics add in any order: equal up to rounding.
+    let diff = a
+        .means
+        .iter()
+        .flatten()
+        .zip(b.means.iter().flatten())
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0f32, f32::max);
+    assert!(diff < 1e-4, "resumed means differ by {diff}");
+    // A damaged checkpoint is refused with the file named.
+    std::fs::write(&path, b"not a checkpoint").unwrap();
+    let e = checkpoint::load(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("checkpoint.safetensors") && e.contains("delete it"),
+        "{e}"
+    );
+}
+
+#[test]
+fn mcmc_keeps_the_budget_and_relocation_preserves_opacity() {
+    for (o, k) in [(0.3f64, 1usize), (0.7, 2), (0.95, 5)] {
+        let (o_new, factor) = relocated(o, k);
+        assert!(
+            (1.0 - (1.0 - o_new).powi(k as i32) - o).abs() < 1e-12,
+            "composite opacity"
+        );
+        if k == 1 {
+            assert!((o_new - o).abs() < 1e-15 && (factor - 1.0).abs() < 1e-12);
+        } else {
+            assert!(factor > 0.0 && factor.is_finite());
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let scene = synth_scene(dir.path(), 8);
+    let (train_ids, _) = scene.split(0);
+    let mut init = HostSplats::from_points(&scene.points, 0);
+    // A third of the splats dead from the start.
+    for (i, l) in init.opacity_logits.iter_mut().enumerate() {
+        if i % 3 == 0 {
+            *l = -9.0;
+        }
+    }
+    let cap = init.len() + init.len() / 40;
+    let config = TrainConfig {
+        iterations: 1000,
+        strategy: Strategy::Mcmc(McmcStrategy {
+            cap,
+            refine_start: 20,
+            refine_every: 20,
+            ..McmcStrategy::default()
+        }),
+        ..TrainConfig::default()
+    };
+    let targets: Vec<Target> = train_ids
+        .iter()
+        .map(|&i| Target::upload(ctx(), &scene.views[i].image).unwrap())
+        .collect();
+    let mut trainer = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+    train(&mut trainer, &scene, &train_ids, &targets, 60);
+    let host = trainer.splats().download(ctx()).unwrap();
+    assert!(
+        host.len() <= cap,
+        "{} splats over the cap {cap}",
+        host.len()
+    );
+    assert!(host.len() > init.len(), "the set never grew");
+    let dead = host
+        .opacity_logits
+        .iter()
+        .filter(|&&l| 1.0 / (1.0 + (-l).exp()) < 0.005)
+        .count();
+    assert!(
+        dead < init.len() / 10,
+        "{dead} dead splats were not relocated"
+    );
+    let gpu = Splats::upload(ctx(), &host).unwrap();
+    assert_eq!(gpu.len, host.len());
+}
