@@ -66,3 +66,69 @@ pub fn assert_close(got: &HostTensor, want: &HostTensor, tol: f32, what: &str) {
 
 /// The engine's tolerance for fp32 paths, relative to the output's max magnitude.
 pub const TOL: f32 = 1e-4;
+
+/// One fixture file: f32 / i32 / i64 tensors as f64, and its metadata.
+pub struct Fixture {
+    pub tensors: std::collections::HashMap<String, (Vec<usize>, Vec<f64>)>,
+    pub meta: std::collections::HashMap<String, String>,
+}
+
+impl Fixture {
+    /// Loads `tests/fixtures/<family>/<name>.safetensors`.
+    pub fn load_from(family: &str, name: &str) -> Self {
+        let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("tests/fixtures")
+            .join(family)
+            .join(format!("{name}.safetensors"));
+        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
+        let meta = header.metadata().clone().unwrap_or_default();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let mut tensors = std::collections::HashMap::new();
+        for (name, view) in st.tensors() {
+            let data = view.data();
+            let values: Vec<f64> = match view.dtype() {
+                safetensors::Dtype::F32 => data
+                    .chunks_exact(4)
+                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
+                    .collect(),
+                safetensors::Dtype::F64 => data
+                    .chunks_exact(8)
+                    .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
+                    .collect(),
+                safetensors::Dtype::I32 => data
+                    .chunks_exact(4)
+                    .map(|c| i32::from_le_bytes(c.try_into().unwrap()) as f64)
+                    .collect(),
+                safetensors::Dtype::U8 => data.iter().map(|&v| v as f64).collect(),
+                safetensors::Dtype::I16 => data
+                    .chunks_exact(2)
+                    .map(|c| i16::from_le_bytes(c.try_into().unwrap()) as f64)
+                    .collect(),
+                safetensors::Dtype::I64 => data
+                    .chunks_exact(8)
+                    .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64)
+                    .collect(),
+                other => panic!("{name}: dtype {other:?}"),
+            };
+            tensors.insert(name.to_string(), (view.shape().to_vec(), values));
+        }
+        Self { tensors, meta }
+    }
+
+    pub fn get(&self, name: &str) -> &[f64] {
+        &self
+            .tensors
+            .get(name)
+            .unwrap_or_else(|| panic!("no tensor {name}"))
+            .1
+    }
+
+    pub fn meta(&self, key: &str) -> f64 {
+        let v = &self.meta[key];
+        match v.split_once('/') {
+            Some((a, b)) => a.parse::<f64>().unwrap() / b.parse::<f64>().unwrap(),
+            None => v.parse().unwrap_or_else(|_| panic!("{key} = {v}")),
+        }
+    }
+}

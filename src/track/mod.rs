@@ -14,6 +14,7 @@ pub mod backbone;
 pub mod config;
 pub mod cost_volume;
 pub mod files;
+pub mod klt;
 pub mod online;
 pub mod overlay;
 pub mod points;

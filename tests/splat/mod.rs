@@ -9,69 +9,16 @@ mod rasterize;
 mod reference;
 mod train;
 
-use std::collections::HashMap;
-use std::path::Path;
-
 use glam::{DMat3, DVec3};
 use splatting_tapir::geometry::ImageSize;
 use splatting_tapir::splat::{HostSplats, SplatCamera};
 
-/// One fixture file: f32 / i32 / i64 tensors as f64, and its metadata.
-pub(super) struct Fixture {
-    pub tensors: HashMap<String, (Vec<usize>, Vec<f64>)>,
-    pub meta: HashMap<String, String>,
-}
+pub(super) use crate::common::Fixture;
 
 impl Fixture {
+    /// A splat fixture.
     pub fn load(name: &str) -> Self {
-        let path = Path::new(env!("CARGO_MANIFEST_DIR"))
-            .join("tests/fixtures/splat")
-            .join(format!("{name}.safetensors"));
-        let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).unwrap();
-        let meta = header.metadata().clone().unwrap_or_default();
-        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let mut tensors = HashMap::new();
-        for (name, view) in st.tensors() {
-            let data = view.data();
-            let values: Vec<f64> = match view.dtype() {
-                safetensors::Dtype::F32 => data
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes(c.try_into().unwrap()) as f64)
-                    .collect(),
-                safetensors::Dtype::F64 => data
-                    .chunks_exact(8)
-                    .map(|c| f64::from_le_bytes(c.try_into().unwrap()))
-                    .collect(),
-                safetensors::Dtype::I32 => data
-                    .chunks_exact(4)
-                    .map(|c| i32::from_le_bytes(c.try_into().unwrap()) as f64)
-                    .collect(),
-                safetensors::Dtype::I64 => data
-                    .chunks_exact(8)
-                    .map(|c| i64::from_le_bytes(c.try_into().unwrap()) as f64)
-                    .collect(),
-                other => panic!("{name}: dtype {other:?}"),
-            };
-            tensors.insert(name.to_string(), (view.shape().to_vec(), values));
-        }
-        Self { tensors, meta }
-    }
-
-    pub fn get(&self, name: &str) -> &[f64] {
-        &self
-            .tensors
-            .get(name)
-            .unwrap_or_else(|| panic!("no tensor {name}"))
-            .1
-    }
-
-    pub fn meta(&self, key: &str) -> f64 {
-        let v = &self.meta[key];
-        match v.split_once('/') {
-            Some((a, b)) => a.parse::<f64>().unwrap() / b.parse::<f64>().unwrap(),
-            None => v.parse().unwrap_or_else(|_| panic!("{key} = {v}")),
-        }
+        Self::load_from("splat", name)
     }
 
     /// The camera of a projection fixture.

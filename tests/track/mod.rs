@@ -5,6 +5,7 @@
 mod cli;
 mod config;
 mod kernels;
+mod klt;
 mod online;
 mod parity;
 mod points;

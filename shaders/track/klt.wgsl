@@ -1,0 +1,311 @@
+// Pyramidal Lucas-Kanade (Bouguet's, as OpenCV's calcOpticalFlowPyrLK) and
+// the Shi-Tomasi corner measure. The window samples are rounded as
+// OpenCV's fixed-point code rounds them (14-bit bilinear weights, 5
+// fractional bits of intensity); its float sums run in another order, so
+// positions agree to about 1e-3 px, not bit for bit.
+// Coordinates here are OpenCV's: (0, 0) is the top-left pixel's centre.
+// CPU twin: src/track/klt/reference.rs.
+//#include "common/grid.wgsl"
+
+override WG: u32 = 64u;
+
+struct KltParams {
+    // Size of the level (or image) the entry works on, and of its source.
+    width: u32,
+    height: u32,
+    src_width: u32,
+    src_height: u32,
+    n: u32,
+    level: u32,
+    win: u32,
+    iterations: u32,
+    eps2: f32,
+    min_eig: f32,
+    last_level: u32,
+    _pad: u32,
+}
+
+@group(0) @binding(0) var<uniform> p: KltParams;
+@group(0) @binding(1) var<storage, read> rgba: array<u32>;
+@group(0) @binding(2) var<storage, read> src: array<f32>;
+@group(0) @binding(3) var<storage, read_write> dst: array<f32>;
+@group(0) @binding(4) var<storage, read_write> dst2: array<f32>;
+// LK: the previous frame's level and derivatives, the next frame's level.
+@group(0) @binding(5) var<storage, read> prev_img: array<f32>;
+@group(0) @binding(6) var<storage, read> prev_dx: array<f32>;
+@group(0) @binding(7) var<storage, read> prev_dy: array<f32>;
+@group(0) @binding(8) var<storage, read> next_img: array<f32>;
+// Per point: the point in the previous frame (level-0 pixels), the guess
+// in the next (level-0 pixels, updated in place), status (1 tracking).
+@group(0) @binding(9) var<storage, read> prev_pts: array<vec2<f32>>;
+@group(0) @binding(10) var<storage, read_write> next_pts: array<vec2<f32>>;
+@group(0) @binding(11) var<storage, read_write> status: array<u32>;
+
+fn reflect101(i: i32, n: i32) -> i32 {
+    if n == 1 {
+        return 0;
+    }
+    var j = i;
+    if j < 0 {
+        j = -j;
+    }
+    let period = 2 * (n - 1);
+    j = j % period;
+    if j >= n {
+        j = period - j;
+    }
+    return j;
+}
+
+// OpenCV 5's RGB2GRAY: (9798 R + 19235 G + 3735 B + 16384) >> 15 (OpenCV 4
+// used 14 bits, 4899/9617/1868, and differs on 0.3% of colours).
+@compute @workgroup_size(WG)
+fn grey(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= p.width * p.height {
+        return;
+    }
+    let w = rgba[i];
+    let r = w & 0xffu;
+    let g = (w >> 8u) & 0xffu;
+    let b = (w >> 16u) & 0xffu;
+    dst[i] = f32((9798u * r + 19235u * g + 3735u * b + 16384u) >> 15u);
+}
+
+// cv::pyrDown: the 5x5 kernel (1 4 6 4 1)²/256 at even source pixels,
+// reflect-101 borders, rounded to an integer as the uint8 result is.
+@compute @workgroup_size(WG)
+fn pyr_down(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= p.width * p.height {
+        return;
+    }
+    let x = i32(i % p.width);
+    let y = i32(i / p.width);
+    let k = array<f32, 5>(1.0, 4.0, 6.0, 4.0, 1.0);
+    let sw = i32(p.src_width);
+    let sh = i32(p.src_height);
+    var sum = 0.0;
+    for (var dy = 0; dy < 5; dy++) {
+        let sy = reflect101(2 * y + dy - 2, sh);
+        var row = 0.0;
+        for (var dx = 0; dx < 5; dx++) {
+            let sx = reflect101(2 * x + dx - 2, sw);
+            row += k[dx] * src[u32(sy * sw + sx)];
+        }
+        sum += k[dy] * row;
+    }
+    dst[i] = floor((sum + 128.0) / 256.0);
+}
+
+// 3x3 Scharr derivatives (3 10 3), reflect-101 inside the image, in
+// OpenCV's units (about 32 x the intensity gradient).
+@compute @workgroup_size(WG)
+fn scharr(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= p.width * p.height {
+        return;
+    }
+    let w = i32(p.width);
+    let h = i32(p.height);
+    let x = i32(i % p.width);
+    let y = i32(i / p.width);
+    let xm = reflect101(x - 1, w);
+    let xp = reflect101(x + 1, w);
+    let ym = reflect101(y - 1, h);
+    let yp = reflect101(y + 1, h);
+    dst[i] = 3.0 * (src[u32(ym * w + xp)] - src[u32(ym * w + xm)])
+        + 10.0 * (src[u32(y * w + xp)] - src[u32(y * w + xm)])
+        + 3.0 * (src[u32(yp * w + xp)] - src[u32(yp * w + xm)]);
+    dst2[i] = 3.0 * (src[u32(yp * w + xm)] - src[u32(ym * w + xm)])
+        + 10.0 * (src[u32(yp * w + x)] - src[u32(ym * w + x)])
+        + 3.0 * (src[u32(yp * w + xp)] - src[u32(ym * w + xp)]);
+}
+
+// OpenCV scales the Gram matrix and the mismatch vector by 2^-20.
+const FLT_SCALE: f32 = 9.5367431640625e-7;
+
+const PREV: u32 = 0u;
+const NEXT: u32 = 1u;
+const PREV_DX: u32 = 2u;
+const PREV_DY: u32 = 3u;
+
+// WGSL passes no storage pointers to functions: the buffer is chosen by a
+// constant at each call site.
+fn fetch(which: u32, at: u32) -> i32 {
+    switch which {
+        case 0u: { return i32(prev_img[at]); }
+        case 1u: { return i32(next_img[at]); }
+        case 2u: { return i32(prev_dx[at]); }
+        default: { return i32(prev_dy[at]); }
+    }
+}
+
+// OpenCV's bilinear weights in 14-bit fixed point, the last one taking the
+// rounding remainder.
+fn weights(f: vec2<f32>) -> vec4<i32> {
+    let w00 = i32(round((1.0 - f.x) * (1.0 - f.y) * 16384.0));
+    let w01 = i32(round(f.x * (1.0 - f.y) * 16384.0));
+    let w10 = i32(round((1.0 - f.x) * f.y * 16384.0));
+    return vec4<i32>(w00, w01, w10, 16384 - w00 - w01 - w10);
+}
+
+// Σ w·I of the four neighbours of (x0, y0): intensities reflect-101 beyond
+// the image (OpenCV pads its pyramid so).
+fn image_sum(which: u32, x0: i32, y0: i32, w4: vec4<i32>, w: i32, h: i32) -> i32 {
+    let xa = reflect101(x0, w);
+    let xb = reflect101(x0 + 1, w);
+    let ya = reflect101(y0, h);
+    let yb = reflect101(y0 + 1, h);
+    return w4.x * fetch(which, u32(ya * w + xa)) + w4.y * fetch(which, u32(ya * w + xb))
+        + w4.z * fetch(which, u32(yb * w + xa)) + w4.w * fetch(which, u32(yb * w + xb));
+}
+
+// Derivatives are 0 outside the image (OpenCV pads them with zeros).
+fn deriv_at(which: u32, x: i32, y: i32, w: i32, h: i32) -> i32 {
+    if x < 0 || y < 0 || x >= w || y >= h {
+        return 0;
+    }
+    return fetch(which, u32(y * w + x));
+}
+
+fn deriv_sum(which: u32, x0: i32, y0: i32, w4: vec4<i32>, w: i32, h: i32) -> i32 {
+    return w4.x * deriv_at(which, x0, y0, w, h) + w4.y * deriv_at(which, x0 + 1, y0, w, h)
+        + w4.z * deriv_at(which, x0, y0 + 1, w, h) + w4.w * deriv_at(which, x0 + 1, y0 + 1, w, h);
+}
+
+// The previous frame's window sample k: intensity with 5 fractional bits
+// and the two derivatives, rounded as OpenCV's integer code rounds them.
+fn prev_sample(ip: vec2<i32>, x: i32, y: i32, w4: vec4<i32>, w: i32, h: i32) -> vec3<f32> {
+    let ival = (image_sum(PREV, ip.x + x, ip.y + y, w4, w, h) + 256) >> 9u;
+    let ix = (deriv_sum(PREV_DX, ip.x + x, ip.y + y, w4, w, h) + 8192) >> 14u;
+    let iy = (deriv_sum(PREV_DY, ip.x + x, ip.y + y, w4, w, h) + 8192) >> 14u;
+    return vec3<f32>(f32(ival), f32(ix), f32(iy));
+}
+
+// One pyramid level of the iterative solve for every point (the host runs
+// the levels coarse to fine, so no invocation loops over levels). The
+// window's previous-frame samples are recomputed each iteration rather than
+// kept: a 441-entry private array is slower than the loads on llvmpipe.
+@compute @workgroup_size(WG)
+fn lk_level(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= p.n || status[i] == 0u {
+        return;
+    }
+    let w = i32(p.width);
+    let h = i32(p.height);
+    let win = i32(p.win);
+    let half = f32(p.win - 1u) * 0.5;
+    let scale = 1.0 / f32(1u << p.level);
+    let prev_pt = prev_pts[i] * scale - vec2<f32>(half);
+    var next_pt = next_pts[i] * scale - vec2<f32>(half);
+    let ip = vec2<i32>(floor(prev_pt));
+    if ip.x < -win || ip.x >= w || ip.y < -win || ip.y >= h {
+        if p.last_level != 0u {
+            status[i] = 0u;
+        }
+        return;
+    }
+    let wp = weights(prev_pt - floor(prev_pt));
+    var a11 = 0.0;
+    var a12 = 0.0;
+    var a22 = 0.0;
+    for (var y = 0; y < win; y++) {
+        for (var x = 0; x < win; x++) {
+            let s = prev_sample(ip, x, y, wp, w, h);
+            a11 += s.y * s.y;
+            a12 += s.y * s.z;
+            a22 += s.z * s.z;
+        }
+    }
+    a11 *= FLT_SCALE;
+    a12 *= FLT_SCALE;
+    a22 *= FLT_SCALE;
+    let det = a11 * a22 - a12 * a12;
+    let min_eig = (a22 + a11 - sqrt((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12)) / (2.0 * f32(win * win));
+    if min_eig < p.min_eig || det < 1.1920929e-7 {
+        if p.last_level != 0u {
+            status[i] = 0u;
+        }
+        return;
+    }
+    let inv = 1.0 / det;
+    var prev_delta = vec2<f32>(0.0);
+    for (var j = 0u; j < p.iterations; j++) {
+        let inext = vec2<i32>(floor(next_pt));
+        if inext.x < -win || inext.x >= w || inext.y < -win || inext.y >= h {
+            if p.last_level != 0u {
+                status[i] = 0u;
+            }
+            break;
+        }
+        let wn = weights(next_pt - floor(next_pt));
+        var b1 = 0.0;
+        var b2 = 0.0;
+        for (var y = 0; y < win; y++) {
+            for (var x = 0; x < win; x++) {
+                let s = prev_sample(ip, x, y, wp, w, h);
+                let jval = (image_sum(NEXT, inext.x + x, inext.y + y, wn, w, h) + 256) >> 9u;
+                let diff = f32(jval) - s.x;
+                b1 += diff * s.y;
+                b2 += diff * s.z;
+            }
+        }
+        b1 *= FLT_SCALE;
+        b2 *= FLT_SCALE;
+        let delta = vec2<f32>((a12 * b2 - a22 * b1) * inv, (a12 * b1 - a11 * b2) * inv);
+        next_pt += delta;
+        next_pts[i] = (next_pt + vec2<f32>(half)) / scale;
+        if dot(delta, delta) <= p.eps2 {
+            break;
+        }
+        if j > 0u && abs(delta.x + prev_delta.x) < 0.01 && abs(delta.y + prev_delta.y) < 0.01 {
+            next_pts[i] = (next_pt - 0.5 * delta + vec2<f32>(half)) / scale;
+            break;
+        }
+        prev_delta = delta;
+    }
+}
+
+// cv::cornerMinEigenVal(blockSize 3, ksize 3): Sobel derivatives scaled by
+// 1 / (4 · 3 · 255), their products summed over the 3x3 block (reflect-101),
+// the smaller eigenvalue of [[a, b], [b, c]] / 2-scaled as OpenCV's.
+@compute @workgroup_size(WG)
+fn min_eigen(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= p.width * p.height {
+        return;
+    }
+    let w = i32(p.width);
+    let h = i32(p.height);
+    let x0 = i32(i % p.width);
+    let y0 = i32(i / p.width);
+    let s = 1.0 / 3060.0;
+    var cxx = 0.0;
+    var cxy = 0.0;
+    var cyy = 0.0;
+    for (var by = -1; by <= 1; by++) {
+        for (var bx = -1; bx <= 1; bx++) {
+            let x = reflect101(x0 + bx, w);
+            let y = reflect101(y0 + by, h);
+            let xm = reflect101(x - 1, w);
+            let xp = reflect101(x + 1, w);
+            let ym = reflect101(y - 1, h);
+            let yp = reflect101(y + 1, h);
+            let dx = s * ((src[u32(ym * w + xp)] - src[u32(ym * w + xm)])
+                + 2.0 * (src[u32(y * w + xp)] - src[u32(y * w + xm)])
+                + (src[u32(yp * w + xp)] - src[u32(yp * w + xm)]));
+            let dy = s * ((src[u32(yp * w + xm)] - src[u32(ym * w + xm)])
+                + 2.0 * (src[u32(yp * w + x)] - src[u32(ym * w + x)])
+                + (src[u32(yp * w + xp)] - src[u32(ym * w + xp)]));
+            cxx += dx * dx;
+            cxy += dx * dy;
+            cyy += dy * dy;
+        }
+    }
+    let a = 0.5 * cxx;
+    let b = cxy;
+    let c = 0.5 * cyy;
+    dst[i] = (a + c) - sqrt((a - c) * (a - c) + b * b);
+}

@@ -1,0 +1,593 @@
+//! Weight-free point tracking: pyramidal Lucas-Kanade on the GPU
+//! (`shaders/track/klt.wgsl`), as OpenCV's `calcOpticalFlowPyrLK`
+//! computes it (Bouguet's pyramidal iteration, 21×21 window, 4 levels, 30
+//! iterations or ε = 0.01, min-eigenvalue threshold 1e-4), with a
+//! forward-backward check, and Shi-Tomasi corners as `goodFeaturesToTrack`
+//! chooses them. Queries and outputs are the TAPIR tracker's ([`Query`],
+//! [`Tracks`]), so the same `(t, y, x)` files work with either; a query on
+//! any frame is tracked forwards and backwards from its frame, and a point
+//! once lost stays lost.
+//!
+//! The window samples are rounded as OpenCV's fixed-point code rounds them
+//! (14-bit bilinear weights, 5 fractional bits of intensity); OpenCV sums
+//! them in f32 in SIMD order, this in another, so positions agree to about
+//! 1e-3 px rather than bit for bit.
+
+use bytemuck::{Pod, Zeroable};
+use image::RgbImage;
+
+use super::config::TrackError;
+use super::points::Query;
+use super::tracker::{Clip, Tracks};
+use crate::geometry::ImageSize;
+use crate::gpu::kernel::grid_1d;
+use crate::gpu::{GpuContext, Result as GpuResult, Shader, Tensor};
+
+/// `shaders/track/klt.wgsl`.
+pub static SHADER: Shader = Shader {
+    name: "track/klt.wgsl",
+    source: include_str!("../../../shaders/track/klt.wgsl"),
+};
+
+const WG: u32 = 64;
+/// Largest window side: the fixed-point sums stay within i32 and the
+/// per-invocation loop within llvmpipe's budget.
+pub const MAX_WINDOW: usize = 31;
+/// Logit written for visible (negative) and lost (positive) points, so
+/// [`Tracks::visible`]'s rule reads KLT's status.
+const LOGIT: f32 = 20.0;
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable, Default)]
+struct KltParams {
+    width: u32,
+    height: u32,
+    src_width: u32,
+    src_height: u32,
+    n: u32,
+    level: u32,
+    win: u32,
+    iterations: u32,
+    eps2: f32,
+    min_eig: f32,
+    last_level: u32,
+    _pad: u32,
+}
+
+crate::kernel_entry!(static GREY: KltParams = SHADER, "grey";);
+crate::kernel_entry!(static PYR_DOWN: KltParams = SHADER, "pyr_down";);
+crate::kernel_entry!(static SCHARR: KltParams = SHADER, "scharr";);
+crate::kernel_entry!(static LK_LEVEL: KltParams = SHADER, "lk_level";);
+crate::kernel_entry!(static MIN_EIGEN: KltParams = SHADER, "min_eigen";);
+
+/// OpenCV's defaults, and the forward-backward check.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct KltOptions {
+    /// Window side in pixels (odd, at most [`MAX_WINDOW`]).
+    pub window: usize,
+    /// Pyramid levels including the full image (OpenCV's maxLevel + 1);
+    /// fewer where the image is too small for the window.
+    pub levels: usize,
+    /// Iterations per level.
+    pub iterations: u32,
+    /// Stop when the update moves less than this, pixels.
+    pub epsilon: f32,
+    /// Lost below this minimum eigenvalue of the window's gradient matrix.
+    pub min_eigen: f32,
+    /// Lost when tracking back lands farther than this from the start,
+    /// pixels; `None` skips the check.
+    pub forward_backward: Option<f32>,
+}
+
+impl Default for KltOptions {
+    fn default() -> Self {
+        Self {
+            window: 21,
+            levels: 4,
+            iterations: 30,
+            epsilon: 0.01,
+            min_eigen: 1e-4,
+            forward_backward: Some(1.0),
+        }
+    }
+}
+
+/// One pyramid level on the GPU: intensities and Scharr derivatives.
+pub struct Level {
+    /// Size.
+    pub size: ImageSize,
+    /// `[H, W]` grey values 0..255 (integers, as OpenCV's uint8).
+    pub image: Tensor,
+    /// `[H, W]` Scharr x derivative.
+    pub dx: Tensor,
+    /// `[H, W]` Scharr y derivative.
+    pub dy: Tensor,
+}
+
+/// A frame's pyramid.
+pub struct Pyramid {
+    /// Level 0 first.
+    pub levels: Vec<Level>,
+}
+
+/// The tracker.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Klt {
+    /// Options.
+    pub options: KltOptions,
+}
+
+fn dispatch(
+    ctx: &GpuContext,
+    entry: &'static crate::gpu::Entry<KltParams>,
+    p: &KltParams,
+    bufs: &[&Tensor],
+    threads: usize,
+) -> GpuResult<()> {
+    let kernel = entry.kernel().with("WG", WG);
+    let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
+    ctx.dispatch(
+        kernel.spec(),
+        bytemuck::bytes_of(p),
+        &bindings,
+        grid_1d(ctx, threads, WG),
+    )
+}
+
+/// Packs RGB pixels into RGBA8 words.
+fn rgba_words(image: &RgbImage) -> Vec<u32> {
+    image
+        .pixels()
+        .map(|p| u32::from_le_bytes([p[0], p[1], p[2], 255]))
+        .collect()
+}
+
+/// OpenCV's grey conversion on the GPU: `[H, W]` values 0..255.
+pub fn grey(ctx: &GpuContext, image: &RgbImage) -> GpuResult<Tensor> {
+    let size = ImageSize::of(image);
+    let words = Tensor::from_u32(ctx, &rgba_words(image), &[size.pixels().max(1)])?;
+    let out = Tensor::uninit(ctx, &[size.height, size.width])?;
+    let p = KltParams {
+        width: size.width as u32,
+        height: size.height as u32,
+        ..Default::default()
+    };
+    dispatch(ctx, &GREY, &p, &[&words, &out], size.pixels())?;
+    Ok(out)
+}
+
+impl Klt {
+    /// Levels OpenCV builds for an image of `size`: it stops halving when
+    /// the next level would be no larger than the window.
+    pub fn level_count(&self, size: ImageSize) -> usize {
+        let (mut w, mut h) = (size.width, size.height);
+        let mut n = 1;
+        while n < self.options.levels {
+            let (nw, nh) = (w.div_ceil(2), h.div_ceil(2));
+            if nw <= self.options.window || nh <= self.options.window {
+                break;
+            }
+            (w, h) = (nw, nh);
+            n += 1;
+        }
+        n
+    }
+
+    /// The pyramid of an RGB frame.
+    pub fn pyramid(&self, ctx: &GpuContext, image: &RgbImage) -> GpuResult<Pyramid> {
+        self.pyramid_of_grey(ctx, grey(ctx, image)?, ImageSize::of(image))
+    }
+
+    /// The pyramid of grey values (`[H, W]`, 0..255).
+    pub fn pyramid_of_grey(
+        &self,
+        ctx: &GpuContext,
+        grey: Tensor,
+        size: ImageSize,
+    ) -> GpuResult<Pyramid> {
+        let count = self.level_count(size);
+        let mut levels: Vec<Level> = Vec::with_capacity(count);
+        let mut first = Some(grey);
+        for l in 0..count {
+            let (image, size) = match (first.take(), levels.last()) {
+                (Some(g), _) => (g, size),
+                (None, Some(prev)) => {
+                    let next =
+                        ImageSize::new(prev.size.width.div_ceil(2), prev.size.height.div_ceil(2));
+                    let out = Tensor::uninit(ctx, &[next.height, next.width])?;
+                    let p = KltParams {
+                        width: next.width as u32,
+                        height: next.height as u32,
+                        src_width: prev.size.width as u32,
+                        src_height: prev.size.height as u32,
+                        ..Default::default()
+                    };
+                    dispatch(ctx, &PYR_DOWN, &p, &[&prev.image, &out], next.pixels())?;
+                    (out, next)
+                }
+                (None, None) => unreachable!("level {l} without level 0"),
+            };
+            let dx = Tensor::uninit(ctx, &[size.height, size.width])?;
+            let dy = Tensor::uninit(ctx, &[size.height, size.width])?;
+            let p = KltParams {
+                width: size.width as u32,
+                height: size.height as u32,
+                ..Default::default()
+            };
+            dispatch(ctx, &SCHARR, &p, &[&image, &dx, &dy], size.pixels())?;
+            levels.push(Level {
+                size,
+                image,
+                dx,
+                dy,
+            });
+        }
+        Ok(Pyramid { levels })
+    }
+
+    /// `calcOpticalFlowPyrLK` from `prev` to `next` for `points` (OpenCV
+    /// pixel convention: (0, 0) is the top-left pixel's centre) of which
+    /// `live` are tracked; returns the new positions and which are still
+    /// tracked.
+    pub fn flow(
+        &self,
+        ctx: &GpuContext,
+        prev: &Pyramid,
+        next: &Pyramid,
+        points: &[[f32; 2]],
+        live: &[bool],
+    ) -> GpuResult<(Vec<[f32; 2]>, Vec<bool>)> {
+        let n = points.len();
+        if n == 0 {
+            return Ok((Vec::new(), Vec::new()));
+        }
+        let flat: Vec<f32> = points.iter().flatten().copied().collect();
+        let prev_pts = Tensor::from_slice(ctx, &flat, &[n, 2])?;
+        let next_pts = Tensor::from_slice(ctx, &flat, &[n, 2])?;
+        let status: Vec<u32> = live.iter().map(|&l| l as u32).collect();
+        let status = Tensor::from_u32(ctx, &status, &[n])?;
+        let levels = prev.levels.len().min(next.levels.len());
+        for l in (0..levels).rev() {
+            let (a, b) = (&prev.levels[l], &next.levels[l]);
+            let p = KltParams {
+                width: a.size.width as u32,
+                height: a.size.height as u32,
+                n: n as u32,
+                level: l as u32,
+                win: self.options.window as u32,
+                iterations: self.options.iterations,
+                eps2: self.options.epsilon * self.options.epsilon,
+                min_eig: self.options.min_eigen,
+                last_level: (l == 0) as u32,
+                ..Default::default()
+            };
+            dispatch(
+                ctx,
+                &LK_LEVEL,
+                &p,
+                &[
+                    &a.image, &a.dx, &a.dy, &b.image, &prev_pts, &next_pts, &status,
+                ],
+                n,
+            )?;
+        }
+        let pos = next_pts.to_vec(ctx)?;
+        let st = status.to_u32_vec(ctx)?;
+        let out: Vec<[f32; 2]> = pos.chunks(2).map(|c| [c[0], c[1]]).collect();
+        // A point that left the image or went non-finite is lost.
+        let ok: Vec<bool> = (0..n)
+            .map(|i| st[i] != 0 && out[i].iter().all(|v| v.is_finite()))
+            .collect();
+        Ok((out, ok))
+    }
+
+    /// `flow` with the forward-backward check: a point is kept where
+    /// tracking its result back lands within the threshold of where it started.
+    fn checked_flow(
+        &self,
+        ctx: &GpuContext,
+        prev: &Pyramid,
+        next: &Pyramid,
+        points: &[[f32; 2]],
+        live: &[bool],
+    ) -> GpuResult<(Vec<[f32; 2]>, Vec<bool>)> {
+        let (fwd, mut ok) = self.flow(ctx, prev, next, points, live)?;
+        if let Some(limit) = self.options.forward_backward {
+            let (back, back_ok) = self.flow(ctx, next, prev, &fwd, &ok)?;
+            for i in 0..points.len() {
+                let d = ((back[i][0] - points[i][0]).powi(2) + (back[i][1] - points[i][1]).powi(2))
+                    .sqrt();
+                ok[i] = ok[i] && back_ok[i] && d <= limit;
+            }
+        }
+        Ok((fwd, ok))
+    }
+
+    /// Tracks `queries` (raster pixels, as TAPIR's) through `clip`,
+    /// forwards and backwards from each query's frame.
+    pub fn track(
+        &self,
+        ctx: &GpuContext,
+        clip: &Clip,
+        queries: &[Query],
+    ) -> Result<Tracks, TrackError> {
+        self.track_with_progress(ctx, clip, queries, &mut |_, _| {})
+    }
+
+    /// [`Klt::track`], calling `progress(done, total)` after each frame pair.
+    pub fn track_with_progress(
+        &self,
+        ctx: &GpuContext,
+        clip: &Clip,
+        queries: &[Query],
+        progress: &mut dyn FnMut(usize, usize),
+    ) -> Result<Tracks, TrackError> {
+        let o = &self.options;
+        if o.window % 2 == 0 || o.window < 3 || o.window > MAX_WINDOW {
+            return Err(TrackError::Input(format!(
+                "KLT window {} must be odd, 3..={MAX_WINDOW}",
+                o.window
+            )));
+        }
+        let t = clip.len();
+        let size = clip.size();
+        if let Some((i, q)) = queries.iter().enumerate().find(|(_, q)| {
+            q.frame >= t || !(q.x.is_finite() && q.y.is_finite()) || !size.contains(q.x, q.y)
+        }) {
+            return Err(TrackError::Input(format!(
+                "query {i} {q:?} is not on a frame 0..{t} inside the {size} image"
+            )));
+        }
+        let n = queries.len();
+        // OpenCV's convention inside: pixel centres at integers.
+        let mut pos = vec![[0f32; 2]; n * t];
+        let mut vis = vec![false; n * t];
+        for (i, q) in queries.iter().enumerate() {
+            pos[i * t + q.frame] = [q.x - 0.5, q.y - 0.5];
+            vis[i * t + q.frame] = true;
+        }
+        let backward_needed = queries.iter().any(|q| q.frame > 0);
+        let total = (t - 1) * (1 + backward_needed as usize);
+        let mut done = 0;
+        // Forward: frame f to f + 1 for the points that started at or before f.
+        let mut pyr_prev = self.pyramid(ctx, &clip.frames()[0])?;
+        for f in 0..t.saturating_sub(1) {
+            let pyr_next = self.pyramid(ctx, &clip.frames()[f + 1])?;
+            let pts: Vec<[f32; 2]> = (0..n).map(|i| pos[i * t + f]).collect();
+            let live: Vec<bool> = (0..n)
+                .map(|i| queries[i].frame <= f && vis[i * t + f])
+                .collect();
+            let (next, ok) = self.checked_flow(ctx, &pyr_prev, &pyr_next, &pts, &live)?;
+            for i in 0..n {
+                if queries[i].frame <= f {
+                    // Lost points keep their last position, invisible.
+                    pos[i * t + f + 1] = if ok[i] { next[i] } else { pts[i] };
+                    vis[i * t + f + 1] = ok[i];
+                }
+            }
+            pyr_prev = pyr_next;
+            done += 1;
+            progress(done, total);
+        }
+        if backward_needed {
+            let mut pyr_prev = self.pyramid(ctx, &clip.frames()[t - 1])?;
+            for f in (1..t).rev() {
+                let pyr_next = self.pyramid(ctx, &clip.frames()[f - 1])?;
+                let pts: Vec<[f32; 2]> = (0..n).map(|i| pos[i * t + f]).collect();
+                let live: Vec<bool> = (0..n)
+                    .map(|i| queries[i].frame >= f && vis[i * t + f])
+                    .collect();
+                let (next, ok) = self.checked_flow(ctx, &pyr_prev, &pyr_next, &pts, &live)?;
+                for i in 0..n {
+                    if queries[i].frame >= f {
+                        pos[i * t + f - 1] = if ok[i] { next[i] } else { pts[i] };
+                        vis[i * t + f - 1] = ok[i];
+                    }
+                }
+                pyr_prev = pyr_next;
+                done += 1;
+                progress(done, total);
+            }
+        }
+        let logit: Vec<f32> = vis
+            .iter()
+            .map(|&v| if v { -LOGIT } else { LOGIT })
+            .collect();
+        Ok(Tracks {
+            points: n,
+            frames: t,
+            tracks: pos.iter().flat_map(|p| [p[0] + 0.5, p[1] + 0.5]).collect(),
+            occlusion: logit.clone(),
+            expected_dist: logit,
+        })
+    }
+}
+
+/// How corners are chosen (`goodFeaturesToTrack`'s parameters).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct CornerOptions {
+    /// Most corners.
+    pub max_corners: usize,
+    /// Kept where the minimum eigenvalue is at least this share of the largest.
+    pub quality: f32,
+    /// Least distance between corners, pixels.
+    pub min_distance: f32,
+}
+
+impl Default for CornerOptions {
+    fn default() -> Self {
+        Self {
+            max_corners: 1000,
+            quality: 0.01,
+            min_distance: 5.0,
+        }
+    }
+}
+
+/// `cornerMinEigenVal` (block 3, Sobel 3) of grey values on the GPU.
+pub fn min_eigen_map(ctx: &GpuContext, grey: &Tensor, size: ImageSize) -> GpuResult<Vec<f32>> {
+    let out = Tensor::uninit(ctx, &[size.height, size.width])?;
+    let p = KltParams {
+        width: size.width as u32,
+        height: size.height as u32,
+        ..Default::default()
+    };
+    dispatch(ctx, &MIN_EIGEN, &p, &[grey, &out], size.pixels())?;
+    out.to_vec(ctx)
+}
+
+/// Shi-Tomasi corners as `goodFeaturesToTrack` selects them from the
+/// minimum-eigenvalue map: above `quality` × the largest value, local
+/// maxima of a 3×3 neighbourhood (not on the 1-pixel border), strongest
+/// first, none within `min_distance` of a stronger one, at most
+/// `max_corners`. Positions in OpenCV's convention.
+pub fn select_corners(eig: &[f32], size: ImageSize, options: &CornerOptions) -> Vec<[f32; 2]> {
+    let (w, h) = (size.width, size.height);
+    let max = eig.iter().copied().fold(0.0f32, f32::max);
+    let threshold = max * options.quality;
+    let mut candidates: Vec<(f32, usize)> = Vec::new();
+    for y in 1..h.saturating_sub(1) {
+        for x in 1..w.saturating_sub(1) {
+            let v = eig[y * w + x];
+            if v <= threshold {
+                continue;
+            }
+            let mut is_max = true;
+            for dy in 0..3 {
+                for dx in 0..3 {
+                    if eig[(y + dy - 1) * w + x + dx - 1] > v {
+                        is_max = false;
+                    }
+                }
+            }
+            if is_max {
+                candidates.push((v, y * w + x));
+            }
+        }
+    }
+    // Strongest first; equal values with the later pixel first, as OpenCV's
+    // sort of pointers into the map leaves them.
+    candidates.sort_by(|a, b| b.0.total_cmp(&a.0).then(b.1.cmp(&a.1)));
+    let d = options.min_distance.max(0.0);
+    let cell = d.max(1.0);
+    let (gw, gh) = (
+        (w as f32 / cell).ceil() as usize + 1,
+        (h as f32 / cell).ceil() as usize + 1,
+    );
+    let mut grid: Vec<Vec<[f32; 2]>> = vec![Vec::new(); gw * gh];
+    let mut out = Vec::new();
+    for (_, at) in candidates {
+        if out.len() >= options.max_corners {
+            break;
+        }
+        let (x, y) = ((at % w) as f32, (at / w) as f32);
+        let (cx, cy) = ((x / cell) as usize, (y / cell) as usize);
+        let mut free = true;
+        'scan: for gy in cy.saturating_sub(1)..=(cy + 1).min(gh - 1) {
+            for gx in cx.saturating_sub(1)..=(cx + 1).min(gw - 1) {
+                for p in &grid[gy * gw + gx] {
+                    if (p[0] - x).powi(2) + (p[1] - y).powi(2) < d * d {
+                        free = false;
+                        break 'scan;
+                    }
+                }
+            }
+        }
+        if free {
+            grid[cy * gw + cx].push([x, y]);
+            out.push([x, y]);
+        }
+    }
+    out
+}
+
+/// Corners of an RGB frame (OpenCV's convention).
+pub fn corners(
+    ctx: &GpuContext,
+    image: &RgbImage,
+    options: &CornerOptions,
+) -> GpuResult<Vec<[f32; 2]>> {
+    let size = ImageSize::of(image);
+    let g = grey(ctx, image)?;
+    Ok(select_corners(
+        &min_eigen_map(ctx, &g, size)?,
+        size,
+        options,
+    ))
+}
+
+/// Corner queries on `frames` of `clip` (`per_frame` each), in raster
+/// pixels, and on later frames fresh corners away from the live tracks are
+/// added by the caller with [`redetect`].
+pub fn corner_queries(
+    ctx: &GpuContext,
+    clip: &Clip,
+    frames: &[usize],
+    per_frame: usize,
+    options: &CornerOptions,
+) -> GpuResult<Vec<Query>> {
+    let mut out = Vec::new();
+    for &f in frames {
+        let Some(image) = clip.frames().get(f) else {
+            continue;
+        };
+        let opts = CornerOptions {
+            max_corners: per_frame,
+            ..*options
+        };
+        for c in corners(ctx, image, &opts)? {
+            out.push(Query {
+                frame: f,
+                x: c[0] + 0.5,
+                y: c[1] + 0.5,
+            });
+        }
+    }
+    Ok(out)
+}
+
+/// New corner queries on frame `frame` at least `options.min_distance`
+/// from every point visible there in `tracks`, up to `wanted` of them: how
+/// a long video keeps enough live tracks.
+pub fn redetect(
+    ctx: &GpuContext,
+    clip: &Clip,
+    tracks: &Tracks,
+    frame: usize,
+    wanted: usize,
+    options: &CornerOptions,
+) -> GpuResult<Vec<Query>> {
+    let Some(image) = clip.frames().get(frame) else {
+        return Ok(Vec::new());
+    };
+    let visible = tracks.visible();
+    let live: Vec<[f32; 2]> = (0..tracks.points)
+        .filter(|&n| visible[n * tracks.frames + frame])
+        .map(|n| {
+            let i = n * tracks.frames + frame;
+            [tracks.tracks[2 * i] - 0.5, tracks.tracks[2 * i + 1] - 0.5]
+        })
+        .collect();
+    let d2 = options.min_distance * options.min_distance;
+    let all = corners(
+        ctx,
+        image,
+        &CornerOptions {
+            max_corners: usize::MAX,
+            ..*options
+        },
+    )?;
+    Ok(all
+        .into_iter()
+        .filter(|c| {
+            live.iter()
+                .all(|p| (p[0] - c[0]).powi(2) + (p[1] - c[1]).powi(2) >= d2)
+        })
+        .take(wanted)
+        .map(|c| Query {
+            frame,
+            x: c[0] + 0.5,
+            y: c[1] + 0.5,
+        })
+        .collect())
+}

@@ -1,0 +1,240 @@
+//! The GPU Lucas-Kanade tracker and Shi-Tomasi corners against OpenCV 5.0.0
+//! (fixtures from tools/klt_fixtures.py on synthetic frames): grey
+//! conversion, pyramid and Scharr derivatives exactly; the eigenvalue map to
+//! a tolerance; corners within 1 px; tracked positions to hundredths of a
+//! pixel where both keep a point (OpenCV works in fixed point, this in f32).
+
+use splatting_tapir::geometry::ImageSize;
+use splatting_tapir::track::klt::{self, select_corners, CornerOptions, Klt, KltOptions};
+use splatting_tapir::track::{Clip, Query};
+
+use crate::common::{ctx, Fixture};
+
+const SCENES: [&str; 3] = ["textured-room", "orbit", "textureless-room"];
+
+fn frame(scene: &str, i: usize) -> image::RgbImage {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join(format!("tests/fixtures/klt/{scene}/frame_{i}.png"));
+    image::open(&path).unwrap().to_rgb8()
+}
+
+fn plane(fx: &Fixture, name: &str, index: usize, size: usize) -> Vec<f64> {
+    fx.get(name)[index * size..(index + 1) * size].to_vec()
+}
+
+#[test]
+fn grey_pyramid_and_derivatives_equal_opencvs() {
+    for scene in SCENES {
+        let fx = Fixture::load_from("klt", scene);
+        let img = frame(scene, 0);
+        let size = ImageSize::of(&img);
+        let klt = Klt::default();
+        for f in 0..3 {
+            let g = klt::grey(ctx(), &frame(scene, f))
+                .unwrap()
+                .to_vec(ctx())
+                .unwrap();
+            let want = plane(&fx, "grey", f, size.pixels());
+            assert!(
+                g.iter().zip(&want).all(|(a, b)| *a as f64 == *b),
+                "{scene} grey of frame {f}"
+            );
+        }
+        let pyr = klt.pyramid(ctx(), &img).unwrap();
+        assert_eq!(
+            pyr.levels.len(),
+            fx.meta("max_level_used") as usize + 1,
+            "{scene}: levels"
+        );
+        for (l, level) in pyr.levels.iter().enumerate() {
+            let got = level.image.to_vec(ctx()).unwrap();
+            let want = fx.get(&format!("pyr_level{l}"));
+            assert!(
+                got.iter().zip(want).all(|(a, b)| *a as f64 == *b),
+                "{scene}: level {l}"
+            );
+        }
+        let dx = pyr.levels[0].dx.to_vec(ctx()).unwrap();
+        let dy = pyr.levels[0].dy.to_vec(ctx()).unwrap();
+        assert!(
+            dx.iter()
+                .zip(fx.get("scharr_dx"))
+                .all(|(a, b)| *a as f64 == *b),
+            "{scene}: Scharr dx"
+        );
+        assert!(
+            dy.iter()
+                .zip(fx.get("scharr_dy"))
+                .all(|(a, b)| *a as f64 == *b),
+            "{scene}: Scharr dy"
+        );
+    }
+}
+
+#[test]
+fn corners_are_opencvs() {
+    for scene in SCENES {
+        let fx = Fixture::load_from("klt", scene);
+        let img = frame(scene, 0);
+        let size = ImageSize::of(&img);
+        let g = klt::grey(ctx(), &img).unwrap();
+        let eig = klt::min_eigen_map(ctx(), &g, size).unwrap();
+        let want = fx.get("min_eig");
+        let max = want.iter().fold(0.0f64, |m, v| m.max(*v));
+        let worst = eig
+            .iter()
+            .zip(want)
+            .map(|(a, b)| (*a as f64 - b).abs())
+            .fold(0.0, f64::max);
+        assert!(
+            worst <= 1e-5 * max,
+            "{scene}: eigenvalue map off by {worst} of {max}"
+        );
+        let options = CornerOptions {
+            max_corners: 200,
+            quality: 0.01,
+            min_distance: 5.0,
+        };
+        let got = select_corners(&eig, size, &options);
+        let theirs = fx.get("corners");
+        let m = theirs.len() / 2;
+        let near = (0..m)
+            .filter(|&i| {
+                got.iter().any(|c| {
+                    (c[0] as f64 - theirs[2 * i]).abs() <= 1.0
+                        && (c[1] as f64 - theirs[2 * i + 1]).abs() <= 1.0
+                })
+            })
+            .count();
+        assert!(
+            near as f64 >= 0.95 * m as f64,
+            "{scene}: {near} of OpenCV's {m} corners within 1 px"
+        );
+        assert!(got.len() <= 200);
+    }
+}
+
+/// (median, 99th percentile) of the distances between points both keep,
+/// and the share of points whose status agrees.
+fn compare(got: &[[f32; 2]], ok: &[bool], want: &[f64], status: &[f64]) -> (f64, f64, f64) {
+    let mut d: Vec<f64> = (0..ok.len())
+        .filter(|&i| ok[i] && status[i] != 0.0)
+        .map(|i| {
+            ((got[i][0] as f64 - want[2 * i]).powi(2)
+                + (got[i][1] as f64 - want[2 * i + 1]).powi(2))
+            .sqrt()
+        })
+        .collect();
+    d.sort_by(f64::total_cmp);
+    let agree = (0..ok.len())
+        .filter(|&i| ok[i] == (status[i] != 0.0))
+        .count() as f64
+        / ok.len() as f64;
+    if d.is_empty() {
+        return (0.0, 0.0, agree);
+    }
+    (
+        d[d.len() / 2],
+        d[(d.len() * 99 / 100).min(d.len() - 1)],
+        agree,
+    )
+}
+
+#[test]
+fn lucas_kanade_matches_opencv() {
+    let klt = Klt {
+        options: KltOptions {
+            forward_backward: None,
+            ..KltOptions::default()
+        },
+    };
+    for scene in SCENES {
+        let fx = Fixture::load_from("klt", scene);
+        let pyr: Vec<_> = (0..3)
+            .map(|f| klt.pyramid(ctx(), &frame(scene, f)).unwrap())
+            .collect();
+        for set in ["corners", "grid"] {
+            let start: Vec<[f32; 2]> = fx
+                .get(set)
+                .chunks(2)
+                .map(|c| [c[0] as f32, c[1] as f32])
+                .collect();
+            let all = vec![true; start.len()];
+            let p01: Vec<[f32; 2]> = fx
+                .get(&format!("{set}_01_pts"))
+                .chunks(2)
+                .map(|c| [c[0] as f32, c[1] as f32])
+                .collect();
+            // OpenCV's 1->2 and 1->0 passes start from all its 0->1 points.
+            for (pass, from, to, pts) in
+                [("01", 0, 1, &start), ("12", 1, 2, &p01), ("10", 1, 0, &p01)]
+            {
+                let (got, ok) = klt.flow(ctx(), &pyr[from], &pyr[to], pts, &all).unwrap();
+                let (median, p99, agree) = compare(
+                    &got,
+                    &ok,
+                    fx.get(&format!("{set}_{pass}_pts")),
+                    fx.get(&format!("{set}_{pass}_status")),
+                );
+                eprintln!("{scene} {set} {pass}: median {median:.4} px, p99 {p99:.4} px, status agrees {:.1} %", 100.0 * agree);
+                assert!(median <= 0.02, "{scene} {set} {pass}: median {median}");
+                assert!(p99 <= 0.1, "{scene} {set} {pass}: 99th percentile {p99}");
+                assert!(
+                    agree >= 0.98,
+                    "{scene} {set} {pass}: status agrees on {agree}"
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn tracks_run_forwards_and_backwards_from_each_query_and_lost_stays_lost() {
+    let frames: Vec<_> = (0..3).map(|f| frame("textured-room", f)).collect();
+    let clip = Clip::new(frames).unwrap();
+    let klt = Klt::default();
+    let corners = klt::corner_queries(ctx(), &clip, &[1], 40, &CornerOptions::default()).unwrap();
+    assert_eq!(corners.len(), 40);
+    let tracks = klt.track(ctx(), &clip, &corners).unwrap();
+    let vis = tracks.visible();
+    for (n, q) in corners.iter().enumerate() {
+        // The query frame holds the query itself.
+        let i = n * 3 + 1;
+        assert_eq!([tracks.tracks[2 * i], tracks.tracks[2 * i + 1]], [q.x, q.y]);
+        assert!(vis[i]);
+    }
+    // Most corners survive both directions with the forward-backward check on.
+    let kept = (0..40).filter(|n| vis[n * 3] && vis[n * 3 + 2]).count();
+    assert!(kept >= 30, "only {kept} of 40 corners kept");
+    // A point in a textureless patch is lost and stays lost.
+    let flat = Query {
+        frame: 0,
+        x: 80.5,
+        y: 2.5,
+    };
+    let tracks = klt
+        .track(
+            ctx(),
+            &Clip::new((0..3).map(|f| frame("textureless-room", f)).collect()).unwrap(),
+            &[flat],
+        )
+        .unwrap();
+    let v = tracks.visible();
+    if !v[1] {
+        assert!(!v[2], "a lost point came back");
+    }
+    // Queries off the image are refused with the query named.
+    let e = klt
+        .track(
+            ctx(),
+            &clip,
+            &[Query {
+                frame: 0,
+                x: -1.0,
+                y: 3.0,
+            }],
+        )
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("query 0"), "{e}");
+}
