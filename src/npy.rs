@@ -105,8 +105,9 @@ pub fn write_bool(path: &Path, shape: &[usize], data: &[bool]) -> Result<(), Fil
     write_atomically(path, &encode_bool(shape, data))
 }
 
-/// Parses a float32 (or float64, converted) C-order `.npy` file: shape and data.
-pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
+/// The header of a C-order `.npy` file: its dtype descriptor (e.g. `<f4`),
+/// shape, and where the data starts.
+fn header(bytes: &[u8]) -> Result<(String, Vec<usize>, usize), NpyError> {
     if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
         return Err(NpyError::BadMagic);
     }
@@ -127,15 +128,10 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
         Some(header[at..].trim_start_matches([':', ' ']))
     };
     let descr = field("descr").ok_or(NpyError::MissingField("descr"))?;
-    let width = if descr.starts_with("'<f4'") {
-        4
-    } else if descr.starts_with("'<f8'") {
-        8
-    } else {
-        return Err(NpyError::Dtype(
-            descr[..descr.find(',').unwrap_or(descr.len())].to_string(),
-        ));
-    };
+    let descr = descr[..descr.find(',').unwrap_or(descr.len())]
+        .trim()
+        .trim_matches('\'')
+        .to_string();
     if field("fortran_order").is_some_and(|v| v.starts_with("True")) {
         return Err(NpyError::FortranOrder);
     }
@@ -143,8 +139,7 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
     let close = shape_txt
         .find(')')
         .ok_or_else(|| NpyError::Shape(shape_txt.to_string()))?;
-    let inner = &shape_txt[1..close];
-    let shape: Vec<usize> = inner
+    let shape: Vec<usize> = shape_txt[1..close]
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
@@ -153,8 +148,19 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
                 .map_err(|_| NpyError::Shape(format!("entry '{s}'")))
         })
         .collect::<Result<_, _>>()?;
+    Ok((descr, shape, start + header_len))
+}
+
+/// Parses a float32 (or float64, converted) C-order `.npy` file: shape and data.
+pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
+    let (descr, shape, start) = header(bytes)?;
+    let width = match descr.as_str() {
+        "<f4" => 4,
+        "<f8" => 8,
+        _ => return Err(NpyError::Dtype(format!("'{descr}'"))),
+    };
     let n: usize = shape.iter().product();
-    let data = &bytes[start + header_len..];
+    let data = &bytes[start..];
     if data.len() < n * width {
         return Err(NpyError::Truncated {
             bytes: data.len(),
@@ -172,4 +178,21 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
         })
         .collect();
     Ok((shape, values))
+}
+
+/// Parses a boolean (`|b1`) C-order `.npy` file: shape and values.
+pub fn decode_bool(bytes: &[u8]) -> Result<(Vec<usize>, Vec<bool>), NpyError> {
+    let (descr, shape, start) = header(bytes)?;
+    if descr != "|b1" {
+        return Err(NpyError::Dtype(format!("'{descr}' (expected '|b1' booleans)")));
+    }
+    let n: usize = shape.iter().product();
+    let data = &bytes[start..];
+    if data.len() < n {
+        return Err(NpyError::Truncated {
+            bytes: data.len(),
+            values: n,
+        });
+    }
+    Ok((shape, data[..n].iter().map(|&b| b != 0).collect()))
 }

@@ -3,7 +3,7 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
+use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
 use splatting_tapir::fileio::write_png;
@@ -11,6 +11,7 @@ use splatting_tapir::frames::{FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::pipeline::StageCache;
 use splatting_tapir::seeded::fnv1a_bytes;
+use splatting_tapir::track::klt::{Klt, KltOptions};
 use splatting_tapir::track::overlay::{self, OverlayStyle};
 use splatting_tapir::track::{
     encode_queries, files, read_queries, Clip, PatchSampling, Query, QuerySpec, Tapir,
@@ -35,13 +36,35 @@ impl From<Variant> for TapirVariant {
     }
 }
 
+/// Which tracker runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Method {
+    /// TAPIR or BootsTAPIR from --weights (told apart by the tensor shapes).
+    Tapir,
+    /// BootsTAPIR from --weights (refused if the file is TAPIR).
+    Bootstapir,
+    /// Pyramidal Lucas-Kanade, no weights (OpenCV's calcOpticalFlowPyrLK).
+    Klt,
+}
+
 /// Options of the `track` command.
 #[derive(clap::Args)]
 pub struct TrackArgs {
     /// Checkpoint converted to safetensors (tools/convert_tapir.py): TAPIR or BootsTAPIR,
-    /// told apart by the tensor shapes.
+    /// told apart by the tensor shapes. Not needed with --method klt.
     #[arg(long)]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
+    /// The tracker: tapir (the default with --weights), bootstapir, or klt (the default
+    /// without weights).
+    #[arg(long, value_enum)]
+    method: Option<Method>,
+    /// KLT: this many Shi-Tomasi corners (goodFeaturesToTrack) on frames 0, 20, 40, ...
+    /// instead of random queries.
+    #[arg(long, conflicts_with_all = ["queries", "grid"])]
+    corners: Option<usize>,
+    /// KLT: the forward-backward check's limit in pixels (0 turns it off).
+    #[arg(long, default_value_t = 1.0)]
+    fb_threshold: f32,
     /// Refuse the file unless it is this variant.
     #[arg(long, value_enum)]
     variant: Option<Variant>,
@@ -91,8 +114,21 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     }
     let clip = Clip::new(frames)?;
     let (t, size) = (clip.len(), clip.size());
+    let method = match (a.method, &a.weights) {
+        (Some(m), _) => m,
+        (None, Some(_)) => Method::Tapir,
+        (None, None) => Method::Klt,
+    };
+    if method != Method::Klt && a.weights.is_none() {
+        bail!("--method {method:?} needs --weights (where to get them: weights/README.md); --method klt needs none");
+    }
     let queries = match &a.queries {
         Some(path) => read_queries(path)?,
+        None if a.corners.is_some() => {
+            let frames: Vec<usize> = (0..t).step_by(20).collect();
+            let per = a.corners.unwrap_or(0).div_ceil(frames.len().max(1));
+            splatting_tapir::track::klt::corner_queries(ctx, &clip, &frames, per, &Default::default())?
+        }
         None if a.grid => QuerySpec::JitteredGrid {
             count: a.num_points,
             seed: a.seed,
@@ -107,11 +143,15 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     if queries.is_empty() {
         bail!("no query points");
     }
-    let variant = a.variant.map(TapirVariant::from);
+    let variant = match method {
+        Method::Bootstapir => Some(TapirVariant::BootsTapir),
+        _ => a.variant.map(TapirVariant::from),
+    };
     // A re-run with the same weights, frames and settings reuses the outputs.
     let inputs = serde_json::json!({
-        "weights": a.weights.canonicalize().unwrap_or(a.weights.clone()),
-        "weights_bytes": std::fs::metadata(&a.weights).map(|m| m.len()).unwrap_or(0),
+        "method": format!("{method:?}"), "fb_threshold": a.fb_threshold,
+        "weights": a.weights.as_ref().map(|w| w.canonicalize().unwrap_or(w.clone())),
+        "weights_bytes": a.weights.as_ref().and_then(|w| std::fs::metadata(w).ok()).map(|m| m.len()),
         "input": a.input.canonicalize().unwrap_or(a.input.clone()),
         "frames": t, "height": size.height, "width": size.width,
         "stride": options.stride, "max_frames": options.max_frames, "temperature": a.temperature,
@@ -122,13 +162,22 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     if a.overwrite {
         cache.invalidate(&inputs)?;
     }
+    // KLT has no logits to write: its occlusion and expected-distance
+    // files are absent, visibility is visible.npy.
+    let names = files::outputs(method == Method::Klt);
     let reused = (|| {
-        let [tr, occ, exp] = [0, 1, 2].map(|i| cache.read(files::OUTPUTS[i]));
-        files::OUTPUTS[3..]
-            .iter()
-            .all(|o| cache.reusable(o))
-            .then_some(())?;
-        files::decode([&tr?, &occ?, &exp?], queries.len(), t).ok()
+        names.iter().all(|o| cache.reusable(o)).then_some(())?;
+        let tracks = cache.read(files::OUTPUTS[0])?;
+        match method {
+            Method::Klt => {
+                files::decode_klt(&tracks, &cache.read(files::OUTPUTS[3])?, queries.len(), t).ok()
+            }
+            _ => {
+                let occ = cache.read(files::OUTPUTS[1])?;
+                let exp = cache.read(files::OUTPUTS[2])?;
+                files::decode([&tracks, &occ, &exp], queries.len(), t).ok()
+            }
+        }
     })();
     let tracks = match reused {
         Some(tracks) => {
@@ -139,9 +188,14 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
             tracks
         }
         None => {
-            let tracks = compute(ctx, &a, variant, &clip, &queries)?;
+            let tracks = match method {
+                Method::Klt => compute_klt(ctx, &a, &clip, &queries)?,
+                _ => compute(ctx, &a, variant, &clip, &queries)?,
+            };
             for (name, bytes) in files::encode(&tracks, &queries) {
-                cache.write(name, &bytes)?;
+                if names.contains(&name) {
+                    cache.write(name, &bytes)?;
+                }
             }
             tracks
         }
@@ -167,6 +221,32 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
+fn compute_klt(ctx: &GpuContext, a: &TrackArgs, clip: &Clip, queries: &[Query]) -> anyhow::Result<Tracks> {
+    let klt = Klt {
+        options: KltOptions {
+            forward_backward: (a.fb_threshold > 0.0).then_some(a.fb_threshold),
+            ..KltOptions::default()
+        },
+    };
+    eprintln!(
+        "KLT (pyramidal Lucas-Kanade, {} levels, 21x21 window): {} queries, {} frames of {}",
+        klt.level_count(clip.size()),
+        queries.len(),
+        clip.len(),
+        clip.size()
+    );
+    let bar = ProgressBar::new(1).with_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frame pairs, {elapsed} (eta {eta})")
+            .expect("valid template"),
+    );
+    let tracks = klt.track_with_progress(ctx, clip, queries, &mut |done, total| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64);
+    })?;
+    bar.finish();
+    Ok(tracks)
+}
+
 fn compute(
     ctx: &GpuContext,
     a: &TrackArgs,
@@ -174,7 +254,8 @@ fn compute(
     clip: &Clip,
     queries: &[Query],
 ) -> anyhow::Result<Tracks> {
-    let mut model = Tapir::load(ctx, &a.weights, variant, Temporal::Offline)?;
+    let weights = a.weights.as_ref().context("--weights")?;
+    let mut model = Tapir::load(ctx, weights, variant, Temporal::Offline)?;
     model.config_mut().softmax_temperature = a.temperature;
     let options = TrackOptions {
         query_chunk_size: a.chunk,
