@@ -15,6 +15,7 @@ pub mod fileio;
 pub mod frames;
 pub mod geometry;
 pub mod gpu;
+pub mod lift;
 pub mod npy;
 pub mod ops;
 pub mod pipeline;

@@ -18,6 +18,10 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// The whole pipeline, weight-free, on a synthetic room: tracks, poses, splats.
+    Demo(cli::run::DemoArgs),
+    /// The method end to end on a TUM RGB-D folder (KLT, sensor depth, SIM-Sync, splats).
+    Run(cli::run::RunArgs),
     /// Print the GPU adapter the engine picks, its limits and features.
     Info,
     /// Run every kernel family on the GPU and compare with the CPU reference.
@@ -41,6 +45,8 @@ fn main() -> anyhow::Result<()> {
     let cli = Cli::parse();
     let gpu = || GpuContext::new(&ContextOptions::default()).context("creating the GPU context");
     match cli.command {
+        Command::Demo(args) => cli::run::demo(&gpu()?, args),
+        Command::Run(args) => cli::run::run(&gpu()?, args),
         Command::Info => cli::info::run(&gpu()?),
         Command::Selftest => cli::selftest::run(&gpu()?),
         Command::Depth(args) => cli::depth::run(&gpu()?, args),

@@ -184,7 +184,9 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
 pub fn decode_bool(bytes: &[u8]) -> Result<(Vec<usize>, Vec<bool>), NpyError> {
     let (descr, shape, start) = header(bytes)?;
     if descr != "|b1" {
-        return Err(NpyError::Dtype(format!("'{descr}' (expected '|b1' booleans)")));
+        return Err(NpyError::Dtype(format!(
+            "'{descr}' (expected '|b1' booleans)"
+        )));
     }
     let n: usize = shape.iter().product();
     let data = &bytes[start..];

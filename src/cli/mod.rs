@@ -5,6 +5,7 @@ pub mod depth;
 pub mod eval;
 pub mod info;
 pub mod render;
+pub mod run;
 pub mod selftest;
 pub mod splat;
 pub mod synth;

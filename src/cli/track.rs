@@ -127,7 +127,13 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         None if a.corners.is_some() => {
             let frames: Vec<usize> = (0..t).step_by(20).collect();
             let per = a.corners.unwrap_or(0).div_ceil(frames.len().max(1));
-            splatting_tapir::track::klt::corner_queries(ctx, &clip, &frames, per, &Default::default())?
+            splatting_tapir::track::klt::corner_queries(
+                ctx,
+                &clip,
+                &frames,
+                per,
+                &Default::default(),
+            )?
         }
         None if a.grid => QuerySpec::JitteredGrid {
             count: a.num_points,
@@ -221,7 +227,12 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn compute_klt(ctx: &GpuContext, a: &TrackArgs, clip: &Clip, queries: &[Query]) -> anyhow::Result<Tracks> {
+fn compute_klt(
+    ctx: &GpuContext,
+    a: &TrackArgs,
+    clip: &Clip,
+    queries: &[Query],
+) -> anyhow::Result<Tracks> {
     let klt = Klt {
         options: KltOptions {
             forward_backward: (a.fb_threshold > 0.0).then_some(a.fb_threshold),

@@ -111,7 +111,13 @@ fn read_image(path: &Path) -> Result<RgbImage, FileError> {
 
 /// The view of `image` taken by `camera` at `pose`: undistorted into the
 /// pinhole, downscaled by `factor`.
-fn make_view(name: String, image: RgbImage, camera: &Camera, pose: &Pose, factor: usize) -> View {
+pub fn make_view(
+    name: String,
+    image: RgbImage,
+    camera: &Camera,
+    pose: &Pose,
+    factor: usize,
+) -> View {
     let pinhole = camera.pinhole();
     let image = if camera.distortion.is_none() {
         image
@@ -205,7 +211,8 @@ impl Scene {
         Ok(scene)
     }
 
-    fn new(views: Vec<View>, points: Vec<(DVec3, [f32; 3])>) -> Self {
+    /// A scene of `views` and initial `points`, with its extent.
+    pub fn new(views: Vec<View>, points: Vec<(DVec3, [f32; 3])>) -> Self {
         let extent = camera_extent(&views);
         Self {
             views,

@@ -29,14 +29,29 @@ pub fn outputs(without_logits: bool) -> Vec<&'static str> {
 
 /// Tracks from `tracks.npy` and a boolean `visible.npy` (a tracker without
 /// logits): visibility becomes ±20 logits, as [`crate::track::klt`] writes them.
-pub fn decode_klt(tracks: &[u8], visible: &[u8], points: usize, frames: usize) -> Result<Tracks, TrackError> {
-    let (s, pos) = npy::decode_f32(tracks).map_err(|e| TrackError::Input(format!("{}: {e}", OUTPUTS[0])))?;
+pub fn decode_klt(
+    tracks: &[u8],
+    visible: &[u8],
+    points: usize,
+    frames: usize,
+) -> Result<Tracks, TrackError> {
+    let (s, pos) =
+        npy::decode_f32(tracks).map_err(|e| TrackError::Input(format!("{}: {e}", OUTPUTS[0])))?;
     if s != [points, frames, 2] {
-        return Err(TrackError::Input(format!("{}: shape {s:?}, expected {:?}", OUTPUTS[0], [points, frames, 2])));
+        return Err(TrackError::Input(format!(
+            "{}: shape {s:?}, expected {:?}",
+            OUTPUTS[0],
+            [points, frames, 2]
+        )));
     }
-    let (s, vis) = npy::decode_bool(visible).map_err(|e| TrackError::Input(format!("{}: {e}", OUTPUTS[3])))?;
+    let (s, vis) =
+        npy::decode_bool(visible).map_err(|e| TrackError::Input(format!("{}: {e}", OUTPUTS[3])))?;
     if s != [points, frames] {
-        return Err(TrackError::Input(format!("{}: shape {s:?}, expected {:?}", OUTPUTS[3], [points, frames])));
+        return Err(TrackError::Input(format!(
+            "{}: shape {s:?}, expected {:?}",
+            OUTPUTS[3],
+            [points, frames]
+        )));
     }
     let logit: Vec<f32> = vis.iter().map(|&v| if v { -20.0 } else { 20.0 }).collect();
     Ok(Tracks {

@@ -1,0 +1,264 @@
+//! Cleaning lifted tracks: depth discontinuities and the two-view check.
+//!
+//! The paper checks each frame pair with a homography; a homography only
+//! explains a plane or a pure rotation, so on a room or an object seen from
+//! moving cameras it rejects good points. The epipolar constraint holds for
+//! any static scene: here each consecutive pair gets a RANSAC fit of the
+//! essential matrix (the eight-point algorithm on undistorted normalised
+//! coordinates, rank 2 enforced, refit on the inliers), and a point whose
+//! Sampson distance exceeds the threshold in either of its pairs is removed.
+
+use glam::{DMat3, DVec2, DVec3};
+
+use crate::geometry::camera::sample_depth;
+use crate::geometry::{Camera, DepthMap};
+use crate::seeded::splitmix64;
+use crate::track::VisibleTracks;
+
+/// The two-view check's settings.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TwoViewOptions {
+    /// Largest Sampson distance of an inlier, pixels.
+    pub threshold_px: f64,
+    /// RANSAC samples per pair.
+    pub iterations: usize,
+    /// Pairs with fewer shared tracks are not checked.
+    pub min_shared: usize,
+    /// Seed of the samples.
+    pub seed: u64,
+}
+
+impl Default for TwoViewOptions {
+    fn default() -> Self {
+        Self {
+            threshold_px: 1.0,
+            iterations: 200,
+            min_shared: 16,
+            seed: 0,
+        }
+    }
+}
+
+/// Whether a neighbour within one pixel of `pixel` has a depth more than
+/// `fraction` away from `z` (or no depth): the point may straddle an edge.
+pub fn on_discontinuity(map: &DepthMap, pixel: DVec2, z: f64, fraction: f64) -> bool {
+    for (dx, dy) in [(-1.0, 0.0), (1.0, 0.0), (0.0, -1.0), (0.0, 1.0)] {
+        match sample_depth(&map.data, map.width, map.height, pixel + DVec2::new(dx, dy)) {
+            Some(n) if (n - z).abs() <= fraction * z => {}
+            _ => return true,
+        }
+    }
+    false
+}
+
+/// Essential matrix of ≥ 8 normalised correspondences (least squares).
+// Index loops read as the matrix algebra they implement.
+#[allow(clippy::needless_range_loop)]
+fn eight_point(a: &[DVec2], b: &[DVec2]) -> Option<DMat3> {
+    // AᵀA of the rows [x'x, x'y, x', y'x, y'y, y', x, y, 1] of x'ᵀ E x = 0.
+    let mut ata = [[0.0f64; 9]; 9];
+    for (p, q) in a.iter().zip(b) {
+        let r = [
+            q.x * p.x,
+            q.x * p.y,
+            q.x,
+            q.y * p.x,
+            q.y * p.y,
+            q.y,
+            p.x,
+            p.y,
+            1.0,
+        ];
+        for i in 0..9 {
+            for j in 0..9 {
+                ata[i][j] += r[i] * r[j];
+            }
+        }
+    }
+    let e = smallest_eigenvector(&ata)?;
+    let m = DMat3::from_cols(
+        DVec3::new(e[0], e[3], e[6]),
+        DVec3::new(e[1], e[4], e[7]),
+        DVec3::new(e[2], e[5], e[8]),
+    );
+    // Rank 2: remove the smallest singular direction, M (I - v vᵀ) with v the
+    // smallest eigenvector of MᵀM.
+    let mtm = m.transpose() * m;
+    let mut s = [[0.0; 9]; 9];
+    for i in 0..3 {
+        for j in 0..3 {
+            s[i][j] = mtm.col(j)[i];
+        }
+    }
+    for (k, row) in s.iter_mut().enumerate().skip(3) {
+        row[k] = 1e30; // pad to 9x9: these directions are never the smallest
+    }
+    let v = smallest_eigenvector(&s)?;
+    let v = DVec3::new(v[0], v[1], v[2]);
+    Some(m * (DMat3::IDENTITY - DMat3::from_cols(v * v.x, v * v.y, v * v.z)))
+}
+
+/// The eigenvector of the smallest eigenvalue of a symmetric 9×9 matrix (Jacobi).
+#[allow(clippy::needless_range_loop)]
+fn smallest_eigenvector(m: &[[f64; 9]; 9]) -> Option<[f64; 9]> {
+    let mut a = *m;
+    let mut v = [[0.0f64; 9]; 9];
+    for (i, row) in v.iter_mut().enumerate() {
+        row[i] = 1.0;
+    }
+    for _ in 0..60 {
+        let off: f64 = (0..9)
+            .flat_map(|i| (0..9).filter(move |&j| j != i).map(move |j| (i, j)))
+            .map(|(i, j)| a[i][j] * a[i][j])
+            .sum();
+        if off < 1e-30 {
+            break;
+        }
+        for p in 0..9 {
+            for q in p + 1..9 {
+                if a[p][q].abs() < 1e-300 {
+                    continue;
+                }
+                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
+                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
+                let t = if theta == 0.0 { 1.0 } else { t };
+                let c = 1.0 / (t * t + 1.0).sqrt();
+                let s = t * c;
+                for k in 0..9 {
+                    let (akp, akq) = (a[k][p], a[k][q]);
+                    a[k][p] = c * akp - s * akq;
+                    a[k][q] = s * akp + c * akq;
+                }
+                for k in 0..9 {
+                    let (apk, aqk) = (a[p][k], a[q][k]);
+                    a[p][k] = c * apk - s * aqk;
+                    a[q][k] = s * apk + c * aqk;
+                }
+                for row in v.iter_mut() {
+                    let (vkp, vkq) = (row[p], row[q]);
+                    row[p] = c * vkp - s * vkq;
+                    row[q] = s * vkp + c * vkq;
+                }
+            }
+        }
+    }
+    let k = (0..9).min_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))?;
+    let out: [f64; 9] = std::array::from_fn(|i| v[i][k]);
+    out.iter().all(|x| x.is_finite()).then_some(out)
+}
+
+/// Squared Sampson distance of `p ↔ q` to the epipolar geometry `e`.
+fn sampson2(e: &DMat3, p: DVec2, q: DVec2) -> f64 {
+    let (p3, q3) = (p.extend(1.0), q.extend(1.0));
+    let ep = *e * p3;
+    let etq = e.transpose() * q3;
+    let num = q3.dot(ep);
+    let den = ep.x * ep.x + ep.y * ep.y + etq.x * etq.x + etq.y * etq.y;
+    if den <= 0.0 {
+        return f64::INFINITY;
+    }
+    num * num / den
+}
+
+/// Which of the normalised correspondences `a ↔ b` are inliers of a RANSAC
+/// essential matrix at `threshold` (normalised units).
+pub fn two_view_inliers(
+    a: &[DVec2],
+    b: &[DVec2],
+    threshold: f64,
+    iterations: usize,
+    seed: u64,
+) -> Vec<bool> {
+    let n = a.len();
+    if n < 8 {
+        return vec![true; n];
+    }
+    let t2 = threshold * threshold;
+    let mut best: Vec<bool> = vec![false; n];
+    let mut best_count = 0;
+    let mut draw = 0u64;
+    for _ in 0..iterations {
+        let mut idx = [0usize; 8];
+        let mut k = 0;
+        while k < 8 {
+            let c = (splitmix64(seed, draw) % n as u64) as usize;
+            draw += 1;
+            if !idx[..k].contains(&c) {
+                idx[k] = c;
+                k += 1;
+            }
+        }
+        let sa: Vec<DVec2> = idx.iter().map(|&i| a[i]).collect();
+        let sb: Vec<DVec2> = idx.iter().map(|&i| b[i]).collect();
+        let Some(e) = eight_point(&sa, &sb) else {
+            continue;
+        };
+        let inl: Vec<bool> = (0..n).map(|i| sampson2(&e, a[i], b[i]) <= t2).collect();
+        let count = inl.iter().filter(|&&x| x).count();
+        if count > best_count {
+            best_count = count;
+            best = inl;
+        }
+    }
+    // Refit on the inliers, then re-classify.
+    let (ia, ib): (Vec<DVec2>, Vec<DVec2>) =
+        (0..n).filter(|&i| best[i]).map(|i| (a[i], b[i])).unzip();
+    if ia.len() >= 8 {
+        if let Some(e) = eight_point(&ia, &ib) {
+            return (0..n).map(|i| sampson2(&e, a[i], b[i]) <= t2).collect();
+        }
+    }
+    best
+}
+
+/// Per frame, the indices of its observations that fail the two-view check
+/// with the previous or the next frame.
+pub fn two_view_rejections(
+    tracks: &VisibleTracks,
+    camera: &Camera,
+    options: &TwoViewOptions,
+) -> Vec<Vec<usize>> {
+    let t = tracks.frames.len();
+    let mut rejected = vec![Vec::new(); t];
+    let focal = 0.5 * (camera.fx + camera.fy);
+    let normalised = |x: f32, y: f32| camera.normalise(DVec2::new(x as f64 - 0.5, y as f64 - 0.5));
+    for f in 0..t.saturating_sub(1) {
+        let next: std::collections::HashMap<u32, usize> = tracks.frames[f + 1]
+            .iter()
+            .enumerate()
+            .map(|(k, o)| (o.track, k))
+            .collect();
+        let mut pairs = Vec::new();
+        for (k, o) in tracks.frames[f].iter().enumerate() {
+            if let Some(&m) = next.get(&o.track) {
+                let q = &tracks.frames[f + 1][m];
+                if let (Some(a), Some(b)) = (normalised(o.x, o.y), normalised(q.x, q.y)) {
+                    pairs.push((k, m, a, b));
+                }
+            }
+        }
+        if pairs.len() < options.min_shared {
+            continue;
+        }
+        let a: Vec<DVec2> = pairs.iter().map(|p| p.2).collect();
+        let b: Vec<DVec2> = pairs.iter().map(|p| p.3).collect();
+        let inl = two_view_inliers(
+            &a,
+            &b,
+            options.threshold_px / focal,
+            options.iterations,
+            splitmix64(options.seed, f as u64),
+        );
+        for (p, ok) in pairs.iter().zip(inl) {
+            if !ok {
+                rejected[f].push(p.0);
+                rejected[f + 1].push(p.1);
+            }
+        }
+    }
+    for r in &mut rejected {
+        r.sort_unstable();
+        r.dedup();
+    }
+    rejected
+}
