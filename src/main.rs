@@ -34,6 +34,8 @@ enum Command {
     Synth(cli::synth::SynthArgs),
     /// Compare an estimated trajectory with ground truth (APE and RPE, as evo computes them).
     Eval(cli::eval::EvalArgs),
+    /// Score tracks against a synthetic sequence's ground truth (TAP-Vid metrics).
+    EvalTracks(cli::eval_tracks::EvalTracksArgs),
     /// Train 3D Gaussian splats from posed images (TUM folder, COLMAP model, transforms.json).
     Splat(cli::splat::SplatArgs),
     /// Render a splat PLY from cameras, and a fly-through video (ffmpeg).
@@ -53,6 +55,7 @@ fn main() -> anyhow::Result<()> {
         Command::Track(args) => cli::track::run(&gpu()?, args),
         Command::Synth(args) => cli::synth::run(args),
         Command::Eval(args) => cli::eval::run(args),
+        Command::EvalTracks(args) => cli::eval_tracks::run(args),
         Command::Splat(args) => cli::splat::run(&gpu()?, args),
         Command::Render(args) => cli::render::run(&gpu()?, args),
     }

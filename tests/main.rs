@@ -6,6 +6,7 @@ mod common;
 mod datasets;
 mod depth;
 mod eval;
+mod eval_tracks;
 mod export;
 mod frames;
 mod geometry;

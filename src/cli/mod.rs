@@ -3,6 +3,7 @@
 
 pub mod depth;
 pub mod eval;
+pub mod eval_tracks;
 pub mod info;
 pub mod render;
 pub mod run;

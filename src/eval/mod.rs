@@ -5,6 +5,7 @@
 
 pub mod metrics;
 pub mod plot;
+pub mod tracks;
 
 pub use metrics::{
     absolute_error, align, relative_error, umeyama, Alignment, ErrorStats, EvalError, PoseErrors,

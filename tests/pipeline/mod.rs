@@ -1,3 +1,4 @@
 //! What joins the stages.
 
 mod cache;
+mod run;
