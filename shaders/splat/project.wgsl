@@ -148,6 +148,11 @@ fn lims() -> Lims {
     return l;
 }
 
+// False for NaN and ±inf (comparisons with NaN are false).
+fn finite3(v: vec3<f32>) -> bool {
+    return all(abs(v) <= vec3<f32>(3.4028235e38));
+}
+
 fn sigmoid(x: f32) -> f32 {
     return 1.0 / (1.0 + exp(-x));
 }
@@ -219,8 +224,15 @@ fn project_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
         let at = (i * p.coeffs + k) * 3u;
         rgb += sh_basis(k, dir) * vec3<f32>(sh[at], sh[at + 1u], sh[at + 2u]);
     }
+    let conic = vec3<f32>(c / det, -b / det, a / det);
+    // Poison (an infinite SH coefficient, an overflowing conic) is culled
+    // rather than drawn.
+    if !(finite3(rgb) && finite3(conic) && finite3(vec3<f32>(mean2d, opacity))) {
+        store_projected(g, out);
+        return;
+    }
     out.mean2d = mean2d;
-    out.conic = vec3<f32>(c / det, -b / det, a / det);
+    out.conic = conic;
     out.opacity = opacity;
     out.color = max(rgb, vec3<f32>(0.0));
     out.radius = radius;

@@ -61,6 +61,12 @@ pub struct RunArgs {
     /// Skip the fly-through video.
     #[arg(long)]
     no_video: bool,
+    /// SIM-Sync's view graph: partners per frame (0: every pair sharing enough tracks).
+    #[arg(long, default_value_t = 8)]
+    neighbours: usize,
+    /// GNC's noise bound: the largest residual of an inlier, metres.
+    #[arg(long, default_value_t = 0.01)]
+    noise_bound: f64,
 }
 
 fn print_report(report: &RunReport, out: &Path) {
@@ -120,6 +126,8 @@ pub fn run(ctx: &GpuContext, a: RunArgs) -> anyhow::Result<()> {
         until: a.until.into(),
         splat_iterations: a.iterations,
         max_frames: a.max_frames,
+        neighbours: (a.neighbours > 0).then_some(a.neighbours),
+        noise_bound: a.noise_bound,
         ..RunOptions::default()
     };
     let report = run_pipeline(ctx, &a.input, &a.out, &options, &mut |line| {

@@ -78,6 +78,12 @@ pub struct RunOptions {
     pub max_frames: Option<usize>,
     /// Render a fly-through video (needs ffmpeg).
     pub video: bool,
+    /// SIM-Sync's view graph: partners per frame (`None`: every pair that
+    /// shares enough tracks).
+    pub neighbours: Option<usize>,
+    /// GNC's noise bound: the largest residual of an inlier, in the depth's
+    /// units (metres for sensor depth).
+    pub noise_bound: f64,
 }
 
 impl Default for RunOptions {
@@ -92,6 +98,8 @@ impl Default for RunOptions {
             sh_degree: 3,
             max_frames: None,
             video: true,
+            neighbours: Some(8),
+            noise_bound: 0.01,
         }
     }
 }
@@ -316,10 +324,9 @@ pub fn run(
         graph: GraphConfig {
             min_shared_tracks: 12,
             temporal_window: None,
-            max_neighbours: Some(8),
+            max_neighbours: options.neighbours,
         },
-        // Lifted points of exact or sensor depth agree to centimetres.
-        gnc: Some(GncOptions::new(0.05)),
+        gnc: Some(GncOptions::new(options.noise_bound)),
         ..SimSyncConfig::default()
     };
     let recs = synchronize(&observations, &config).map_err(|x| {

@@ -151,9 +151,15 @@ pub fn project(
             let dir = m - centre;
             let coeffs = &splats.sh[i * k * 3..(i + 1) * k * 3];
             let rgb = eval_sh(degree, coeffs, dir);
+            let conic = [c / det, -b / det, a / det];
+            // Poison (an infinite SH coefficient, an overflowing conic) is culled.
+            let finite = |v: f64| (v as f32).is_finite();
+            if !(rgb.iter().chain(&conic).chain(&mean).all(|&v| finite(v)) && finite(opacity)) {
+                return out;
+            }
             out.radius = [rx as i32, ry as i32];
             out.mean2d = mean;
-            out.conic = [c / det, -b / det, a / det];
+            out.conic = conic;
             out.opacity = opacity;
             out.color = rgb.map(|v| (v + 0.5).max(0.0));
             out

@@ -279,3 +279,38 @@ fn subgroup_and_compare_and_swap_gradients_equal_native_atomics() {
     assert!(rel_max(&out[2], &out[0], 1e-6) < 1e-4);
     assert!(out[0].iter().any(|&x| x != 0.0));
 }
+
+#[test]
+fn poison_values_render_finite_and_give_finite_gradients() {
+    // Seeded poison: NaN and inf in every parameter, zero and huge scales,
+    // splats behind the camera and on the near plane, beside ordinary ones.
+    let (mut splats, camera) = random_scene(120, 41);
+    let poison = [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, 0.0, 1e30, -1e30];
+    for i in 0..splats.len() {
+        let v = poison[i % poison.len()];
+        match i % 8 {
+            0 => splats.means[i][i % 3] = v,
+            1 => splats.log_scales[i] = [v; 3],
+            2 => splats.quats[i] = [v, 0.0, 0.0, 0.0],
+            3 => splats.opacity_logits[i] = v,
+            4 => splats.sh[i * 48 + (i % 48)] = v,
+            5 => splats.means[i][2] = [-1.0, 0.0, 0.01, 1e-7][i % 4],
+            6 => splats.log_scales[i] = [[-60.0; 3], [25.0; 3]][i % 2],
+            _ => {}
+        }
+    }
+    let gpu = Splats::upload(ctx(), &splats).unwrap();
+    let rast = Rasterizer::new(ctx(), RenderOptions::default());
+    let render = rast.render(ctx(), &gpu, &camera).unwrap();
+    let rgb = render.rgb.to_vec(ctx()).unwrap();
+    assert!(rgb.iter().all(|v| v.is_finite()), "non-finite pixels");
+    assert!(render.alpha.to_vec(ctx()).unwrap().iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
+    let px = camera.size.pixels();
+    let v = Tensor::from_slice(ctx(), &vec![0.1f32; px * 5], &[px, 5]).unwrap();
+    let (grads, _) = rast.backward(ctx(), &gpu, &camera, &render, &v).unwrap();
+    for (name, g) in ["means", "log_scales", "quats", "opacity", "sh"].iter().zip(grads.params()) {
+        assert!(g.to_vec(ctx()).unwrap().iter().all(|x| x.is_finite()), "{name}: non-finite gradient");
+    }
+    // The ordinary splats still draw something.
+    assert!(rgb.iter().any(|&x| x > 0.05));
+}
