@@ -304,12 +304,23 @@ fn poison_values_render_finite_and_give_finite_gradients() {
     let render = rast.render(ctx(), &gpu, &camera).unwrap();
     let rgb = render.rgb.to_vec(ctx()).unwrap();
     assert!(rgb.iter().all(|v| v.is_finite()), "non-finite pixels");
-    assert!(render.alpha.to_vec(ctx()).unwrap().iter().all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
+    assert!(render
+        .alpha
+        .to_vec(ctx())
+        .unwrap()
+        .iter()
+        .all(|v| v.is_finite() && (0.0..=1.0).contains(v)));
     let px = camera.size.pixels();
     let v = Tensor::from_slice(ctx(), &vec![0.1f32; px * 5], &[px, 5]).unwrap();
     let (grads, _) = rast.backward(ctx(), &gpu, &camera, &render, &v).unwrap();
-    for (name, g) in ["means", "log_scales", "quats", "opacity", "sh"].iter().zip(grads.params()) {
-        assert!(g.to_vec(ctx()).unwrap().iter().all(|x| x.is_finite()), "{name}: non-finite gradient");
+    for (name, g) in ["means", "log_scales", "quats", "opacity", "sh"]
+        .iter()
+        .zip(grads.params())
+    {
+        assert!(
+            g.to_vec(ctx()).unwrap().iter().all(|x| x.is_finite()),
+            "{name}: non-finite gradient"
+        );
     }
     // The ordinary splats still draw something.
     assert!(rgb.iter().any(|&x| x > 0.05));

@@ -209,3 +209,96 @@ fn mcmc_keeps_the_budget_and_relocation_preserves_opacity() {
     let gpu = Splats::upload(ctx(), &host).unwrap();
     assert_eq!(gpu.len, host.len());
 }
+
+#[test]
+fn splat_and_render_commands_write_their_outputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = SynthOptions {
+        scene: SceneKind::TexturedRoom,
+        frames: 8,
+        width: 64,
+        height: 48,
+        distortion: false,
+        corrupt_depth: false,
+    };
+    let data = write_sequence(&dir.path().join("room"), &options)
+        .unwrap()
+        .root;
+    let out = dir.path().join("out");
+    let bin = env!("CARGO_BIN_EXE_splatting-tapir");
+    let o = std::process::Command::new(bin)
+        .args([
+            "splat",
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .args([
+            "--iterations",
+            "30",
+            "--eval-every",
+            "4",
+            "--sh-degree",
+            "1",
+            "--max-points",
+            "2000",
+        ])
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let metrics: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("metrics.json")).unwrap()).unwrap();
+    assert_eq!(metrics["test_views"], 2, "frames 0 and 4 held out");
+    assert_eq!(metrics["iterations"], 30);
+    assert!(metrics["psnr"].as_f64().unwrap() > 15.0, "{metrics}");
+    let test = metrics["test"].as_array().unwrap();
+    for t in test {
+        let name = t["frame"].as_str().unwrap();
+        assert!(out.join(format!("renders/test/{name}.png")).exists());
+    }
+    let splats = splatting_tapir::splat::ply::read_ply(&out.join("splats.ply")).unwrap();
+    assert_eq!(splats.sh_degree, 1);
+    assert_eq!(splats.len() as u64, metrics["splats"].as_u64().unwrap());
+    assert!(out.join("checkpoint.safetensors").exists());
+    // Rendering the same PLY from the ground-truth trajectory.
+    let views = dir.path().join("views");
+    let o = std::process::Command::new(bin)
+        .args([
+            "render",
+            out.join("splats.ply").to_str().unwrap(),
+            "--cameras",
+        ])
+        .arg(data.join("groundtruth.txt"))
+        .args([
+            "--intrinsics",
+            data.join("calibration.txt").to_str().unwrap(),
+            "--size",
+            "64x48",
+            "--out",
+        ])
+        .arg(&views)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(std::fs::read_dir(&views).unwrap().count(), 8);
+    let img = image::open(views.join("frame_000000.png"))
+        .unwrap()
+        .to_rgb8();
+    assert_eq!(img.dimensions(), (64, 48));
+    // A trajectory without intrinsics is refused, saying what is missing.
+    let o = std::process::Command::new(bin)
+        .args([
+            "render",
+            out.join("splats.ply").to_str().unwrap(),
+            "--cameras",
+        ])
+        .arg(data.join("groundtruth.txt"))
+        .arg("--out")
+        .arg(&views)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--intrinsics"));
+}
