@@ -7,6 +7,7 @@
 //#include "common/grid.wgsl"
 //#include "splat/common/sh.wgsl"
 //#include "splat/common/projected.wgsl"
+//#include "splat/common/quat.wgsl"
 
 override WG: u32 = 128u;
 
@@ -100,19 +101,6 @@ fn load_v_projected(g: u32) -> VProjected {
 fn world_to_camera() -> mat3x3<f32> {
     // Columns of W from its rows.
     return transpose(mat3x3<f32>(p.rot0.xyz, p.rot1.xyz, p.rot2.xyz));
-}
-
-fn quat_rotation(n: vec4<f32>) -> mat3x3<f32> {
-    let w = n.x;
-    let x = n.y;
-    let y = n.z;
-    let z = n.w;
-    // Column-major: the columns of the usual row-major rotation matrix.
-    return mat3x3<f32>(
-        vec3<f32>(1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z), 2.0 * (x * z - w * y)),
-        vec3<f32>(2.0 * (x * y - w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z + w * x)),
-        vec3<f32>(2.0 * (x * z + w * y), 2.0 * (y * z - w * x), 1.0 - 2.0 * (x * x + y * y)),
-    );
 }
 
 struct Splat {

@@ -40,6 +40,28 @@ struct DensifyParams {
 
 crate::kernel_entry!(static ACCUMULATE: DensifyParams = SHADER, "accumulate";);
 
+/// `shaders/splat/mcmc.wgsl`.
+pub static MCMC_SHADER: Shader = Shader {
+    name: "splat/mcmc.wgsl",
+    source: include_str!("../../shaders/splat/mcmc.wgsl"),
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct McmcParams {
+    n: u32,
+    first: u32,
+    seed: u32,
+    step: u32,
+    opacity_reg: f32,
+    scale_reg: f32,
+    noise_scale: f32,
+    _pad: u32,
+}
+
+crate::kernel_entry!(static MCMC_REGULARISE: McmcParams = MCMC_SHADER, "regularise";);
+crate::kernel_entry!(static MCMC_NOISE: McmcParams = MCMC_SHADER, "noise";);
+
 /// Learning rates (INRIA's, per parameter).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LearningRates {
@@ -132,6 +154,10 @@ pub struct McmcStrategy {
     pub grow: f32,
     /// Scale of the noise added to the means (times the means' learning rate).
     pub noise_lr: f32,
+    /// Weight of the mean-opacity regulariser.
+    pub opacity_reg: f32,
+    /// Weight of the mean-scale regulariser.
+    pub scale_reg: f32,
 }
 
 impl Default for McmcStrategy {
@@ -144,6 +170,8 @@ impl Default for McmcStrategy {
             min_opacity: 0.005,
             grow: 0.05,
             noise_lr: 5e5,
+            opacity_reg: 0.01,
+            scale_reg: 0.01,
         }
     }
 }
@@ -320,7 +348,13 @@ impl Trainer {
                 grid_1d(ctx, n, 256),
             )?;
         }
+        if let Strategy::Mcmc(m) = self.config.strategy {
+            self.mcmc(ctx, &MCMC_REGULARISE, &m, Some(&grads))?;
+        }
         self.adam_step(ctx, &grads)?;
+        if let Strategy::Mcmc(m) = self.config.strategy {
+            self.mcmc(ctx, &MCMC_NOISE, &m, None)?;
+        }
         self.step += 1;
         let loss = if read_loss {
             let v = out.loss_map.to_vec(ctx)?;
@@ -336,6 +370,58 @@ impl Trainer {
             splats: self.splats.len,
             intersections,
         })
+    }
+
+    /// One of the MCMC strategy's per-step kernels over every chunk of splats:
+    /// the regularisers' gradients (with `grads`) or the noise on the means.
+    fn mcmc(
+        &self,
+        ctx: &GpuContext,
+        entry: &'static crate::gpu::Entry<McmcParams>,
+        m: &McmcStrategy,
+        grads: Option<&super::project::SplatGrads>,
+    ) -> Result<()> {
+        let n = self.splats.len;
+        if n == 0 {
+            return Ok(());
+        }
+        let chunk = chunk_len(ctx, &[4])?;
+        let kernel = entry.kernel().with("WG", 256);
+        for first in (0..n).step_by(chunk) {
+            let len = chunk.min(n - first);
+            let p = McmcParams {
+                n: len as u32,
+                first: first as u32,
+                seed: self.config.seed as u32,
+                step: self.step as u32,
+                opacity_reg: m.opacity_reg / n as f32,
+                scale_reg: m.scale_reg / (3 * n) as f32,
+                noise_scale: m.noise_lr * self.means_lr(self.step),
+                _pad: 0,
+            };
+            let s = &self.splats;
+            let mut bindings = vec![
+                s.opacity_logits.range(first, len)?,
+                s.log_scales.range(3 * first, 3 * len)?,
+            ];
+            match grads {
+                Some(g) => {
+                    bindings.push(g.opacity_logits.range(first, len)?);
+                    bindings.push(g.log_scales.range(3 * first, 3 * len)?);
+                }
+                None => {
+                    bindings.push(s.quats.range(4 * first, 4 * len)?);
+                    bindings.push(s.means.range(3 * first, 3 * len)?);
+                }
+            }
+            ctx.dispatch(
+                kernel.spec(),
+                bytemuck::bytes_of(&p),
+                &bindings,
+                grid_1d(ctx, len, 256),
+            )?;
+        }
+        Ok(())
     }
 
     fn adam_step(&self, ctx: &GpuContext, grads: &super::project::SplatGrads) -> Result<()> {

@@ -302,3 +302,46 @@ fn splat_and_render_commands_write_their_outputs() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("--intrinsics"));
 }
+
+#[test]
+fn mcmc_noise_moves_faint_splats_and_leaves_opaque_ones() {
+    use splatting_tapir::splat::train::LearningRates;
+    let dir = tempfile::tempdir().unwrap();
+    let scene = synth_scene(dir.path(), 4);
+    let mut init = HostSplats::from_points(&scene.points[..200], 0);
+    for (i, l) in init.opacity_logits.iter_mut().enumerate() {
+        *l = if i % 2 == 0 { 6.0 } else { -7.0 }; // 0.9975 and 0.0009
+    }
+    let config = TrainConfig {
+        iterations: 10,
+        // A tiny means rate: Adam barely moves them, the noise (noise_lr x rate) does.
+        lr: LearningRates {
+            means_init: 1e-9,
+            means_final: 1e-9,
+            ..LearningRates::default()
+        },
+        strategy: Strategy::Mcmc(McmcStrategy {
+            refine_start: 1000,
+            ..McmcStrategy::default()
+        }),
+        ..TrainConfig::default()
+    };
+    let mut trainer = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+    let target = Target::upload(ctx(), &scene.views[0].image).unwrap();
+    trainer
+        .step(ctx(), &scene.views[0].camera, &target, false)
+        .unwrap();
+    let after = trainer.splats().download(ctx()).unwrap();
+    let moved = |i: usize| {
+        (0..3)
+            .map(|k| (after.means[i][k] - init.means[i][k]).abs())
+            .fold(0.0f32, f32::max)
+    };
+    let opaque = (0..200).step_by(2).map(moved).fold(0.0f32, f32::max);
+    let faint = (1..200).step_by(2).map(moved).sum::<f32>() / 100.0;
+    assert!(
+        faint > 100.0 * opaque.max(1e-12),
+        "faint splats moved {faint}, opaque ones {opaque}"
+    );
+    assert!(after.means.iter().flatten().all(|v| v.is_finite()));
+}

@@ -238,3 +238,29 @@ fn tracks_run_forwards_and_backwards_from_each_query_and_lost_stays_lost() {
         .to_string();
     assert!(e.contains("query 0"), "{e}");
 }
+
+#[test]
+fn redetection_adds_corners_away_from_the_live_tracks() {
+    let frames: Vec<_> = (0..3).map(|f| frame("textured-room", f)).collect();
+    let clip = Clip::new(frames).unwrap();
+    let klt = Klt::default();
+    let options = CornerOptions::default();
+    let queries = klt::corner_queries(ctx(), &clip, &[0], 30, &options).unwrap();
+    let tracks = klt.track(ctx(), &clip, &queries).unwrap();
+    let fresh = klt::redetect(ctx(), &clip, &tracks, 2, 25, &options).unwrap();
+    assert_eq!(fresh.len(), 25);
+    let vis = tracks.visible();
+    for q in &fresh {
+        assert_eq!(q.frame, 2);
+        for n in (0..tracks.points).filter(|n| vis[n * 3 + 2]) {
+            let i = n * 3 + 2;
+            let d = ((tracks.tracks[2 * i] - q.x).powi(2)
+                + (tracks.tracks[2 * i + 1] - q.y).powi(2))
+            .sqrt();
+            assert!(
+                d >= options.min_distance,
+                "a new corner {d} px from live track {n}"
+            );
+        }
+    }
+}
