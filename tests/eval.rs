@@ -210,3 +210,39 @@ fn eval_command_prints_the_table_and_writes_json() {
         assert!(count(colour) > 500, "{colour:?}: {}", count(colour));
     }
 }
+
+#[test]
+fn impossible_rpe_deltas_are_errors_not_perfect_scores() {
+    let gt = Trajectory::read_tum(fixture("gt.tum")).unwrap();
+    let n = gt.len();
+    for delta in [0, n, n + 5] {
+        let e = relative_error(&gt, &gt, delta).unwrap_err().to_string();
+        assert!(
+            e.contains(&format!("over {delta} frames")) && e.contains(&format!("there are {n}")),
+            "{e}"
+        );
+    }
+    // The largest possible delta gives exactly one pair.
+    assert_eq!(
+        relative_error(&gt, &gt, n - 1).unwrap().translation.len(),
+        1
+    );
+    // Through the command: a non-zero exit naming the option's range, no report.
+    let dir = tempfile::tempdir().unwrap();
+    let json = dir.path().join("r.json");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .args([
+            "eval",
+            "--gt",
+            fixture("gt.tum").to_str().unwrap(),
+            "--est",
+        ])
+        .arg(fixture("est.tum"))
+        .args(["--delta", "0", "--json", json.to_str().unwrap(), "--plot"])
+        .arg(dir.path().join("p.png"))
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("use a delta from 1 to"));
+    assert!(!json.exists());
+}

@@ -98,23 +98,34 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         full_estimate.len()
     );
     println!(
-        "{:<24} {:>10} {:>10} {:>10} {:>10}",
-        "metric", "rmse", "mean", "median", "max"
+        "{:<24} {:>10} {:>10} {:>10} {:>10} {:>8}",
+        "metric", "rmse", "mean", "median", "max", "over"
     );
-    for (name, s) in [
-        ("ATE translation (m)", &ape.translation_stats),
-        ("ATE rotation (deg)", &ape.rotation_stats),
-        ("RPE translation (m)", &rpe.translation_stats),
-        ("RPE rotation (deg)", &rpe.rotation_stats),
+    let (poses, pairs) = (ape.translation.len(), rpe.translation.len());
+    for (name, s, n, unit) in [
+        (
+            "ATE translation (m)",
+            &ape.translation_stats,
+            poses,
+            "poses",
+        ),
+        ("ATE rotation (deg)", &ape.rotation_stats, poses, "poses"),
+        (
+            "RPE translation (m)",
+            &rpe.translation_stats,
+            pairs,
+            "pairs",
+        ),
+        ("RPE rotation (deg)", &rpe.rotation_stats, pairs, "pairs"),
     ] {
         println!(
-            "{name:<24} {:>10.5} {:>10.5} {:>10.5} {:>10.5}",
+            "{name:<24} {:>10.5} {:>10.5} {:>10.5} {:>10.5} {n:>3} {unit}",
             s.rmse, s.mean, s.median, s.max
         );
     }
     let report = serde_json::json!({
         "ground_truth": gt, "estimate": est, "poses": reference.len(),
-        "alignment": format!("{alignment:?}"), "rpe_delta_frames": delta,
+        "alignment": format!("{alignment:?}"), "rpe_delta_frames": delta, "rpe_pairs": rpe.translation.len(),
         "max_diff_s": max_diff, "ground_truth_poses": full_reference.len(),
         "estimated_poses": full_estimate.len(),
         "ate_translation": stats_json(&ape.translation_stats),

@@ -110,6 +110,14 @@ pub enum EvalError {
     /// Alignment needs at least three non-collinear positions.
     #[error("alignment needs at least 3 non-collinear positions")]
     Degenerate,
+    /// The relative error's frame distance leaves no pair to compare.
+    #[error("the relative pose error over {delta} frames needs at least {} poses, there are {poses}: use a delta from 1 to {}", delta + 1, poses.saturating_sub(1).max(1))]
+    Delta {
+        /// The asked frame distance.
+        delta: usize,
+        /// Poses available.
+        poses: usize,
+    },
 }
 
 /// Umeyama's least-squares similarity `y ≈ s R x + t`; scale fixed to 1
@@ -222,8 +230,16 @@ pub fn relative_error(
     delta: usize,
 ) -> Result<PoseErrors, EvalError> {
     check_lengths(reference, est)?;
+    // A zero delta used to be read as 1, a delta past the end as a perfect
+    // score over no pairs: both are errors.
+    if delta == 0 || delta >= reference.len() {
+        return Err(EvalError::Delta {
+            delta,
+            poses: reference.len(),
+        });
+    }
     let (mut t, mut r) = (Vec::new(), Vec::new());
-    let ids: Vec<usize> = (0..reference.len()).step_by(delta.max(1)).collect();
+    let ids: Vec<usize> = (0..reference.len()).step_by(delta).collect();
     for w in ids.windows(2) {
         let (i, j) = (w[0], w[1]);
         let q = reference.poses[i].relative_to(&reference.poses[j]);
