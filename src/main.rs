@@ -43,6 +43,15 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
+    // Rust ignores SIGPIPE, so `println!` into a closed pipe (`| head`)
+    // panics; the default action ends the process quietly, as other Unix
+    // tools end. Commands write their files before they print.
+    #[cfg(unix)]
+    // SAFETY: setting a signal's disposition to its default before any
+    // thread starts has no preconditions.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     let gpu = || GpuContext::new(&ContextOptions::default()).context("creating the GPU context");

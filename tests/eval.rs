@@ -231,12 +231,7 @@ fn impossible_rpe_deltas_are_errors_not_perfect_scores() {
     let dir = tempfile::tempdir().unwrap();
     let json = dir.path().join("r.json");
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
-        .args([
-            "eval",
-            "--gt",
-            fixture("gt.tum").to_str().unwrap(),
-            "--est",
-        ])
+        .args(["eval", "--gt", fixture("gt.tum").to_str().unwrap(), "--est"])
         .arg(fixture("est.tum"))
         .args(["--delta", "0", "--json", json.to_str().unwrap(), "--plot"])
         .arg(dir.path().join("p.png"))
@@ -245,4 +240,34 @@ fn impossible_rpe_deltas_are_errors_not_perfect_scores() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("use a delta from 1 to"));
     assert!(!json.exists());
+}
+
+#[test]
+fn a_closed_pipe_ends_commands_quietly_after_their_files_are_written() {
+    use std::process::{Command, Stdio};
+    let dir = tempfile::tempdir().unwrap();
+    let (json, png) = (dir.path().join("r.json"), dir.path().join("p.png"));
+    // `eval ... | head -0`: stdout is closed before the command prints.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .args(["eval", "--gt", fixture("gt.tum").to_str().unwrap(), "--est"])
+        .arg(fixture("est.tum"))
+        .args([
+            "--json",
+            json.to_str().unwrap(),
+            "--plot",
+            png.to_str().unwrap(),
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_ne!(out.status.code(), Some(101), "a panic's exit code");
+    assert!(
+        json.exists() && png.exists(),
+        "the files come before the printing"
+    );
 }

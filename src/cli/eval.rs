@@ -91,6 +91,27 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let ape = absolute_error(&reference, &estimate, alignment)?;
     let aligned = align(&reference, &estimate, alignment)?;
     let rpe = relative_error(&reference, &aligned, delta)?;
+    let report = serde_json::json!({
+        "ground_truth": gt, "estimate": est, "poses": reference.len(),
+        "alignment": format!("{alignment:?}"), "rpe_delta_frames": delta, "rpe_pairs": rpe.translation.len(),
+        "max_diff_s": max_diff, "ground_truth_poses": full_reference.len(),
+        "estimated_poses": full_estimate.len(),
+        "ate_translation": stats_json(&ape.translation_stats),
+        "ate_rotation_deg": stats_json(&ape.rotation_stats),
+        "rpe_translation": stats_json(&rpe.translation_stats),
+        "rpe_rotation_deg": stats_json(&rpe.rotation_stats),
+        "ate_translation_per_pose": ape.translation,
+    });
+    let out = json.unwrap_or_else(|| est.with_extension("eval.json"));
+    write_atomically(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
+    let figure = plot.unwrap_or_else(|| est.with_extension("eval.png"));
+    let title = format!(
+        "{} vs {} ({alignment:?} alignment): ATE rmse {:.4} m",
+        est.file_name().unwrap_or_default().to_string_lossy(),
+        gt.file_name().unwrap_or_default().to_string_lossy(),
+        ape.translation_stats.rmse
+    );
+    write_plot(&figure, &reference, &aligned, &ape.translation, &title)?;
     println!(
         "{} poses associated ({} in ground truth, {} estimated, max difference {max_diff} s), alignment {alignment:?}\n",
         reference.len(),
@@ -123,28 +144,7 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
             s.rmse, s.mean, s.median, s.max
         );
     }
-    let report = serde_json::json!({
-        "ground_truth": gt, "estimate": est, "poses": reference.len(),
-        "alignment": format!("{alignment:?}"), "rpe_delta_frames": delta, "rpe_pairs": rpe.translation.len(),
-        "max_diff_s": max_diff, "ground_truth_poses": full_reference.len(),
-        "estimated_poses": full_estimate.len(),
-        "ate_translation": stats_json(&ape.translation_stats),
-        "ate_rotation_deg": stats_json(&ape.rotation_stats),
-        "rpe_translation": stats_json(&rpe.translation_stats),
-        "rpe_rotation_deg": stats_json(&rpe.rotation_stats),
-        "ate_translation_per_pose": ape.translation,
-    });
-    let out = json.unwrap_or_else(|| est.with_extension("eval.json"));
-    write_atomically(&out, serde_json::to_string_pretty(&report)?.as_bytes())?;
     println!("\nreport: {}", out.display());
-    let figure = plot.unwrap_or_else(|| est.with_extension("eval.png"));
-    let title = format!(
-        "{} vs {} ({alignment:?} alignment): ATE rmse {:.4} m",
-        est.file_name().unwrap_or_default().to_string_lossy(),
-        gt.file_name().unwrap_or_default().to_string_lossy(),
-        ape.translation_stats.rmse
-    );
-    write_plot(&figure, &reference, &aligned, &ape.translation, &title)?;
     println!("figure: {}", figure.display());
     Ok(())
 }

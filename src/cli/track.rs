@@ -185,14 +185,9 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
             }
         }
     })();
+    let was_reused = reused.is_some();
     let tracks = match reused {
-        Some(tracks) => {
-            println!(
-                "reusing the tracks in {} (same weights, frames and queries)",
-                a.out.display()
-            );
-            tracks
-        }
+        Some(tracks) => tracks,
         None => {
             let tracks = match method {
                 Method::Klt => compute_klt(ctx, &a, &clip, &queries)?,
@@ -206,13 +201,8 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
             tracks
         }
     };
-    let cleaned = VisibleTracks::new(&tracks, size);
-    println!(
-        "{} tracks over {t} frames: {} visible observations ({:.1} per frame)",
-        tracks.points,
-        cleaned.len(),
-        cleaned.len() as f64 / t as f64
-    );
+    // Every file before the first line of output (a closed pipe ends the
+    // process at its first print).
     let drawn = overlay::draw(clip.frames(), &tracks, &queries, &OverlayStyle::default());
     let dir = a.out.join("overlay");
     std::fs::create_dir_all(&dir)?;
@@ -220,6 +210,19 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         write_png(&dir.join(format!("frame_{i:06}.png")), f)?;
     }
     write_png(&a.out.join("overlay_strip.png"), &overlay::strip(&drawn, 6))?;
+    if was_reused {
+        println!(
+            "reusing the tracks in {} (same weights, frames and queries)",
+            a.out.display()
+        );
+    }
+    let cleaned = VisibleTracks::new(&tracks, size);
+    println!(
+        "{} tracks over {t} frames: {} visible observations ({:.1} per frame)",
+        tracks.points,
+        cleaned.len(),
+        cleaned.len() as f64 / t as f64
+    );
     println!(
         "outputs in {} (overlay/ and overlay_strip.png)",
         a.out.display()
