@@ -7,27 +7,12 @@
 // per-pixel state carried in `state` (llvmpipe ends an invocation after
 // 65,535 loop iterations). CPU twin: src/splat/reference.rs::rasterize.
 //#include "splat/common/projected.wgsl"
+//#include "splat/common/raster_params.wgsl"
 
 const BATCH: u32 = 256u;
 // Floats of per-pixel state: T, rgb, depth sum, weight sum, last (bits), done (bits).
 const STATE: u32 = 8u;
 
-struct RasterParams {
-    background: vec4<f32>,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    // The window of each tile's list this dispatch composites.
-    window_start: u32,
-    window_len: u32,
-    first_window: u32,
-    last_window: u32,
-    _pad0: u32,
-    max_alpha: f32,
-    alpha_threshold: f32,
-    transmittance_min: f32,
-    _pad1: u32,
-}
 
 @group(0) @binding(0) var<uniform> p: RasterParams;
 @group(0) @binding(1) var<storage, read> projected: array<f32>;

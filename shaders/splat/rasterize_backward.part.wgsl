@@ -10,27 +10,12 @@
 // with rest_i = Σ_{j>i} c_j α_j T_j + T_N bg; then α = o exp(-σ) unless capped.
 // Long lists run window by window from the end, state carried in `state`.
 //#include "splat/common/projected.wgsl"
+//#include "splat/common/raster_params.wgsl"
 
 const BATCH: u32 = 256u;
 // Floats of per-pixel state: T, rest rgb, rest depth.
 const STATE: u32 = 5u;
 
-struct RasterParams {
-    background: vec4<f32>,
-    width: u32,
-    height: u32,
-    tiles_x: u32,
-    window_start: u32,
-    window_len: u32,
-    // Here "first" is the window nearest the end of the list, done first.
-    first_window: u32,
-    last_window: u32,
-    _pad0: u32,
-    max_alpha: f32,
-    alpha_threshold: f32,
-    transmittance_min: f32,
-    _pad1: u32,
-}
 
 @group(0) @binding(0) var<uniform> p: RasterParams;
 @group(0) @binding(1) var<storage, read> projected: array<f32>;

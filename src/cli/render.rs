@@ -173,9 +173,8 @@ pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
                 "{name}: the camera's distortion is ignored (splats render through a pinhole)"
             );
         }
-        let (_, img) = super::splat::render_view(
+        let (_, img) = rast.render_image(
             ctx,
-            &rast,
             &splats,
             &SplatCamera::from_camera(&camera.pinhole(), pose),
         )?;
@@ -235,8 +234,7 @@ pub fn write_video(
         .context("the fly-through needs ffmpeg on the PATH (install it, or leave out --video)")?;
     let mut stdin = child.stdin.take().context("ffmpeg's stdin")?;
     for pose in path {
-        let (_, img) =
-            super::splat::render_view(ctx, rast, splats, &SplatCamera::from_camera(camera, pose))?;
+        let (_, img) = rast.render_image(ctx, splats, &SplatCamera::from_camera(camera, pose))?;
         let cropped = image::imageops::crop_imm(&img, 0, 0, w, h).to_image();
         stdin
             .write_all(cropped.as_raw())

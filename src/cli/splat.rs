@@ -17,9 +17,7 @@ use splatting_tapir::splat::scene::{Scene, SceneSource};
 use splatting_tapir::splat::train::{
     random_in_frusta, view_for_step, DefaultStrategy, McmcStrategy, Strategy, TrainConfig, Trainer,
 };
-use splatting_tapir::splat::{
-    checkpoint, ply, HostSplats, Rasterizer, RenderOptions, SplatCamera, Splats,
-};
+use splatting_tapir::splat::{checkpoint, ply, HostSplats, RenderOptions, SplatCamera};
 
 /// Densification strategies, as the command line names them.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -93,24 +91,6 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
         [r, g, b] if v.iter().all(|c| (0.0..=1.0).contains(c)) => Ok([r, g, b]),
         _ => Err(format!("'{s}': expected r,g,b with each in 0..1")),
     }
-}
-
-/// Renders `camera` and returns the image in 0..1 and as 8-bit pixels.
-pub fn render_view(
-    ctx: &GpuContext,
-    rasterizer: &Rasterizer,
-    splats: &Splats,
-    camera: &SplatCamera,
-) -> anyhow::Result<(Vec<f64>, image::RgbImage)> {
-    let r = rasterizer.render(ctx, splats, camera)?;
-    let rgb: Vec<f64> = r.rgb.to_vec(ctx)?.iter().map(|&v| v as f64).collect();
-    let pixels: Vec<u8> = rgb
-        .iter()
-        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-        .collect();
-    let img = image::RgbImage::from_raw(r.width as u32, r.height as u32, pixels)
-        .context("render size")?;
-    Ok((rgb, img))
 }
 
 /// Runs the command.
@@ -214,7 +194,7 @@ pub fn run(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     let mut frames = Vec::new();
     for &i in &test {
         let v = &scene.views[i];
-        let (rgb, img) = render_view(ctx, &rasterizer, trainer.splats(), &v.camera)?;
+        let (rgb, img) = rasterizer.render_image(ctx, trainer.splats(), &v.camera)?;
         let truth = to_unit(&v.image);
         let (p, s) = (
             psnr(&rgb, &truth),

@@ -120,7 +120,10 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         (None, None) => Method::Klt,
     };
     if method != Method::Klt && a.weights.is_none() {
-        bail!("--method {method:?} needs --weights (where to get them: weights/README.md); --method klt needs none");
+        bail!(
+            "--method {} needs --weights (where to get them: weights/README.md); --method klt needs none",
+            format!("{method:?}").to_lowercase()
+        );
     }
     let queries = match &a.queries {
         Some(path) => read_queries(path)?,

@@ -23,9 +23,9 @@ use crate::pose::simsync::{synchronize, GncOptions, GraphConfig, SimSyncConfig};
 use crate::seeded::fnv1a_bytes;
 use crate::splat::loss::Target;
 use crate::splat::metrics::{psnr, ssim, to_unit};
-use crate::splat::scene::{make_view, Scene};
+use crate::splat::scene::{depth_points, make_view, Scene};
 use crate::splat::train::{view_for_step, TrainConfig, Trainer};
-use crate::splat::{ply, HostSplats, SplatCamera};
+use crate::splat::{ply, HostSplats};
 use crate::track::klt::{corner_queries, CornerOptions, Klt};
 use crate::track::{files, Clip, Tracks, VisibleTracks};
 
@@ -516,8 +516,9 @@ pub fn run(
     let (mut sum_p, mut sum_s) = (0.0, 0.0);
     for &i in &test {
         let v = &scene.views[i];
-        let (rgb, img) =
-            render(ctx, &rast, &splats, &v.camera).map_err(|x| err("splats")(x.to_string()))?;
+        let (rgb, img) = rast
+            .render_image(ctx, &splats, &v.camera)
+            .map_err(|x| err("splats")(x.to_string()))?;
         let truth = to_unit(&v.image);
         sum_p += psnr(&rgb, &truth);
         sum_s += ssim(&rgb, &truth, img.width() as usize, img.height() as usize);
@@ -541,52 +542,6 @@ pub fn run(
     ));
     report.seconds.push(("total", t0.elapsed().as_secs_f64()));
     finish(out, report)
-}
-
-/// Renders one view: values in 0..1 and 8-bit pixels.
-pub fn render(
-    ctx: &GpuContext,
-    rast: &crate::splat::Rasterizer,
-    splats: &crate::splat::Splats,
-    camera: &SplatCamera,
-) -> crate::gpu::Result<(Vec<f64>, RgbImage)> {
-    let r = rast.render(ctx, splats, camera)?;
-    let rgb: Vec<f64> = r.rgb.to_vec(ctx)?.iter().map(|&v| v as f64).collect();
-    let px: Vec<u8> = rgb
-        .iter()
-        .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-        .collect();
-    let img = RgbImage::from_raw(r.width as u32, r.height as u32, px).expect("render size");
-    Ok((rgb, img))
-}
-
-/// About `count` coloured world points back-projected from a depth map.
-fn depth_points(
-    depth: &DepthMap,
-    image: &RgbImage,
-    camera: &Camera,
-    pose: &Pose,
-    count: usize,
-) -> Vec<(DVec3, [f32; 3])> {
-    let step = ((depth.width * depth.height) as f64 / count.max(1) as f64)
-        .sqrt()
-        .ceil()
-        .max(1.0) as usize;
-    let mut out = Vec::new();
-    for y in (step / 2..depth.height).step_by(step) {
-        for x in (step / 2..depth.width).step_by(step) {
-            if let Some(p) =
-                camera.lift(glam::DVec2::new(x as f64, y as f64), depth.at(x, y) as f64)
-            {
-                let c = image.get_pixel(x as u32, y as u32).0;
-                out.push((
-                    pose.rotation * p + pose.translation,
-                    c.map(|v| v as f32 / 255.0),
-                ));
-            }
-        }
-    }
-    out
 }
 
 /// The COLMAP model (`sparse/0/`, `images/`) and `transforms.json` of the estimate.

@@ -306,6 +306,25 @@ impl Rasterizer {
         })
     }
 
+    /// Renders `camera`'s view and reads it back: values (0..1 unclamped,
+    /// `[H, W, 3]`) for metrics and 8-bit pixels for files.
+    pub fn render_image(
+        &self,
+        ctx: &GpuContext,
+        splats: &Splats,
+        camera: &SplatCamera,
+    ) -> Result<(Vec<f64>, image::RgbImage)> {
+        let r = self.render(ctx, splats, camera)?;
+        let rgb: Vec<f64> = r.rgb.to_vec(ctx)?.iter().map(|&v| v as f64).collect();
+        let px: Vec<u8> = rgb
+            .iter()
+            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect();
+        let img = image::RgbImage::from_raw(r.width as u32, r.height as u32, px)
+            .expect("the render has width x height x 3 values");
+        Ok((rgb, img))
+    }
+
     /// Windows of each tile's list, one dispatch each: the whole list on a
     /// GPU, bounded pieces on a CPU adapter (its loop budget).
     fn windows(

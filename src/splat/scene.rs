@@ -256,22 +256,7 @@ impl Scene {
             let Some(depth) = data.read_depth(*i)? else {
                 continue;
             };
-            let (w, h) = (depth.width, depth.height);
-            let step = ((w * h) as f64 / per_frame.max(1) as f64)
-                .sqrt()
-                .ceil()
-                .max(1.0) as usize;
-            for y in (step / 2..h).step_by(step) {
-                for x in (step / 2..w).step_by(step) {
-                    let z = depth.at(x, y) as f64;
-                    let Some(p) = camera.lift(glam::DVec2::new(x as f64, y as f64), z) else {
-                        continue;
-                    };
-                    let world = pose.rotation * p + pose.translation;
-                    let c = image.get_pixel(x as u32, y as u32).0;
-                    points.push((world, c.map(|v| v as f32 / 255.0)));
-                }
-            }
+            points.extend(depth_points(&depth, image, &camera, pose, per_frame));
         }
         Ok(Self::new(views, points))
     }
@@ -303,4 +288,36 @@ fn subsample(points: &mut Vec<(DVec3, [f32; 3])>, max: usize) {
             .map(|i| points[(i as f64 * step) as usize])
             .collect();
     }
+}
+
+/// About `count` coloured world points back-projected from `depth` (on an
+/// even pixel grid) through `camera` at the camera-to-world `pose`: seeds
+/// for splats where a depth map is known.
+pub fn depth_points(
+    depth: &crate::geometry::DepthMap,
+    image: &RgbImage,
+    camera: &Camera,
+    pose: &Pose,
+    count: usize,
+) -> Vec<(DVec3, [f32; 3])> {
+    let (w, h) = (depth.width, depth.height);
+    let step = ((w * h) as f64 / count.max(1) as f64)
+        .sqrt()
+        .ceil()
+        .max(1.0) as usize;
+    let mut out = Vec::new();
+    for y in (step / 2..h).step_by(step) {
+        for x in (step / 2..w).step_by(step) {
+            let z = depth.at(x, y) as f64;
+            let Some(p) = camera.lift(glam::DVec2::new(x as f64, y as f64), z) else {
+                continue;
+            };
+            let c = image.get_pixel(x as u32, y as u32).0;
+            out.push((
+                pose.rotation * p + pose.translation,
+                c.map(|v| v as f32 / 255.0),
+            ));
+        }
+    }
+    out
 }

@@ -206,23 +206,37 @@ fn tracks_run_forwards_and_backwards_from_each_query_and_lost_stays_lost() {
     // Most corners survive both directions with the forward-backward check on.
     let kept = (0..40).filter(|n| vis[n * 3] && vis[n * 3 + 2]).count();
     assert!(kept >= 30, "only {kept} of 40 corners kept");
-    // A point in a textureless patch is lost and stays lost.
-    let flat = Query {
-        frame: 0,
-        x: 80.5,
-        y: 2.5,
+    // Lost stays lost. With a zero forward-backward limit every point is
+    // lost between two different frames (its round trip is never exactly
+    // 0); the next pair is one frame twice, where the round trip is exactly
+    // 0, so a lost point tracked on would be visible again there.
+    let strict = Klt {
+        options: KltOptions {
+            forward_backward: Some(0.0),
+            ..KltOptions::default()
+        },
     };
-    let tracks = klt
-        .track(
-            ctx(),
-            &Clip::new((0..3).map(|f| frame("textureless-room", f)).collect()).unwrap(),
-            &[flat],
-        )
-        .unwrap();
-    let v = tracks.visible();
-    if !v[1] {
-        assert!(!v[2], "a lost point came back");
+    let f1 = frame("textured-room", 1);
+    let repeat = Clip::new(vec![frame("textured-room", 0), f1.clone(), f1]).unwrap();
+    let starts: Vec<Query> = corners[..10]
+        .iter()
+        .map(|q| Query { frame: 0, ..*q })
+        .collect();
+    let v = strict.track(ctx(), &repeat, &starts).unwrap().visible();
+    for n in 0..10 {
+        assert!(
+            v[n * 3] && !v[n * 3 + 1],
+            "point {n} should be lost between frames 0 and 1"
+        );
+        assert!(!v[n * 3 + 2], "lost point {n} came back");
     }
+    // The identical pair alone keeps every point (so the check above bites).
+    let same = Clip::new(vec![frame("textured-room", 1), frame("textured-room", 1)]).unwrap();
+    let v = strict.track(ctx(), &same, &starts).unwrap().visible();
+    assert!(
+        (0..10).all(|n| v[n * 2 + 1]),
+        "a repeated frame loses points: {v:?}"
+    );
     // Queries off the image are refused with the query named.
     let e = klt
         .track(
