@@ -25,5 +25,6 @@ pub mod selftest;
 pub mod splat;
 pub mod synth;
 pub mod track;
+pub mod view;
 
 pub use gpu::{ContextOptions, GpuContext, GpuError, Tensor};

@@ -40,6 +40,10 @@ enum Command {
     Splat(cli::splat::SplatArgs),
     /// Render a splat PLY from cameras, and a fly-through video (ffmpeg).
     Render(cli::render::RenderArgs),
+    /// Walk through a splat scene in a window: fly and orbit controls, the
+    /// training cameras and their path, screenshots (feature `viewer`).
+    #[cfg(feature = "viewer")]
+    View(cli::view::ViewArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -67,5 +71,7 @@ fn main() -> anyhow::Result<()> {
         Command::EvalTracks(args) => cli::eval_tracks::run(args),
         Command::Splat(args) => cli::splat::run(&gpu()?, args),
         Command::Render(args) => cli::render::run(&gpu()?, args),
+        #[cfg(feature = "viewer")]
+        Command::View(args) => cli::view::run(args),
     }
 }

@@ -17,3 +17,4 @@ mod pose;
 mod splat;
 mod synth;
 mod track;
+mod view;

@@ -11,6 +11,8 @@ pub mod selftest;
 pub mod splat;
 pub mod synth;
 pub mod track;
+#[cfg(feature = "viewer")]
+pub mod view;
 
 /// Which frames of a folder or video a command reads (`--stride`, `--max-frames`).
 #[derive(clap::Args)]

@@ -47,7 +47,7 @@ pub struct RenderArgs {
     video_frames: usize,
 }
 
-fn parse_size(s: &str) -> Result<(u32, u32), String> {
+pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     let (w, h) = s.split_once('x').ok_or("expected WxH")?;
     Ok((
         w.parse().map_err(|_| format!("width '{w}'"))?,
@@ -55,9 +55,18 @@ fn parse_size(s: &str) -> Result<(u32, u32), String> {
     ))
 }
 
-/// Named camera views read from `path`.
-fn cameras(a: &RenderArgs) -> anyhow::Result<Vec<(String, Camera, Pose)>> {
-    let path = &a.cameras;
+/// A named view: image name, intrinsics (OpenCV convention), camera-to-world pose.
+pub type View = (String, Camera, Pose);
+
+/// Named camera views read from `path`: a COLMAP model folder, a
+/// transforms.json (or a folder holding one), or a TUM trajectory with
+/// `intrinsics` (a calibration.txt, or fx,fy,cx,cy) and `size`.
+pub fn load_cameras(
+    path: &Path,
+    intrinsics: Option<&str>,
+    size: Option<(u32, u32)>,
+) -> anyhow::Result<Vec<View>> {
+    let path = &path.to_path_buf();
     if path.is_dir()
         && [path.join("images.txt"), path.join("sparse/0/images.txt")]
             .iter()
@@ -110,16 +119,14 @@ fn cameras(a: &RenderArgs) -> anyhow::Result<Vec<(String, Camera, Pose)>> {
             .collect());
     }
     let traj = Trajectory::read_any(path)?;
-    let Some(spec) = &a.intrinsics else {
+    let Some(spec) = intrinsics else {
         bail!(
             "{}: a trajectory needs --intrinsics (calibration.txt, or fx,fy,cx,cy with --size)",
             path.display()
         );
     };
     let camera = if Path::new(spec).is_file() {
-        let (w, h) = a
-            .size
-            .context("--size WxH is needed with a calibration.txt")?;
+        let (w, h) = size.context("--size WxH is needed with a calibration.txt")?;
         read_calibration(Path::new(spec), w, h)?
     } else {
         let v: Vec<f64> = spec
@@ -130,9 +137,7 @@ fn cameras(a: &RenderArgs) -> anyhow::Result<Vec<(String, Camera, Pose)>> {
         let [fx, fy, cx, cy] = v[..] else {
             bail!("--intrinsics '{spec}': expected fx,fy,cx,cy");
         };
-        let (width, height) = a
-            .size
-            .context("--size WxH is needed with --intrinsics fx,fy,cx,cy")?;
+        let (width, height) = size.context("--size WxH is needed with --intrinsics fx,fy,cx,cy")?;
         Camera {
             width,
             height,
@@ -154,7 +159,7 @@ fn cameras(a: &RenderArgs) -> anyhow::Result<Vec<(String, Camera, Pose)>> {
 /// Runs the command.
 pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
     let host = ply::read_ply(&a.splats)?;
-    let views = cameras(&a)?;
+    let views = load_cameras(&a.cameras, a.intrinsics.as_deref(), a.size)?;
     if views.is_empty() {
         bail!("{}: no cameras", a.cameras.display());
     }

@@ -206,6 +206,17 @@ impl GpuContext {
                 },
             })?;
 
+        Self::from_adapter_async(&adapter, options.poison_pool).await
+    }
+
+    /// A context on `adapter` (one an application chose, e.g. because it can
+    /// present to its window's surface): requests the adapter's real limits
+    /// and the optional features it has, as [`GpuContext::new`] does.
+    pub fn from_adapter(adapter: &wgpu::Adapter) -> Result<Self> {
+        pollster::block_on(Self::from_adapter_async(adapter, false))
+    }
+
+    async fn from_adapter_async(adapter: &wgpu::Adapter, poison_pool: bool) -> Result<Self> {
         let info = adapter.get_info();
         let features = OptionalFeatures::from_features(adapter.features());
         // The adapter's own limits, not wgpu's conservative defaults: lavapipe
@@ -226,7 +237,7 @@ impl GpuContext {
                 adapter: info.name.clone(),
                 source,
             })?;
-        Ok(Self::build(device, queue, info, options.poison_pool))
+        Ok(Self::build(device, queue, info, poison_pool))
     }
 
     /// Wraps a device and queue created by the embedding application.
@@ -260,7 +271,23 @@ impl GpuContext {
         device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
             let mut slot = sink.lock().unwrap_or_else(|p| p.into_inner());
             if slot.is_none() {
-                *slot = Some(e.to_string());
+                // The description holds the cause (which pass, which
+                // binding); the error's Display is only "Validation Error".
+                let mut msg = match &e {
+                    wgpu::Error::Validation { description, .. }
+                    | wgpu::Error::Internal { description, .. } => description.trim().to_string(),
+                    wgpu::Error::OutOfMemory { .. } => e.to_string(),
+                };
+                let mut source = std::error::Error::source(&e);
+                while let Some(s) = source {
+                    let text = s.to_string();
+                    if !msg.contains(&text) {
+                        msg.push_str(": ");
+                        msg.push_str(&text);
+                    }
+                    source = s.source();
+                }
+                *slot = Some(msg);
             }
         }));
         let limits = device.limits();
@@ -721,7 +748,9 @@ impl Drop for GpuContext {
     }
 }
 
-fn device_type_rank(t: wgpu::DeviceType) -> u8 {
+/// Preference among adapters, lower first: discrete GPU, integrated,
+/// virtual, CPU (lavapipe), other.
+pub fn device_type_rank(t: wgpu::DeviceType) -> u8 {
     match t {
         wgpu::DeviceType::DiscreteGpu => 0,
         wgpu::DeviceType::IntegratedGpu => 1,

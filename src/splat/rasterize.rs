@@ -12,7 +12,7 @@ use super::project::{
     project, project_backward, tile_grid, Projection, SplatGrads, V_PROJECTED_STRIDE,
 };
 use super::RenderOptions;
-use crate::gpu::kernel::{grid_1d, Kernel};
+use crate::gpu::kernel::grid_1d;
 use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 use crate::ops::{ExclusiveScan, RadixSort};
 
@@ -129,6 +129,29 @@ pub struct Render {
     windows: Vec<(u32, u32)>,
 }
 
+/// The splats of `projection` front to back: ids sorted by camera depth,
+/// culled splats last (their key is `u32::MAX`). The compositing order of
+/// both the tile rasterizer and the viewer's quads.
+pub fn depth_order(ctx: &GpuContext, projection: &Projection) -> Result<Tensor> {
+    let n = projection.len;
+    let ids = Tensor::uninit(ctx, &[n.max(1)])?;
+    let p = TileParams {
+        n: n as u32,
+        tiles_x: 0,
+        tiles_y: 0,
+        isects: 0,
+    };
+    let iota = IOTA.kernel().with("WG", WG);
+    ctx.dispatch(
+        iota.spec(),
+        bytemuck::bytes_of(&p),
+        &[ids.binding()],
+        grid_1d(ctx, n, WG),
+    )?;
+    let (_, order) = RadixSort { bits: 32 }.forward(ctx, &projection.depth_keys, &ids, n)?;
+    Ok(order)
+}
+
 impl Rasterizer {
     /// A rasterizer with `options`, float atomics where the adapter has them.
     pub fn new(ctx: &GpuContext, options: RenderOptions) -> Self {
@@ -199,19 +222,7 @@ impl Rasterizer {
             tiles_y: tiles[1],
             isects: isects as u32,
         };
-        let launch = |k: &Kernel<TileParams>, p: &TileParams, bufs: &[&Tensor], threads: usize| {
-            let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
-            ctx.dispatch(
-                k.spec(),
-                bytemuck::bytes_of(p),
-                &bindings,
-                grid_1d(ctx, threads, WG),
-            )
-        };
-        // Depth order of the splats (culled ones last, with no tiles).
-        let ids = Tensor::uninit(ctx, &[n.max(1)])?;
-        launch(&IOTA.kernel().with("WG", WG), &tp(0), &[&ids], n)?;
-        let (_, order) = RadixSort { bits: 32 }.forward(ctx, &projection.depth_keys, &ids, n)?;
+        let order = depth_order(ctx, &projection)?;
         // Intersection offsets in depth order; the word after the last is the total.
         let offsets = Tensor::uninit(ctx, &[n + 1])?;
         let p = tp(0);

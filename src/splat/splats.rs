@@ -39,6 +39,32 @@ impl HostSplats {
         self.means.len()
     }
 
+    /// The median of the means per axis and the median distance of the
+    /// means from it: where a viewer without cameras starts looking, robust
+    /// to the few far-away splats every trained scene has. `(0, 0)` when empty.
+    pub fn centre_and_spread(&self) -> (glam::DVec3, f64) {
+        let median = |mut v: Vec<f64>| -> f64 {
+            if v.is_empty() {
+                return 0.0;
+            }
+            let mid = v.len() / 2;
+            *v.select_nth_unstable_by(mid, f64::total_cmp).1
+        };
+        let finite: Vec<glam::DVec3> = self
+            .means
+            .iter()
+            .map(|m| glam::DVec3::new(m[0] as f64, m[1] as f64, m[2] as f64))
+            .filter(|m| m.is_finite())
+            .collect();
+        let centre = glam::DVec3::new(
+            median(finite.iter().map(|m| m.x).collect()),
+            median(finite.iter().map(|m| m.y).collect()),
+            median(finite.iter().map(|m| m.z).collect()),
+        );
+        let spread = median(finite.iter().map(|m| (*m - centre).length()).collect());
+        (centre, spread)
+    }
+
     /// No splats.
     pub fn is_empty(&self) -> bool {
         self.means.is_empty()

@@ -4,7 +4,7 @@
 
 mod loss;
 mod ply;
-mod project;
+pub(crate) mod project;
 mod rasterize;
 mod reference;
 mod train;
