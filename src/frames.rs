@@ -212,6 +212,47 @@ impl FrameId {
     }
 }
 
+/// The output stem of each of a folder's `files`: the file stem
+/// (`frame_2` for `frame_2.png`), except where two files would share it
+/// (`f.png` and `f.jpg`, or `F.png` and `f.png` on a case-insensitive
+/// disk): those keep their whole file name (`f.png`, `f.jpg`), so no
+/// frame's outputs overwrite another's.
+pub fn output_stems(files: &[PathBuf]) -> Vec<String> {
+    let name = |p: &Path| {
+        p.file_name()
+            .unwrap_or_default()
+            .to_string_lossy()
+            .into_owned()
+    };
+    let mut stems: Vec<String> = files
+        .iter()
+        .map(|p| {
+            p.file_stem()
+                .unwrap_or_default()
+                .to_string_lossy()
+                .into_owned()
+        })
+        .collect();
+    // Whole names are unique in a folder; each round moves at least one file
+    // to its whole name, so this ends.
+    loop {
+        let mut seen = std::collections::HashMap::<String, usize>::new();
+        for s in &stems {
+            *seen.entry(s.to_lowercase()).or_default() += 1;
+        }
+        let mut changed = false;
+        for (stem, path) in stems.iter_mut().zip(files) {
+            if seen[&stem.to_lowercase()] > 1 && *stem != name(path) {
+                *stem = name(path);
+                changed = true;
+            }
+        }
+        if !changed {
+            return stems;
+        }
+    }
+}
+
 /// Whether a path names an image the frame sources read (png, jpg, jpeg; any case).
 pub fn is_image(path: &Path) -> bool {
     path.extension()
@@ -329,6 +370,7 @@ impl FrameSource {
         }
         let decoder = match self {
             FrameSource::Folder { files, .. } => Decoder::Folder {
+                stems: output_stems(files),
                 files: files.clone(),
                 first: None,
             },
@@ -374,6 +416,7 @@ pub struct Frames {
 enum Decoder {
     Folder {
         files: Vec<PathBuf>,
+        stems: Vec<String>,
         first: Option<(PathBuf, (u32, u32))>,
     },
     Video {
@@ -388,7 +431,11 @@ enum Decoder {
 impl Decoder {
     fn decode(&mut self, index: usize) -> Result<Frame, FrameError> {
         match self {
-            Decoder::Folder { files, first } => {
+            Decoder::Folder {
+                files,
+                stems,
+                first,
+            } => {
                 let path = &files[index];
                 let image = image::ImageReader::open(path)
                     .map_err(|error| FrameError::Io {
@@ -422,11 +469,7 @@ impl Decoder {
                 Ok(Frame {
                     id: FrameId {
                         index,
-                        stem: path
-                            .file_stem()
-                            .unwrap_or_default()
-                            .to_string_lossy()
-                            .into_owned(),
+                        stem: stems[index].clone(),
                     },
                     image,
                 })

@@ -566,3 +566,134 @@ fn depth_command_writes_three_outputs_per_frame() {
     let err = String::from_utf8_lossy(&r.stderr);
     assert!(!r.status.success() && err.contains("frame_3.png"), "{err}");
 }
+
+/// Issue 17, defects 1, 4 and 5 for `depth`: outputs never land on the
+/// inputs, frames whose stems collide keep separate outputs, a bad output
+/// location fails before any work and leaves nothing behind, and a re-run
+/// recomputes what changed or is damaged.
+#[test]
+fn depth_command_protects_inputs_and_recomputes_what_changed() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = "tiny_v2_metric_56x84";
+    let (_, list) = case(name);
+    let weights = dir.path().join("model.safetensors");
+    synthetic::write_checkpoint(&weights, &list, SEED).unwrap();
+    std::fs::copy(
+        fixture(&format!("{name}.config.json")),
+        dir.path().join("config.json"),
+    )
+    .unwrap();
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let img = |k: u32| {
+        RgbImage::from_fn(60, 45, move |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5 + k * 30) as u8, (k * 70) as u8])
+        })
+    };
+    // Two frames share the stem "f".
+    img(0).save(frames.join("f.png")).unwrap();
+    img(1).save(frames.join("f.jpg")).unwrap();
+    img(2).save(frames.join("g.png")).unwrap();
+    let snapshot = |d: &Path| -> Vec<(String, Vec<u8>)> {
+        let mut v: Vec<_> = std::fs::read_dir(d)
+            .unwrap()
+            .map(|e| {
+                let p = e.unwrap().path();
+                let bytes = if p.is_file() {
+                    std::fs::read(&p).unwrap()
+                } else {
+                    Vec::new()
+                };
+                (p.file_name().unwrap().to_string_lossy().into_owned(), bytes)
+            })
+            .collect();
+        v.sort();
+        v
+    };
+    let before = snapshot(&frames);
+    let depth = |input: &Path, out: &Path, size: &str, w: &Path| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+            .args(["depth", "--weights"])
+            .arg(w)
+            .args(["--config"])
+            .arg(dir.path().join("config.json"))
+            .args(["--size", size])
+            .arg(input)
+            .arg("--out")
+            .arg(out)
+            .output()
+            .unwrap();
+        (
+            o.status.success(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    // Defect 1: the input folder, a folder inside it, or the folder holding
+    // a single input image, as --out: refused, the frames untouched.
+    for out in [frames.clone(), frames.join("depth")] {
+        let (ok, _, err) = depth(&frames, &out, "56", &weights);
+        assert!(!ok && err.contains("overlaps the input"), "{err}");
+    }
+    let (ok, _, err) = depth(&frames.join("g.png"), &frames, "56", &weights);
+    assert!(!ok && err.contains("input image's folder"), "{err}");
+    assert_eq!(snapshot(&frames), before, "the frames were touched");
+    assert!(!frames.join("depth").exists());
+    // Defect 5: --out naming a file, and a failure before any output (a
+    // missing checkpoint) leaves no new folder behind.
+    let file = dir.path().join("a_file");
+    std::fs::write(&file, b"x").unwrap();
+    let (ok, _, err) = depth(&frames, &file, "56", &weights);
+    assert!(
+        !ok && err.contains("a_file") && err.contains("is a file"),
+        "{err}"
+    );
+    let out = dir.path().join("out");
+    let (ok, _, err) = depth(&frames, &out, "56", &dir.path().join("missing.safetensors"));
+    assert!(!ok && err.contains("missing.safetensors"), "{err}");
+    assert!(!out.exists(), "a failed run left {}", out.display());
+    // Colliding stems keep separate outputs, named by the whole file name.
+    let (ok, stdout, err) = depth(&frames, &out, "56", &weights);
+    assert!(ok, "{err}");
+    assert!(stdout.contains("3 depth maps written"), "{stdout}");
+    let read = |n: &str| std::fs::read(out.join(n)).unwrap();
+    for n in [
+        "f.png.npy",
+        "f.jpg.npy",
+        "g.npy",
+        "f.png.png",
+        "f.jpg.preview.png",
+    ] {
+        assert!(out.join(n).exists(), "{n} missing");
+    }
+    assert_ne!(read("f.png.npy"), read("f.jpg.npy"), "two frames, two maps");
+    // Defect 4: a truncated .npy and a zero-byte PNG are recomputed, the
+    // intact frame reused; the recomputed files equal the first run's.
+    let (npy, png) = (read("g.npy"), read("f.png.png"));
+    std::fs::write(out.join("g.npy"), &npy[..npy.len() / 2]).unwrap();
+    std::fs::write(out.join("f.png.png"), b"").unwrap();
+    let (ok, stdout, err) = depth(&frames, &out, "56", &weights);
+    assert!(ok, "{err}");
+    assert!(
+        stdout.contains("1 frames already done") && stdout.contains("2 depth maps written"),
+        "{stdout}"
+    );
+    assert_eq!(read("g.npy"), npy);
+    assert_eq!(read("f.png.png"), png);
+    // Another --size, or another checkpoint: every map recomputed.
+    let (ok, stdout, err) = depth(&frames, &out, "70", &weights);
+    assert!(
+        ok && stdout.contains("3 depth maps written"),
+        "{stdout}{err}"
+    );
+    assert_ne!(read("g.npy"), npy, "--size 70 gives another map");
+    // Replaced in place by one of the same size (another seed).
+    let at70 = read("g.npy");
+    synthetic::write_checkpoint(&weights, &list, SEED + 1).unwrap();
+    let (ok, stdout, err) = depth(&frames, &out, "70", &weights);
+    assert!(
+        ok && stdout.contains("3 depth maps written"),
+        "{stdout}{err}"
+    );
+    assert_ne!(read("g.npy"), at70, "another checkpoint gives another map");
+}

@@ -8,9 +8,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use splatting_tapir::depth::{
     output, ConfigSource, DepthEstimator, DepthKind, DepthMap, Preprocess, SizeRule, Version,
 };
+use splatting_tapir::fileio::prepare_output_folder;
 use splatting_tapir::frames::{is_image, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
-use splatting_tapir::pipeline::StageCache;
+use splatting_tapir::pipeline::{file_identity, StageCache};
 
 /// The input size rules, as the command line names them.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -101,8 +102,16 @@ impl Iterator for Frames {
     }
 }
 
-/// Runs the command.
+/// Runs the command: the output folder is checked first, and removed
+/// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
+    let folder = prepare_output_folder(&a.out, Some(&a.input))?;
+    run_in(ctx, a)?;
+    folder.keep();
+    Ok(())
+}
+
+fn run_in(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
     let (count, inputs) = frames(&a.input, &a)?;
     let source = match &a.config {
         Some(p) => ConfigSource::HfJson(p),
@@ -125,8 +134,7 @@ pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
     // A re-run with the same checkpoint, input and settings reuses the maps
     // that were finished and are still intact.
     let key = serde_json::json!({
-        "weights": a.weights.canonicalize().unwrap_or(a.weights.clone()),
-        "weights_bytes": std::fs::metadata(&a.weights).map(|m| m.len()).unwrap_or(0),
+        "weights": file_identity(&a.weights),
         "config": format!("{:?}", estimator.model().config()),
         "preprocess": format!("{:?}", estimator.preprocess),
         "input": a.input.canonicalize().unwrap_or(a.input.clone()),

@@ -11,6 +11,7 @@ use anyhow::{bail, Context};
 
 use splatting_tapir::datasets::tum::read_calibration;
 use splatting_tapir::export::{ColmapModel, NerfstudioTransforms};
+use splatting_tapir::fileio::prepare_output_folder;
 use splatting_tapir::fileio::write_png;
 use splatting_tapir::geometry::{Camera, Distortion, Pose, Trajectory};
 use splatting_tapir::gpu::GpuContext;
@@ -156,8 +157,16 @@ pub fn load_cameras(
         .collect())
 }
 
-/// Runs the command.
+/// Runs the command: the output folder is checked first, and removed
+/// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
+    let folder = prepare_output_folder(&a.out, None)?;
+    run_in(ctx, a)?;
+    folder.keep();
+    Ok(())
+}
+
+fn run_in(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
     let host = ply::read_ply(&a.splats)?;
     let views = load_cameras(&a.cameras, a.intrinsics.as_deref(), a.size)?;
     if views.is_empty() {

@@ -9,6 +9,7 @@ use std::time::Instant;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use splatting_tapir::fileio::prepare_output_folder;
 use splatting_tapir::fileio::{write_atomically, write_png};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::splat::loss::Target;
@@ -93,8 +94,16 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
     }
 }
 
-/// Runs the command.
+/// Runs the command: the output folder is checked first, and removed
+/// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
+    let folder = prepare_output_folder(&a.out, Some(&a.input))?;
+    run_in(ctx, a)?;
+    folder.keep();
+    Ok(())
+}
+
+fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     if a.sh_degree > 3 {
         bail!("--sh-degree {}: SH degrees go up to 3", a.sh_degree);
     }

@@ -6,10 +6,11 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
+use splatting_tapir::fileio::prepare_output_folder;
 use splatting_tapir::fileio::write_png;
 use splatting_tapir::frames::{FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
-use splatting_tapir::pipeline::StageCache;
+use splatting_tapir::pipeline::{file_identity, StageCache};
 use splatting_tapir::seeded::fnv1a_bytes;
 use splatting_tapir::track::klt::{Klt, KltOptions};
 use splatting_tapir::track::overlay::{self, OverlayStyle};
@@ -104,8 +105,16 @@ pub struct TrackArgs {
     overwrite: bool,
 }
 
-/// Runs the command.
+/// Runs the command: the output folder is checked first, and removed
+/// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
+    let folder = prepare_output_folder(&a.out, Some(&a.input))?;
+    run_in(ctx, a)?;
+    folder.keep();
+    Ok(())
+}
+
+fn run_in(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     let source = FrameSource::open(&a.input, &VideoTools::default())?;
     let options = a.frames.options();
     let mut frames = Vec::new();
@@ -159,8 +168,7 @@ pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     // A re-run with the same weights, frames and settings reuses the outputs.
     let inputs = serde_json::json!({
         "method": format!("{method:?}"), "fb_threshold": a.fb_threshold,
-        "weights": a.weights.as_ref().map(|w| w.canonicalize().unwrap_or(w.clone())),
-        "weights_bytes": a.weights.as_ref().and_then(|w| std::fs::metadata(w).ok()).map(|m| m.len()),
+        "weights": a.weights.as_deref().map(file_identity),
         "input": a.input.canonicalize().unwrap_or(a.input.clone()),
         "frames": t, "height": size.height, "width": size.width,
         "stride": options.stride, "max_frames": options.max_frames, "temperature": a.temperature,

@@ -65,7 +65,7 @@ pub struct ViewArgs {
     /// Inputs to run, one line per frame: `key <KeyCode> [seconds held]`
     /// (winit's key names: KeyW, ArrowRight, Space, F12, Digit3, Tab, KeyR,
     /// Escape), `drag <dx> <dy>`, `scroll <steps>`, `double-click <x> <y>`,
-    /// `camera <index>`, `screenshot <name>`, `wait <frames>`, `quit`.
+    /// `camera <index>`, `screenshot <name>`, `resize <w> <h>`, `wait <frames>`, `quit`.
     #[arg(long)]
     script: Option<PathBuf>,
 }
@@ -135,6 +135,7 @@ enum Step {
     DoubleClick(f64, f64),
     Camera(usize),
     Screenshot(String),
+    Resize(u32, u32),
     Wait(usize),
 }
 
@@ -178,9 +179,16 @@ fn parse_script(path: &Path) -> anyhow::Result<VecDeque<Step>> {
                     .to_string(),
             ),
             Some("wait") => Step::Wait(num(1)? as usize),
+            Some("resize") => {
+                let (w, h) = (num(1)?, num(2)?);
+                if w < 1.0 || h < 1.0 {
+                    bail!("{}: a window is at least 1x1", err());
+                }
+                Step::Resize(w as u32, h as u32)
+            }
             Some("quit") => Step::Key(Action::Quit, 0.0),
             Some(w) => bail!(
-                "{}: unknown command '{w}' (key, drag, scroll, double-click, camera, screenshot, wait, quit)",
+                "{}: unknown command '{w}' (key, drag, scroll, double-click, camera, screenshot, resize, wait, quit)",
                 err()
             ),
         };
@@ -485,6 +493,12 @@ impl App {
             }
             Step::Screenshot(name) => self.screenshot(&name)?,
             Step::Wait(frames) => self.waiting = frames,
+            Step::Resize(w, h) => {
+                if let Some(s) = &self.session {
+                    // Applied when the window system answers with `Resized`.
+                    let _ = s.window.request_inner_size(PhysicalSize::new(w, h));
+                }
+            }
         }
         Ok(())
     }
@@ -524,9 +538,19 @@ impl App {
                 self.playing = None;
             }
         }
+        // Moved away from the camera it jumped to: no longer "at" it.
+        if let Some(i) = self.camera_index {
+            if self
+                .views
+                .get(i)
+                .is_none_or(|v| v.2 != self.controller.pose)
+            {
+                self.camera_index = None;
+            }
+        }
         let camera = self.camera().context("no window yet")?;
         let text = format!(
-            "{:.1} fps  {} splats  {}  {}{}",
+            "{:.1} fps | {} splats | {} | {}{}",
             self.fps,
             self.splat_count,
             match self.controller.mode {
@@ -535,8 +559,8 @@ impl App {
             },
             self.path.name(),
             match (self.camera_index, &self.playing) {
-                (_, Some(_)) => "  playing".to_string(),
-                (Some(i), None) => format!("  camera {}/{}", i + 1, self.views.len()),
+                (_, Some(_)) => " | playing".to_string(),
+                (Some(i), None) => format!(" | camera {}/{}", i + 1, self.views.len()),
                 _ => String::new(),
             }
         );
@@ -719,7 +743,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         Some(p) => parse_script(p)?,
         None => VecDeque::new(),
     };
-    // Without cameras: a 60° vertical field of view at 1280x720, looking
+    // Without cameras: a 75° horizontal field of view at 1280x720, looking
     // along +z at the splats' centre from outside their spread.
     let (base, controller) = match views.first() {
         Some((_, camera, _)) => {
@@ -728,16 +752,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         }
         None => {
             let (w, h) = args.window.unwrap_or((1280, 720));
-            let f = 0.5 * h as f64 / (30f64.to_radians()).tan();
-            let camera = Camera {
-                width: w,
-                height: h,
-                fx: f,
-                fy: f,
-                cx: (w as f64 - 1.0) / 2.0,
-                cy: (h as f64 - 1.0) / 2.0,
-                distortion: Distortion::default(),
-            };
+            let camera = Camera::from_fov(w, h, 75.0);
             let (centre, spread) = host.centre_and_spread();
             let eye = centre - DVec3::Z * (2.0 * spread.max(1e-3));
             let pose = Pose::look_at(eye, centre, DVec3::NEG_Y);

@@ -149,3 +149,20 @@ fn parse_record(line: &str) -> Option<(String, Record)> {
     let name = w.next()?.to_string();
     Some((name, Record { bytes, hash }))
 }
+
+/// What identifies an input file in a stage's key without reading it all:
+/// its canonical path, size and modification time (as make and cargo do), so
+/// a checkpoint replaced in place, even by one of the same size, is a new input.
+pub fn file_identity(path: &Path) -> serde_json::Value {
+    let meta = std::fs::metadata(path).ok();
+    let modified = meta
+        .as_ref()
+        .and_then(|m| m.modified().ok())
+        .and_then(|t| t.duration_since(std::time::UNIX_EPOCH).ok())
+        .map(|d| d.as_nanos().to_string());
+    serde_json::json!({
+        "path": path.canonicalize().unwrap_or(path.to_path_buf()),
+        "bytes": meta.map(|m| m.len()),
+        "modified_ns": modified,
+    })
+}

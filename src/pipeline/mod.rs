@@ -4,4 +4,4 @@
 pub mod cache;
 pub mod run;
 
-pub use cache::StageCache;
+pub use cache::{file_identity, StageCache};

@@ -204,17 +204,21 @@ pub fn run(
     options: &RunOptions,
     log: &mut dyn FnMut(&str),
 ) -> Result<RunReport, PipelineError> {
+    let folder = crate::fileio::prepare_output_folder(out, Some(input))
+        .map_err(|e| err("output")(e.to_string()))?;
+    let report = run_in(ctx, input, out, options, log)?;
+    folder.keep();
+    Ok(report)
+}
+
+fn run_in(
+    ctx: &GpuContext,
+    input: &Path,
+    out: &Path,
+    options: &RunOptions,
+    log: &mut dyn FnMut(&str),
+) -> Result<RunReport, PipelineError> {
     let mut report = RunReport::default();
-    std::fs::create_dir_all(out).map_err(|x| err("output")(format!("{}: {x}", out.display())))?;
-    let canonical_out = out.canonicalize().unwrap_or(out.to_path_buf());
-    let canonical_in = input.canonicalize().unwrap_or(input.to_path_buf());
-    if canonical_out.starts_with(&canonical_in) || canonical_in.starts_with(&canonical_out) {
-        return Err(err("output")(format!(
-            "{} overlaps the input {}: choose an output folder outside it",
-            out.display(),
-            input.display()
-        )));
-    }
     let t0 = Instant::now();
     let inp = open_input(input, options.max_frames)?;
     let camera = inp.data.camera;
@@ -227,7 +231,7 @@ pub fn run(
         inp.root.display()
     ));
     let input_key = serde_json::json!({
-        "input": canonical_in, "frames": t,
+        "input": input.canonicalize().unwrap_or(input.to_path_buf()), "frames": t,
         "rgb_list_fnv1a": fnv1a_bytes(&std::fs::read(inp.root.join("rgb.txt")).unwrap_or_default()),
     });
     // Stage 1: tracks.

@@ -225,6 +225,7 @@ impl Presenter {
         format: wgpu::TextureFormat,
         text: &str,
     ) -> Result<()> {
+        let target_width = target.texture().width();
         let bytes: Vec<u8> = text
             .bytes()
             .map(|b| if b.is_ascii() { b } else { b'?' })
@@ -240,7 +241,12 @@ impl Presenter {
             height,
             srgb_target: format.is_srgb() as u32,
             text_len: bytes.len() as u32,
-            text_scale: 2,
+            // Twice the font's size where the line fits the target.
+            text_scale: if 16 * bytes.len() as u32 + 16 <= target_width {
+                2
+            } else {
+                1
+            },
             text_x: 8,
             text_y: 8,
             _pad: 0,

@@ -83,5 +83,10 @@ fn run_until_poses_writes_every_output_and_reuses_its_stages() {
         .output()
         .unwrap();
     assert!(!o.status.success());
-    assert!(String::from_utf8_lossy(&o.stderr).contains("overlaps the input"));
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(stderr.contains("overlaps the input"), "{stderr}");
+    assert!(
+        !data.join("x").exists(),
+        "nothing is created for a refused run"
+    );
 }

@@ -70,4 +70,66 @@ fn track_command_writes_every_output_and_reuses_them() {
             .unwrap(),
         stamp
     );
+    // Issue 17, defect 4: a truncated output is recomputed, not an error,
+    // and comes back equal.
+    let tracks = std::fs::read(out.join("tracks.npy")).unwrap();
+    std::fs::write(out.join("tracks.npy"), &tracks[..tracks.len() - 7]).unwrap();
+    assert!(!run().contains("reusing"));
+    assert_eq!(std::fs::read(out.join("tracks.npy")).unwrap(), tracks);
+}
+
+/// Issue 17, defects 1 and 5 for `track`: the frames folder (or one inside
+/// it) as --out is refused before any work, and a run that fails before
+/// writing leaves no folder behind.
+#[test]
+fn track_command_protects_its_inputs() {
+    let dir = tempfile::tempdir().unwrap();
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tapir/orbit_256x256");
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let mut names = Vec::new();
+    for e in std::fs::read_dir(&fixture).unwrap() {
+        let p = e.unwrap().path();
+        std::fs::copy(&p, frames.join(p.file_name().unwrap())).unwrap();
+        names.push(p.file_name().unwrap().to_owned());
+    }
+    let track = |out: &Path, extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+            .args(["track", "--method", "klt", "--max-frames", "3"])
+            .args(if extra.is_empty() {
+                &["--corners", "20"][..]
+            } else {
+                extra
+            })
+            .arg("--out")
+            .arg(out)
+            .arg(&frames)
+            .output()
+            .unwrap()
+    };
+    for out in [frames.clone(), frames.join("tracks")] {
+        let o = track(&out, &[]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            !o.status.success() && err.contains("overlaps the input"),
+            "{err}"
+        );
+    }
+    let mut now: Vec<_> = std::fs::read_dir(&frames)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    now.sort();
+    names.sort();
+    assert_eq!(now, names, "nothing was written among the frames");
+    let out = dir.path().join("out");
+    let missing = dir.path().join("missing.npy");
+    let o = track(&out, &["--queries", missing.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("missing.npy"), "{err}");
+    assert!(
+        !out.exists(),
+        "a failed track left an empty {}",
+        out.display()
+    );
 }

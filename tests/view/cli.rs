@@ -125,6 +125,8 @@ fn a_scripted_walk_through_matches_the_offline_render() {
          key KeyR\nscreenshot e.png\n\
          # double click focuses on the surface under the cursor, then orbit about it\n\
          key KeyR\ndouble-click 48 32\ndrag 40 0\nscreenshot f.png\n\
+         # a larger window sees more of the scene at the same focal length\n\
+         resize 128 80\nwait 3\nscreenshot g.png\n\
          wait 2\nquit\n",
     )
     .unwrap();
@@ -174,13 +176,15 @@ fn a_scripted_walk_through_matches_the_offline_render() {
     // Each movement changed the view, and the pose the screenshot recorded
     // renders offline to what the window showed (the quad path included).
     let mut before = shot("b.png");
-    for name in ["c.png", "d.png", "e.png", "f.png"] {
+    for name in ["c.png", "d.png", "e.png", "f.png", "g.png"] {
         let now = shot(name);
         let offline = render_recorded(dir, name);
         let p = psnr_u8(&now, &offline);
         eprintln!("{name} against the offline render of its pose: {p:.1} dB");
         assert!(p >= 40.0, "{name}: {p:.1} dB");
-        if name != "e.png" {
+        if name == "g.png" {
+            assert_eq!(now.dimensions(), (128, 80), "the resized window's view");
+        } else if name != "e.png" {
             let moved = psnr_u8(&now, &before);
             assert!(
                 moved < 30.0,
