@@ -135,6 +135,11 @@ impl FrameOptions {
         if self.stride == 0 {
             return Err(FrameError::Options("stride must be at least 1".into()));
         }
+        if self.max_frames == Some(0) {
+            return Err(FrameError::Options(
+                "--max-frames must be at least 1 (leave it out for every frame)".into(),
+            ));
+        }
         let end = self.end.unwrap_or(count).min(count);
         if let Some(e) = self.end {
             if e <= self.start {

@@ -271,3 +271,25 @@ fn a_closed_pipe_ends_commands_quietly_after_their_files_are_written() {
         "the files come before the printing"
     );
 }
+
+/// Issue 17, defect 5: fewer than 3 poses is named as such, not as a
+/// timestamp problem to fix with --max-diff.
+#[test]
+fn too_few_poses_say_how_many_are_needed() {
+    let dir = tempfile::tempdir().unwrap();
+    let two = dir.path().join("two.tum");
+    std::fs::write(&two, "0 0 0 0 0 0 0 1\n1 1 0 0 0 0 0 1\n").unwrap();
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .args(["eval", "--gt"])
+        .arg(fixture("gt.tum"))
+        .arg("--est")
+        .arg(&two)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(
+        err.contains("two.tum: 2 poses") && err.contains("at least 3") && !err.contains("max-diff"),
+        "{err}"
+    );
+}

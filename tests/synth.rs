@@ -198,3 +198,32 @@ fn unknown_scene_names_the_scenes() {
         assert!(e.contains(name), "{e}");
     }
 }
+
+/// Issue 17, defect 5: a re-run with fewer frames leaves no stale frames
+/// behind (a frames-folder reader would take them), and files that are not
+/// synth's own are left alone.
+#[test]
+fn a_shorter_re_run_removes_the_frames_it_no_longer_makes() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = dir.path().join("seq");
+    let options = |frames, corrupt_depth| SynthOptions {
+        scene: SceneKind::Orbit,
+        frames,
+        width: 16,
+        height: 12,
+        distortion: false,
+        corrupt_depth,
+    };
+    write_sequence(&root, &options(6, true)).unwrap();
+    std::fs::write(root.join("rgb/notes.png"), b"mine").unwrap();
+    write_sequence(&root, &options(3, false)).unwrap();
+    let count = |d: &str| {
+        std::fs::read_dir(root.join(d))
+            .map(|r| r.count())
+            .unwrap_or(0)
+    };
+    assert_eq!(count("rgb"), 3 + 1, "3 frames and the user's own file");
+    assert_eq!(count("depth"), 3);
+    assert!(!root.join("depth_corrupted").exists() && !root.join("depth_corrupted.txt").exists());
+    assert!(root.join("rgb/notes.png").exists());
+}

@@ -79,6 +79,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
     let (gt, est, alignment) = (gt.as_path(), est.as_path(), Alignment::from(alignment));
     let full_reference = Trajectory::read_any(gt)?;
     let full_estimate = Trajectory::read_any(est)?;
+    for (path, t) in [(gt, &full_reference), (est, &full_estimate)] {
+        if t.len() < 3 {
+            bail!(
+                "{}: {} poses; ATE and RPE need at least 3 (an alignment is defined by 3)",
+                path.display(),
+                t.len()
+            );
+        }
+    }
     let (reference, estimate) = full_reference.associate(&full_estimate, max_diff);
     if reference.len() < 3 {
         bail!(

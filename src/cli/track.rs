@@ -15,8 +15,8 @@ use splatting_tapir::seeded::fnv1a_bytes;
 use splatting_tapir::track::klt::{Klt, KltOptions};
 use splatting_tapir::track::overlay::{self, OverlayStyle};
 use splatting_tapir::track::{
-    encode_queries, files, read_queries, Clip, PatchSampling, Query, QuerySpec, Tapir,
-    TapirVariant, Temporal, TrackOptions, Tracker, Tracks, VisibleTracks,
+    check_queries, encode_queries, files, read_queries, Clip, PatchSampling, Query, QuerySpec,
+    Tapir, TapirVariant, Temporal, TrackOptions, Tracker, Tracks, VisibleTracks,
 };
 
 /// The networks, as the command line names them.
@@ -135,7 +135,11 @@ fn run_in(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         );
     }
     let queries = match &a.queries {
-        Some(path) => read_queries(path)?,
+        Some(path) => {
+            let queries = read_queries(path)?;
+            check_queries(&queries, t, size, path)?;
+            queries
+        }
         None if a.corners.is_some() => {
             let frames: Vec<usize> = (0..t).step_by(20).collect();
             let per = a.corners.unwrap_or(0).div_ceil(frames.len().max(1));

@@ -82,6 +82,22 @@ pub enum WeightError {
         /// Its dtype.
         dtype: String,
     },
+    /// A tensor holds NaN or infinity: a corrupt or badly converted
+    /// checkpoint, whose every output would be meaningless.
+    #[error(
+        "weights file {path}: tensor '{tensor}' holds {count} non-finite values (first at element {first}); \
+         the checkpoint is corrupt or was converted wrongly: download it again (weights/README.md)"
+    )]
+    NonFinite {
+        /// File.
+        path: PathBuf,
+        /// Tensor name.
+        tensor: String,
+        /// How many values are NaN or infinite.
+        count: usize,
+        /// Index of the first.
+        first: usize,
+    },
     /// Uploading failed on the GPU side.
     #[error(transparent)]
     Gpu(#[from] GpuError),
@@ -142,7 +158,8 @@ impl Weights {
         self.metadata.info(name).map(|i| i.shape.clone())
     }
 
-    /// A tensor converted to f32 on the CPU, checked against `expected` shape.
+    /// A tensor converted to f32 on the CPU, checked against `expected`
+    /// shape and for non-finite values.
     pub fn host(&self, name: &str, expected: &[usize]) -> Result<Vec<f32>, WeightError> {
         let info = self
             .metadata
@@ -185,6 +202,15 @@ impl Weights {
                 })
             }
         };
+        let out: Vec<f32> = out;
+        if let Some(first) = out.iter().position(|v| !v.is_finite()) {
+            return Err(WeightError::NonFinite {
+                path: self.path.clone(),
+                tensor: name.to_string(),
+                count: out.iter().filter(|v| !v.is_finite()).count(),
+                first,
+            });
+        }
         Ok(out)
     }
 

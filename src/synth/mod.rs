@@ -409,6 +409,36 @@ pub fn write_sequence(out: &Path, options: &SynthOptions) -> Result<SynthSummary
             .collect()
     });
     results.into_iter().collect::<Result<(), _>>()?;
+    // Frames of an earlier, longer or other-sized run would stay in the
+    // folders (a frames-folder reader would take them): synth's own files
+    // (a timestamp stem) that this run did not write are removed, and a
+    // depth_corrupted/ this run does not make goes with its list.
+    let current: std::collections::HashSet<String> =
+        names.iter().map(|n| format!("{n}.png")).collect();
+    for folder in ["rgb", "depth", "depth_corrupted"] {
+        let dir = out.join(folder);
+        let Ok(entries) = std::fs::read_dir(&dir) else {
+            continue;
+        };
+        for e in entries.flatten() {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let ours = name
+                .strip_suffix(".png")
+                .is_some_and(|stem| stem.parse::<f64>().is_ok());
+            let wanted =
+                current.contains(&name) && (folder != "depth_corrupted" || options.corrupt_depth);
+            if ours && !wanted {
+                std::fs::remove_file(e.path()).map_err(|x| FileError::io(&e.path(), x))?;
+            }
+        }
+    }
+    if !options.corrupt_depth {
+        let list = out.join("depth_corrupted.txt");
+        if list.exists() {
+            std::fs::remove_file(&list).map_err(|x| FileError::io(&list, x))?;
+        }
+        let _ = std::fs::remove_dir(out.join("depth_corrupted"));
+    }
     let list = |folder: &str, what: &str| {
         let mut s = format!(
             "# {what} (synthetic {:?})\n# timestamp filename\n",

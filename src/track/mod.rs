@@ -25,7 +25,8 @@ pub use backbone::{Backbone, FeatureGrids};
 pub use config::{TapirConfig, TapirVariant, Temporal, TrackError};
 pub use online::OnlineTracker;
 pub use points::{
-    encode_queries, read_queries, Observation, Query, QuerySpec, TrackId, VisibleTracks,
+    check_queries, encode_queries, read_queries, Observation, Query, QuerySpec, TrackId,
+    VisibleTracks,
 };
 pub use refine::PatchSampling;
 pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, TrackTimes, Tracker, Tracks};

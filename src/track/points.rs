@@ -106,6 +106,39 @@ impl QuerySpec {
     }
 }
 
+/// Checks queries (read from `path`) against the clip they are for: each
+/// on one of its `frames` frames and inside its `size` image, pixel centres
+/// at integers (x in 0..=W-1, y in 0..=H-1). A query off the image would be
+/// tracked from the border's texture and scored as if it meant something.
+pub fn check_queries(
+    queries: &[Query],
+    frames: usize,
+    size: ImageSize,
+    path: &Path,
+) -> Result<(), TrackError> {
+    let (w, h) = ((size.width - 1) as f32, (size.height - 1) as f32);
+    for (row, q) in queries.iter().enumerate() {
+        let bad = |what: String| {
+            TrackError::Input(format!(
+                "{}: row {row} (t {}, y {}, x {}): {what}",
+                path.display(),
+                q.frame,
+                q.y,
+                q.x
+            ))
+        };
+        if q.frame >= frames {
+            return Err(bad(format!("frame {} of a {frames}-frame clip", q.frame)));
+        }
+        if !(0.0..=w).contains(&q.x) || !(0.0..=h).contains(&q.y) {
+            return Err(bad(format!(
+                "outside the {size} image (x in 0..={w}, y in 0..={h})"
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Reads queries from a `.npy` file of float32 `N × 3` rows (t, y, x).
 pub fn read_queries(path: &Path) -> Result<Vec<Query>, TrackError> {
     let bytes = std::fs::read(path)

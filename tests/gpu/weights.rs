@@ -120,3 +120,59 @@ fn truncated_and_corrupt_files_are_reported() {
         .unwrap();
     assert!(matches!(e, WeightError::Io { .. }) && e.to_string().contains("absent.safetensors"));
 }
+
+/// Issue 17, defect 5: a checkpoint holding NaN is refused, naming the
+/// tensor (it used to give a constant depth map and exit 0).
+#[test]
+fn non_finite_values_are_refused_naming_the_tensor() {
+    let dir = tempfile::tempdir().unwrap();
+    let good: Vec<u8> = [1.0f32, 2.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+    let bad: Vec<u8> = [0.5f32, f32::NAN, f32::INFINITY, 1.0]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let nan16: Vec<u8> = [half::f16::NAN, half::f16::ONE]
+        .iter()
+        .flat_map(|v| v.to_le_bytes())
+        .collect();
+    let mut tensors = HashMap::new();
+    tensors.insert(
+        "a.weight",
+        TensorView::new(Dtype::F32, vec![2], &good).unwrap(),
+    );
+    tensors.insert(
+        "b.weight",
+        TensorView::new(Dtype::F32, vec![4], &bad).unwrap(),
+    );
+    tensors.insert(
+        "c.bias",
+        TensorView::new(Dtype::F16, vec![2], &nan16).unwrap(),
+    );
+    let path = dir.path().join("nan.safetensors");
+    std::fs::write(&path, safetensors::serialize(&tensors, None).unwrap()).unwrap();
+    let w = Weights::open(&path).unwrap();
+    assert_eq!(w.host("a.weight", &[2]).unwrap(), vec![1.0, 2.0]);
+    let e = w.host("b.weight", &[4]).unwrap_err();
+    let msg = e.to_string();
+    assert!(
+        matches!(
+            e,
+            WeightError::NonFinite {
+                count: 2,
+                first: 1,
+                ..
+            }
+        ) && msg.contains("'b.weight'")
+            && msg.contains("nan.safetensors")
+            && msg.contains("weights/README.md"),
+        "{msg}"
+    );
+    assert!(matches!(
+        w.tensor(ctx(), "c.bias", &[2]).unwrap_err(),
+        WeightError::NonFinite {
+            count: 1,
+            first: 0,
+            ..
+        }
+    ));
+}

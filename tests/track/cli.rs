@@ -95,12 +95,20 @@ fn track_command_protects_its_inputs() {
     }
     let track = |out: &Path, extra: &[&str]| {
         std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
-            .args(["track", "--method", "klt", "--max-frames", "3"])
-            .args(if extra.is_empty() {
-                &["--corners", "20"][..]
+            .args(["track", "--method", "klt"])
+            .args(extra)
+            .args(if extra.contains(&"--max-frames") {
+                &[][..]
             } else {
-                extra
+                &["--max-frames", "3"][..]
             })
+            .args(
+                if extra.contains(&"--queries") || extra.contains(&"--corners") {
+                    &[][..]
+                } else {
+                    &["--corners", "20"][..]
+                },
+            )
             .arg("--out")
             .arg(out)
             .arg(&frames)
@@ -122,6 +130,40 @@ fn track_command_protects_its_inputs() {
     now.sort();
     names.sort();
     assert_eq!(now, names, "nothing was written among the frames");
+    // Defect 5: a query off the image, or on a frame past the clip, is
+    // named by its row; --max-frames 0 is an option error in words.
+    let q = dir.path().join("q.npy");
+    for (rows, want) in [
+        (
+            vec![0.0, 10.0, 10.0, 1.0, 20.0, 300.0],
+            "row 1 (t 1, y 20, x 300): outside the 256x256 image",
+        ),
+        (vec![0.0, -1.0, 10.0], "row 0 (t 0, y -1, x 10): outside"),
+        (
+            vec![5.0, 10.0, 10.0],
+            "row 0 (t 5, y 10, x 10): frame 5 of a 3-frame clip",
+        ),
+    ] {
+        let n = rows.len() / 3;
+        std::fs::write(&q, splatting_tapir::npy::encode_f32(&[n, 3], &rows)).unwrap();
+        let o = track(
+            &dir.path().join("q_out"),
+            &["--queries", q.to_str().unwrap()],
+        );
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!o.status.success() && err.contains(want), "{err}");
+    }
+    let o = track(
+        &dir.path().join("q_out"),
+        &["--max-frames", "0", "--corners", "5"],
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success()
+            && err.contains("--max-frames must be at least 1")
+            && !err.contains("Options("),
+        "{err}"
+    );
     let out = dir.path().join("out");
     let missing = dir.path().join("missing.npy");
     let o = track(&out, &["--queries", missing.to_str().unwrap()]);
