@@ -9,6 +9,7 @@ mod eval;
 mod eval_tracks;
 mod export;
 mod frames;
+mod fuzz;
 mod geometry;
 mod gpu;
 mod ops;

@@ -1,4 +1,5 @@
 //! What joins the stages.
 
 mod cache;
+mod crash;
 mod run;

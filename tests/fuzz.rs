@@ -1,0 +1,48 @@
+//! The fuzz corpora (tools/fuzz/corpus/<target>/, grown by cargo-fuzz on
+//! nightly and minimised) replayed on stable through the same harness the
+//! fuzz targets call, so every input the fuzzer found or kept is checked
+//! in CI: no panic, and errors name their file.
+
+#[path = "../tools/fuzz/harness.rs"]
+mod harness;
+
+#[test]
+fn every_fuzz_corpus_replays_without_panics() {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tools/fuzz/corpus");
+    let mut total = 0;
+    for target in harness::TARGETS {
+        let dir = root.join(target);
+        let mut inputs: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap_or_else(|e| panic!("{}: {e} (every target has a corpus)", dir.display()))
+            .map(|e| e.unwrap().path())
+            .collect();
+        inputs.sort();
+        assert!(!inputs.is_empty(), "{target}: empty corpus");
+        for p in &inputs {
+            let data = std::fs::read(p).unwrap();
+            let r = std::panic::catch_unwind(|| harness::run(target, &data));
+            assert!(r.is_ok(), "{target}: {} panics", p.display());
+        }
+        total += inputs.len();
+    }
+    // Every fuzz binary is a target the harness knows, and the other way round.
+    let bins: std::collections::BTreeSet<String> =
+        std::fs::read_dir(root.parent().unwrap().join("fuzz_targets"))
+            .unwrap()
+            .map(|e| {
+                e.unwrap()
+                    .path()
+                    .file_stem()
+                    .unwrap()
+                    .to_string_lossy()
+                    .into_owned()
+            })
+            .collect();
+    let known: std::collections::BTreeSet<String> =
+        harness::TARGETS.iter().map(|t| t.to_string()).collect();
+    assert_eq!(bins, known);
+    eprintln!(
+        "{total} corpus inputs replayed over {} targets",
+        harness::TARGETS.len()
+    );
+}

@@ -1,0 +1,239 @@
+//! Crash and resume (issue 17): each long subcommand is killed with SIGKILL
+//! several times over (during start-up, then a seeded few milliseconds after
+//! each newly finished output, while the next is written); after every kill
+//! each file under an output name is complete (equal to the uninterrupted
+//! run's, or for report.json valid JSON), and the final re-run gives outputs
+//! equal to an uninterrupted run. `splat` is not here: its backward pass adds
+//! float gradients atomically, so two runs differ in the last bits (its
+//! checkpoint resume is tested in tests/splat/train.rs).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use image::RgbImage;
+use splatting_tapir::gpu::synthetic;
+use splatting_tapir::seeded::unit_f32;
+use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
+
+/// Files (relative path → bytes) under `dir`, temporaries of atomic writes
+/// included: what a user would see there.
+fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else if let Ok(bytes) = std::fs::read(&p) {
+                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
+                out.insert(rel, bytes);
+            }
+        }
+    }
+    let mut out = BTreeMap::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// Outputs that legitimately differ between two complete runs (timings).
+fn volatile(name: &str) -> bool {
+    name.ends_with("report.json")
+}
+
+/// Runs `command` to completion in `out`, then kills fresh copies of it
+/// `kills` times (each resuming what the kills before left: the first
+/// during start-up, the others just after an output is finished), then
+/// completes it; checks what every kill left and
+/// the final outputs. Returns how many kills landed before completion.
+fn kill_and_resume(
+    what: &str,
+    command: &dyn Fn(&Path) -> Command,
+    dir: &Path,
+    kills: u64,
+) -> usize {
+    let reference_dir = dir.join(format!("{what}_reference"));
+    let t = Instant::now();
+    let o = command(&reference_dir).output().unwrap();
+    assert!(
+        o.status.success(),
+        "{what}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let full = t.elapsed();
+    let reference = files(&reference_dir);
+    let out = dir.join(format!("{what}_killed"));
+    let (mut landed, mut finished_seen) = (0, 0);
+    for k in 0..kills {
+        // The first kill lands during start-up (adapter, pipelines,
+        // weights); each later one a seeded 0-8 ms after a new finished
+        // output appears, so it hits the writing of the next one, however
+        // fast this machine runs.
+        let finished = |dir: &Path| {
+            files(dir)
+                .keys()
+                .filter(|n| reference.contains_key(*n) && !n.ends_with(".cache") && !volatile(n))
+                .count()
+        };
+        let before = finished(&out);
+        let jitter = Duration::from_micros((8000.0 * unit_f32(17 + k, 0)) as u64);
+        let mut child = command(&out)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .unwrap();
+        let started = Instant::now();
+        let mut at = Duration::ZERO;
+        loop {
+            if child.try_wait().unwrap().is_some() {
+                break; // finished before the kill
+            }
+            let due = if k == 0 {
+                started.elapsed() >= full.mul_f64(0.3)
+            } else {
+                finished(&out) > before
+            };
+            if due {
+                std::thread::sleep(jitter);
+                if child.try_wait().unwrap().is_none() {
+                    at = started.elapsed();
+                    child.kill().unwrap(); // SIGKILL on Unix
+                    landed += 1;
+                }
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        child.wait().unwrap();
+        for (name, bytes) in files(&out) {
+            if name.ends_with(".cache") {
+                // The stage journal is appended to; a torn last line is
+                // ignored when read (tests/pipeline/cache.rs).
+                continue;
+            } else if volatile(&name) {
+                let v: Result<serde_json::Value, _> = serde_json::from_slice(&bytes);
+                assert!(v.is_ok(), "{what}: kill {k} at {at:?} left a torn {name}");
+            } else if let Some(want) = reference.get(&name) {
+                finished_seen += 1;
+                assert!(
+                    &bytes == want,
+                    "{what}: kill {k} at {at:?} left {name} partial or different ({} of {} bytes)",
+                    bytes.len(),
+                    want.len()
+                );
+            }
+        }
+    }
+    let o = command(&out).output().unwrap();
+    assert!(
+        o.status.success(),
+        "{what} after the kills: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let got = files(&out);
+    for (name, want) in &reference {
+        if !volatile(name) && !name.ends_with(".cache") {
+            assert_eq!(got.get(name), Some(want), "{what}: {name} after resuming");
+        }
+    }
+    // Not vacuous: some kills came after outputs were finished, so the
+    // check above compared real files and the re-runs resumed from them.
+    assert!(
+        finished_seen > 0,
+        "{what}: no kill left a finished output to check"
+    );
+    eprintln!(
+        "{what}: {landed} of {kills} kills landed in a {full:?} run, {finished_seen} finished \
+         outputs seen after them, all complete; outputs after resuming equal"
+    );
+    landed
+}
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_splatting-tapir"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir());
+    c
+}
+
+#[test]
+fn killed_depth_track_and_run_resume_to_the_same_outputs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    // depth: a seeded tiny checkpoint over 24 frames.
+    let name = "tiny_v2_metric_56x84";
+    let fixtures = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/depth");
+    let list: Vec<(String, Vec<usize>)> = serde_json::from_str(
+        &std::fs::read_to_string(fixtures.join(format!("{name}.tensors.json"))).unwrap(),
+    )
+    .unwrap();
+    let weights = dir.join("model.safetensors");
+    synthetic::write_checkpoint(&weights, &list, 7).unwrap();
+    std::fs::copy(
+        fixtures.join(format!("{name}.config.json")),
+        dir.join("config.json"),
+    )
+    .unwrap();
+    let frames = dir.join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    for i in 0..24u32 {
+        RgbImage::from_fn(60, 45, |x, y| {
+            image::Rgb([(x * 4) as u8, (y * 5) as u8, (30 * i) as u8])
+        })
+        .save(frames.join(format!("f{i}.png")))
+        .unwrap();
+    }
+    let depth = |out: &Path| {
+        let mut c = bin();
+        c.args(["depth", "--weights"])
+            .arg(&weights)
+            .args(["--size", "56"])
+            .arg(&frames)
+            .arg("--out")
+            .arg(out);
+        c
+    };
+    // track and run: a synthetic room.
+    let room = write_sequence(
+        &dir.join("room"),
+        &SynthOptions {
+            scene: SceneKind::TexturedRoom,
+            frames: 12,
+            width: 160,
+            height: 120,
+            distortion: false,
+            corrupt_depth: false,
+        },
+    )
+    .unwrap()
+    .root;
+    let rgb: PathBuf = room.join("rgb");
+    let track = |out: &Path| {
+        let mut c = bin();
+        c.args(["track", "--method", "klt", "--corners", "300"])
+            .arg("--out")
+            .arg(out)
+            .arg(&rgb);
+        c
+    };
+    let run = |out: &Path| {
+        let mut c = bin();
+        c.arg("run")
+            .arg(&room)
+            .arg("--out")
+            .arg(out)
+            .args(["--until", "poses", "--points", "300"]);
+        c
+    };
+    let mut landed = 0;
+    landed += kill_and_resume("depth", &depth, dir, 5);
+    landed += kill_and_resume("track", &track, dir, 5);
+    landed += kill_and_resume("run", &run, dir, 5);
+    // The harness is not vacuous: most kills came before the end.
+    assert!(
+        landed >= 9,
+        "only {landed} of 15 kills landed before completion"
+    );
+}

@@ -1,0 +1,130 @@
+//! What each fuzz target feeds to which parser. Shared by the cargo-fuzz
+//! targets (`fuzz_targets/*.rs`, nightly) and by the stable regression test
+//! that replays the committed corpora (`tests/fuzz.rs`), so a corpus entry
+//! checks in CI exactly what it checked under the fuzzer.
+//!
+//! Every parser must return `Ok` or an error with a message naming the file;
+//! it must never panic, hang, or allocate without bound.
+
+use std::path::{Path, PathBuf};
+
+use splatting_tapir::datasets::tum::read_calibration;
+use splatting_tapir::depth::DepthConfig;
+use splatting_tapir::export::{ply as points_ply, ColmapModel, NerfstudioTransforms};
+use splatting_tapir::geometry::{ImageSize, Trajectory};
+use splatting_tapir::gpu::Weights;
+use splatting_tapir::npy;
+use splatting_tapir::splat::ply as splat_ply;
+use splatting_tapir::track::{check_queries, read_queries};
+
+/// The target names, as the fuzz binaries and corpus folders are named.
+pub const TARGETS: &[&str] = &[
+    "npy",
+    "safetensors",
+    "splat_ply",
+    "points_ply",
+    "trajectory",
+    "calibration",
+    "colmap",
+    "transforms",
+    "depth_config",
+    "queries",
+];
+
+/// A scratch folder per process: parsers that take paths read from it.
+fn scratch() -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("splatting-tapir-fuzz-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("scratch folder");
+    dir
+}
+
+fn file(name: &str, data: &[u8]) -> PathBuf {
+    let p = scratch().join(name);
+    std::fs::write(&p, data).expect("scratch file");
+    p
+}
+
+/// An error's message must say which file it is about.
+fn named<E: std::fmt::Display>(r: Result<impl Sized, E>, path: &Path) {
+    if let Err(e) = r {
+        let msg = e.to_string();
+        let name = path.file_name().unwrap().to_string_lossy();
+        assert!(msg.contains(&*name), "error without the file name: {msg}");
+    }
+}
+
+/// Runs target `name` on `data`.
+pub fn run(name: &str, data: &[u8]) {
+    match name {
+        "npy" => {
+            let _ = npy::decode_f32(data);
+        }
+        "safetensors" => {
+            let p = file("w.safetensors", data);
+            match Weights::open(&p) {
+                Ok(w) => {
+                    for t in w.names() {
+                        let shape = w.shape_of(&t).expect("listed tensor has a shape");
+                        // Only small tensors: the header may claim any shape.
+                        if shape
+                            .iter()
+                            .try_fold(1usize, |a, &d| a.checked_mul(d))
+                            .is_some_and(|n| n <= 1 << 20)
+                        {
+                            named(w.host(&t, &shape), &p);
+                        }
+                    }
+                }
+                Err(e) => named(Err::<(), _>(e), &p),
+            }
+        }
+        "splat_ply" => {
+            let p = PathBuf::from("scene.ply");
+            named(splat_ply::decode_ply(data, &p), &p);
+        }
+        "points_ply" => {
+            let p = file("points.ply", data);
+            named(points_ply::read(&p), &p);
+        }
+        "trajectory" => {
+            let text = String::from_utf8_lossy(data);
+            let p = PathBuf::from("poses.txt");
+            named(Trajectory::parse_tum(&text, &p), &p);
+            named(Trajectory::parse_kitti(&text, &p), &p);
+        }
+        "calibration" => {
+            let p = file("calibration.txt", data);
+            named(read_calibration(&p, 640, 480), &p);
+        }
+        "colmap" => {
+            // Three files split at NUL bytes: cameras, images, points.
+            let dir = scratch().join("colmap");
+            std::fs::create_dir_all(&dir).expect("colmap folder");
+            let mut parts = data.splitn(3, |&b| b == 0);
+            for name in ["cameras.txt", "images.txt", "points3D.txt"] {
+                std::fs::write(dir.join(name), parts.next().unwrap_or(b"")).expect("colmap file");
+            }
+            if let Err(e) = ColmapModel::read(&dir) {
+                let msg = e.to_string();
+                assert!(msg.contains(".txt"), "error without the file name: {msg}");
+            }
+        }
+        "transforms" => {
+            let p = file("transforms.json", data);
+            named(NerfstudioTransforms::read(&p), &p);
+        }
+        "depth_config" => {
+            let text = String::from_utf8_lossy(data);
+            let p = PathBuf::from("config.json");
+            named(DepthConfig::from_hf_json(&text, &p), &p);
+        }
+        "queries" => {
+            let p = file("queries.npy", data);
+            match read_queries(&p) {
+                Ok(q) => named(check_queries(&q, 50, ImageSize::new(64, 48), &p), &p),
+                Err(e) => named(Err::<(), _>(e), &p),
+            }
+        }
+        other => panic!("no fuzz target '{other}'"),
+    }
+}
