@@ -116,7 +116,7 @@ pub fn prepare_output_folder(out: &Path, input: Option<&Path>) -> Result<OutputF
                 return Err(FileError::invalid(
                     out,
                     format!(
-                        "the output folder overlaps the input {}: outputs would overwrite or mix                          with its files; choose a folder outside it (e.g. beside it)",
+                        "the output folder overlaps the input {}: outputs would overwrite or mix with its files; choose a folder outside it (e.g. beside it)",
                         input.display()
                     ),
                 ));
@@ -127,7 +127,7 @@ pub fn prepare_output_folder(out: &Path, input: Option<&Path>) -> Result<OutputF
                     return Err(FileError::invalid(
                         out,
                         format!(
-                            "the output folder is the input image's folder: its outputs                              (<stem>.png, ...) could overwrite {}; choose another folder",
+                            "the output folder is the input image's folder: its outputs (<stem>.png, ...) could overwrite {}; choose another folder",
                             input.display()
                         ),
                     ));

@@ -5,6 +5,7 @@ mod architecture;
 mod common;
 mod datasets;
 mod depth;
+mod errors;
 mod eval;
 mod eval_tracks;
 mod export;

@@ -187,11 +187,18 @@ fn run_in(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
                 "{name}: the camera's distortion is ignored (splats render through a pinhole)"
             );
         }
-        let (_, img) = rast.render_image(
-            ctx,
-            &splats,
-            &SplatCamera::from_camera(&camera.pinhole(), pose),
-        )?;
+        let (_, img) = rast
+            .render_image(
+                ctx,
+                &splats,
+                &SplatCamera::from_camera(&camera.pinhole(), pose),
+            )
+            .with_context(|| {
+                format!(
+                    "rendering {name} at {}x{} (a smaller image fits the device)",
+                    camera.width, camera.height
+                )
+            })?;
         let file = Path::new(name)
             .file_name()
             .map(PathBuf::from)

@@ -163,7 +163,15 @@ fn run_in(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         .generate(t, size),
     };
     if queries.is_empty() {
-        bail!("no query points");
+        match (&a.queries, a.corners) {
+            (Some(path), _) => bail!("{}: the file holds no queries", path.display()),
+            (None, Some(_)) => bail!(
+                "no Shi-Tomasi corner on the detection frames of {}: the frames have no texture \
+                 to track (blank or out of focus?); check them, or give --num-points for random queries",
+                a.input.display()
+            ),
+            (None, None) => bail!("--num-points 0: give at least one query point"),
+        }
     }
     let variant = match method {
         Method::Bootstapir => Some(TapirVariant::BootsTapir),

@@ -324,6 +324,14 @@ fn run_in(
         "lifting: {} observations, {} without depth, {} too far, {} on discontinuities, {} failed the two-view check, {} kept",
         stats.observations, stats.no_depth, stats.too_far, stats.discontinuity, stats.two_view, stats.kept
     ));
+    if stats.kept == 0 {
+        return Err(err("lifting")(format!(
+            "none of the {} observations was kept ({} without depth, {} too far, {} on \
+             discontinuities, {} failed the two-view check): check the depth maps (holes or \
+             zeros everywhere?) and the maximum depth",
+            stats.observations, stats.no_depth, stats.too_far, stats.discontinuity, stats.two_view
+        )));
+    }
     let config = SimSyncConfig {
         graph: GraphConfig {
             min_shared_tracks: 12,

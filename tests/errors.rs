@@ -1,0 +1,314 @@
+//! The bad-input table (issue 17, RELIABILITY.md): every user-facing error
+//! through the binary, each with the words it must contain (what is wrong,
+//! which file, tensor or option, what to do) and exit code 1: an error,
+//! never a panic (101) or a silent success.
+
+use std::path::Path;
+use std::process::Command;
+
+use image::{Luma, RgbImage};
+use splatting_tapir::gpu::synthetic;
+use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
+
+fn bin() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_splatting-tapir"));
+    c.env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .env_remove("RUST_BACKTRACE");
+    c
+}
+
+fn fixture(p: &str) -> std::path::PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures")
+        .join(p)
+}
+
+fn room(dir: &Path, name: &str) -> std::path::PathBuf {
+    let options = SynthOptions {
+        scene: SceneKind::TexturedRoom,
+        frames: 8,
+        width: 96,
+        height: 72,
+        distortion: false,
+        corrupt_depth: false,
+    };
+    write_sequence(&dir.join(name), &options).unwrap().root
+}
+
+fn frames(dir: &Path, name: &str, black: bool) -> std::path::PathBuf {
+    let d = dir.join(name);
+    std::fs::create_dir_all(&d).unwrap();
+    for i in 0..3u32 {
+        RgbImage::from_fn(64, 48, |x, y| {
+            let v = if black {
+                0
+            } else {
+                ((x * 7 + y * 13 + i * 5) % 256) as u8
+            };
+            image::Rgb([v, v / 2, 255 - v])
+        })
+        .save(d.join(format!("f{i}.png")))
+        .unwrap();
+    }
+    d
+}
+
+#[test]
+fn every_bad_input_gets_a_clear_error_and_exit_code_1() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let name = "tiny_v2_metric_56x84";
+    let list: Vec<(String, Vec<usize>)> = serde_json::from_str(
+        &std::fs::read_to_string(fixture(&format!("depth/{name}.tensors.json"))).unwrap(),
+    )
+    .unwrap();
+    let config = fixture(&format!("depth/{name}.config.json"));
+    let weights = dir.join("model.safetensors");
+    synthetic::write_checkpoint(&weights, &list, 3).unwrap();
+    let bytes = std::fs::read(&weights).unwrap();
+    let cut = dir.join("cut.safetensors");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    // A wrong shape: the first tensor with one row less.
+    let mut wrong = list.clone();
+    wrong[0].1[0] -= 1;
+    let misshapen = dir.join("misshapen.safetensors");
+    synthetic::write_checkpoint(&misshapen, &wrong, 3).unwrap();
+    // NaN: every value of the checkpoint's first tensor.
+    let nan = dir.join("nan.safetensors");
+    {
+        let w = splatting_tapir::gpu::Weights::open(&weights).unwrap();
+        let mut tensors = std::collections::BTreeMap::new();
+        let data: Vec<Vec<u8>> = list
+            .iter()
+            .enumerate()
+            .map(|(i, (n, s))| {
+                let v = w.host(n, s).unwrap();
+                v.iter()
+                    .flat_map(|x| if i == 0 { f32::NAN } else { *x }.to_le_bytes())
+                    .collect()
+            })
+            .collect();
+        for ((n, s), d) in list.iter().zip(&data) {
+            tensors.insert(
+                n.clone(),
+                safetensors::tensor::TensorView::new(safetensors::Dtype::F32, s.clone(), d)
+                    .unwrap(),
+            );
+        }
+        std::fs::write(&nan, safetensors::serialize(&tensors, None).unwrap()).unwrap();
+    }
+    let good = frames(dir, "frames", false);
+    let black = frames(dir, "black", true);
+    let junk = frames(dir, "junk", false);
+    std::fs::write(junk.join("f1.png"), b"not a png").unwrap();
+    let video = dir.join("clip.mp4");
+    std::fs::write(&video, b"not really a video").unwrap();
+    let cut_room = room(dir, "cut_room");
+    // Frames 3 and 4 blank: no track crosses them.
+    let mut rgb: Vec<_> = std::fs::read_dir(cut_room.join("rgb"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    rgb.sort();
+    for p in &rgb[3..5] {
+        RgbImage::new(96, 72).save(p).unwrap();
+    }
+    let holes = room(dir, "holes");
+    for e in std::fs::read_dir(holes.join("depth")).unwrap() {
+        image::ImageBuffer::<Luma<u16>, Vec<u16>>::new(96, 72)
+            .save(e.unwrap().path())
+            .unwrap();
+    }
+    let offimage = dir.join("q.npy");
+    std::fs::write(
+        &offimage,
+        splatting_tapir::npy::encode_f32(&[1, 3], &[0.0, 10.0, 99.0]),
+    )
+    .unwrap();
+    let out = |n: &str| dir.join("out").join(n);
+    let depth = |w: &Path, input: &Path, o: &Path| {
+        let mut c = bin();
+        c.arg("depth")
+            .arg("--weights")
+            .arg(w)
+            .arg("--config")
+            .arg(&config);
+        c.args(["--size", "56"]).arg(input).arg("--out").arg(o);
+        c
+    };
+    struct Row {
+        what: &'static str,
+        command: Command,
+        says: Vec<String>,
+    }
+    let row = |what, command, says: &[&str]| Row {
+        what,
+        command,
+        says: says.iter().map(|s| s.to_string()).collect(),
+    };
+    let mut rows = vec![
+        row(
+            "missing weights file",
+            depth(&dir.join("absent.safetensors"), &good, &out("a")),
+            &["absent.safetensors", "No such file"],
+        ),
+        row(
+            "truncated weights",
+            depth(&cut, &good, &out("b")),
+            &["cut.safetensors", "truncated"],
+        ),
+        row(
+            "weights of another model",
+            depth(&misshapen, &good, &out("c")),
+            &["misshapen.safetensors", &list[0].0, "expected"],
+        ),
+        row(
+            "weights holding NaN",
+            depth(&nan, &good, &out("d")),
+            &["nan.safetensors", "non-finite", "weights/README.md"],
+        ),
+        row(
+            "unreadable frame",
+            depth(&weights, &junk, &out("e")),
+            &["f1.png"],
+        ),
+        row(
+            "output folder overlapping the input",
+            depth(&weights, &good, &good),
+            &["overlaps the input", "outside it"],
+        ),
+        row(
+            "output location is a file",
+            depth(&weights, &good, &video),
+            &["clip.mp4", "is a file"],
+        ),
+    ];
+    let mut ffmpeg = depth(&weights, &video, &out("f"));
+    ffmpeg.env("PATH", dir.join("no-tools"));
+    rows.push(row("missing ffmpeg", ffmpeg, &["ffmpeg", "install"]));
+    let mut no_gpu = bin();
+    no_gpu
+        .arg("info")
+        .env("VK_ICD_FILENAMES", dir.join("none.json"))
+        .env("WGPU_BACKEND", "vulkan");
+    rows.push(row(
+        "no GPU adapter",
+        no_gpu,
+        &["no GPU adapter", "mesa-vulkan-drivers"],
+    ));
+    let (host, _) = crate::splat::project::random_scene(50, 1);
+    splatting_tapir::splat::ply::write_ply(&dir.join("splats.ply"), &host).unwrap();
+    std::fs::write(dir.join("one.tum"), "0 0 0 0 0 0 0 1\n").unwrap();
+    let mut big = bin();
+    big.arg("render")
+        .arg(dir.join("splats.ply"))
+        .arg("--cameras")
+        .arg(dir.join("one.tum"));
+    big.args([
+        "--intrinsics",
+        "20000,20000,20000,15000",
+        "--size",
+        "8000x6000",
+    ]);
+    big.arg("--out").arg(out("g"));
+    rows.push(row(
+        "buffer over the binding limit",
+        big,
+        &[
+            "8000x6000",
+            "storage binding",
+            "max_storage_buffer_binding_size",
+            "smaller image",
+        ],
+    ));
+    let mut corners = bin();
+    corners
+        .args(["track", "--method", "klt", "--corners", "50"])
+        .arg("--out")
+        .arg(out("h"))
+        .arg(&black);
+    rows.push(row(
+        "no texture to track",
+        corners,
+        &["no Shi-Tomasi corner", "--num-points"],
+    ));
+    let mut q = bin();
+    q.args(["track", "--method", "klt", "--queries"])
+        .arg(&offimage)
+        .arg("--out")
+        .arg(out("i"))
+        .arg(&good);
+    rows.push(row(
+        "query off the image",
+        q,
+        &["q.npy", "row 0", "outside the 64x48 image"],
+    ));
+    let run = |input: &Path, o: &str| {
+        let mut c = bin();
+        c.arg("run")
+            .arg(input)
+            .arg("--out")
+            .arg(out(o))
+            .args(["--until", "poses", "--points", "200"]);
+        c
+    };
+    rows.push(row(
+        "disconnected view graph",
+        run(&cut_room, "j"),
+        &["view graph", "connected components", "--points"],
+    ));
+    rows.push(row(
+        "depth maps without valid depth",
+        run(&holes, "k"),
+        &["depth"],
+    ));
+    rows.push(row(
+        "malformed dataset line",
+        run(&fixture("tum/malformed_rgb_list"), "l"),
+        &["rgb.txt:4:"],
+    ));
+    let mut ev = bin();
+    ev.args(["eval", "--delta", "0", "--gt"])
+        .arg(fixture("eval/gt.tum"))
+        .arg("--est")
+        .arg(fixture("eval/est.tum"));
+    rows.push(row(
+        "impossible option",
+        ev,
+        &["over 0 frames", "a delta from 1 to 59"],
+    ));
+    let mut view = bin();
+    view.arg("view")
+        .arg(dir.join("none.ply"))
+        .env_remove("DISPLAY")
+        .env_remove("WAYLAND_DISPLAY");
+    rows.push(row(
+        "no display for the viewer",
+        view,
+        &["no display", "xvfb-run"],
+    ));
+    let mut failures = Vec::new();
+    for mut r in rows {
+        let o = r.command.output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr).into_owned();
+        let first = stderr
+            .lines()
+            .find(|l| !l.trim().is_empty())
+            .unwrap_or("")
+            .to_string();
+        eprintln!("| {} | {} |", r.what, stderr.trim().replace('\n', " "));
+        let missing: Vec<&String> = r
+            .says
+            .iter()
+            .filter(|s| !stderr.contains(s.as_str()))
+            .collect();
+        if o.status.code() != Some(1) || !missing.is_empty() {
+            failures.push(format!(
+                "{}: exit {:?}, missing {missing:?} in: {first}",
+                r.what,
+                o.status.code()
+            ));
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
