@@ -5,6 +5,7 @@ mod conv;
 mod elementwise;
 mod layout;
 mod matmul;
+mod poison;
 mod reduce;
 mod resample;
 mod sort;
