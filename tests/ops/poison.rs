@@ -224,7 +224,7 @@ fn scan_and_sort_survive_extreme_keys_and_empty_input() {
     control(c, "sort and scan of nothing");
     // A scan whose total overflows u32 wraps, as WGSL's u32 adds do, and
     // the device carries on.
-    let big = Tensor::from_u32(c, &vec![u32::MAX / 2; 5], &[5]).unwrap();
+    let big = Tensor::from_u32(c, &[u32::MAX / 2; 5], &[5]).unwrap();
     ExclusiveScan.forward(c, &big, 5).unwrap();
     control(c, "an overflowing scan");
 }
