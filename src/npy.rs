@@ -136,10 +136,10 @@ fn header(bytes: &[u8]) -> Result<(String, Vec<usize>, usize), NpyError> {
         return Err(NpyError::FortranOrder);
     }
     let shape_txt = field("shape").ok_or(NpyError::MissingField("shape"))?;
-    let close = shape_txt
-        .find(')')
-        .ok_or_else(|| NpyError::Shape(shape_txt.to_string()))?;
-    let shape: Vec<usize> = shape_txt[1..close]
+    let bad_shape = || NpyError::Shape(shape_txt.chars().take(40).collect());
+    let inner = shape_txt.strip_prefix('(').ok_or_else(bad_shape)?;
+    let close = inner.find(')').ok_or_else(bad_shape)?;
+    let shape: Vec<usize> = inner[..close]
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
@@ -148,6 +148,16 @@ fn header(bytes: &[u8]) -> Result<(String, Vec<usize>, usize), NpyError> {
                 .map_err(|_| NpyError::Shape(format!("entry '{s}'")))
         })
         .collect::<Result<_, _>>()?;
+    // A header may claim any shape: one whose size overflows is no file's.
+    if shape
+        .iter()
+        .try_fold(1usize, |a, &d| a.checked_mul(d))
+        .is_none()
+    {
+        return Err(NpyError::Shape(format!(
+            "{shape:?} has more elements than memory"
+        )));
+    }
     Ok((descr, shape, start + header_len))
 }
 
@@ -161,7 +171,7 @@ pub fn decode_f32(bytes: &[u8]) -> Result<(Vec<usize>, Vec<f32>), NpyError> {
     };
     let n: usize = shape.iter().product();
     let data = &bytes[start..];
-    if data.len() < n * width {
+    if n.checked_mul(width).is_none_or(|b| data.len() < b) {
         return Err(NpyError::Truncated {
             bytes: data.len(),
             values: n,

@@ -254,3 +254,45 @@ fn ply_round_trip_and_layout() {
         "{e}"
     );
 }
+
+/// The images.txt pose line as text against a hand-computed world-to-camera
+/// quaternion and translation (a round trip through our own reader cannot
+/// catch an order or sign convention).
+#[test]
+fn colmap_images_line_is_hand_computed_world_to_camera() {
+    // Camera-to-world: 90° about z, centre (1, 2, 3). World-to-camera is
+    // then -90° about z, q = (cos -45°, 0, 0, sin -45°) in COLMAP's
+    // QW QX QY QZ order, and t = -R C = -(2, -1, 3).
+    let pose = Pose {
+        rotation: DMat3::from_rotation_z(std::f64::consts::FRAC_PI_2),
+        translation: DVec3::new(1.0, 2.0, 3.0),
+    };
+    let model = ColmapModel {
+        cameras: vec![(1, camera(Distortion::default()))],
+        images: vec![ColmapImage {
+            id: 7,
+            camera_id: 1,
+            name: "a.png".into(),
+            pose,
+            points2d: Vec::new(),
+        }],
+        points: Vec::new(),
+    };
+    let text = model.images_txt();
+    let line = text
+        .lines()
+        .find(|l| !l.starts_with('#'))
+        .expect("an image line");
+    let f: Vec<&str> = line.split_whitespace().collect();
+    assert_eq!((f[0], f[8], f[9]), ("7", "1", "a.png"), "{line}");
+    let h = std::f64::consts::FRAC_1_SQRT_2;
+    let want = [h, 0.0, 0.0, -h, -2.0, 1.0, -3.0];
+    for (i, w) in want.iter().enumerate() {
+        let got: f64 = f[1 + i].parse().unwrap();
+        assert!(
+            (got - w).abs() < 1e-12,
+            "field {} of '{line}': {got} vs {w}",
+            i + 1
+        );
+    }
+}

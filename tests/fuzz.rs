@@ -1,7 +1,8 @@
 //! The fuzz corpora (tools/fuzz/corpus/<target>/, grown by cargo-fuzz on
-//! nightly and minimised) replayed on stable through the same harness the
-//! fuzz targets call, so every input the fuzzer found or kept is checked
-//! in CI: no panic, and errors name their file.
+//! nightly and minimised) and the inputs that once crashed a parser
+//! (tools/fuzz/regressions/<target>/) replayed on stable through the same
+//! harness the fuzz targets call, so CI checks them: no panic, and errors
+//! name their file.
 
 #[path = "../tools/fuzz/harness.rs"]
 mod harness;
@@ -24,6 +25,20 @@ fn every_fuzz_corpus_replays_without_panics() {
             assert!(r.is_ok(), "{target}: {} panics", p.display());
         }
         total += inputs.len();
+    }
+    // Inputs that crashed a parser once (tools/fuzz/regressions/<target>/,
+    // kept apart so that corpus minimisation cannot drop them).
+    let regressions = root.parent().unwrap().join("regressions");
+    for target in harness::TARGETS {
+        let Ok(entries) = std::fs::read_dir(regressions.join(target)) else {
+            continue;
+        };
+        for p in entries.map(|e| e.unwrap().path()) {
+            let data = std::fs::read(&p).unwrap();
+            let r = std::panic::catch_unwind(|| harness::run(target, &data));
+            assert!(r.is_ok(), "{target}: regression {} panics again", p.display());
+            total += 1;
+        }
     }
     // Every fuzz binary is a target the harness knows, and the other way round.
     let bins: std::collections::BTreeSet<String> =

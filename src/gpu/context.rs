@@ -11,6 +11,11 @@ use super::tensor::Tensor;
 
 /// Environment variable that picks an adapter by (case-insensitive) name substring.
 pub const ADAPTER_ENV: &str = "SPLATTING_TAPIR_ADAPTER";
+/// Environment variable that makes kernel choices as for another adapter
+/// class (`gpu` or `cpu`): with `gpu` on lavapipe, the tests run the kernels
+/// a real GPU gets (tiled matmul, flash attention, wide reductions, subgroup
+/// gradient sums). Loop-budget guards keep following the real adapter.
+pub const KERNELS_ENV: &str = "SPLATTING_TAPIR_KERNELS";
 
 /// Dispatches recorded before the pending batch is submitted without waiting.
 ///
@@ -106,6 +111,8 @@ pub struct GpuContext {
     limits: wgpu::Limits,
     features: OptionalFeatures,
     class: AdapterClass,
+    /// The class kernel choices are made for ([`KERNELS_ENV`]).
+    kernels: AdapterClass,
     pipelines: PipelineCache,
     pool: Arc<BufferPool>,
     batch: Mutex<Batch>,
@@ -296,6 +303,15 @@ impl GpuContext {
             wgpu::DeviceType::Cpu => AdapterClass::Cpu,
             _ => AdapterClass::Gpu,
         };
+        let kernels = match std::env::var(KERNELS_ENV).as_deref().map(str::trim) {
+            Ok("gpu") | Ok("GPU") => AdapterClass::Gpu,
+            Ok("cpu") | Ok("CPU") => AdapterClass::Cpu,
+            Ok("") | Err(_) => class,
+            Ok(other) => {
+                log::warn!("{KERNELS_ENV}='{other}' is neither 'gpu' nor 'cpu'; ignored");
+                class
+            }
+        };
         let uniform_slot =
             UNIFORM_SLOT_BYTES.max(limits.min_uniform_buffer_offset_alignment as u64);
         let uniform_arena = device.create_buffer(&wgpu::BufferDescriptor {
@@ -324,6 +340,7 @@ impl GpuContext {
             limits,
             features,
             class,
+            kernels,
         }
     }
 
@@ -352,9 +369,16 @@ impl GpuContext {
         self.features
     }
 
-    /// GPU or CPU implementation; decides kernel variants and tile shapes.
+    /// Whether the adapter is a GPU or a CPU implementation: decides the
+    /// loop-budget guards (llvmpipe's limit on iterations per invocation).
     pub fn adapter_class(&self) -> AdapterClass {
         self.class
+    }
+
+    /// The class kernel variants and tile shapes are chosen for: the
+    /// adapter's own, unless [`KERNELS_ENV`] asks for the other.
+    pub fn kernel_class(&self) -> AdapterClass {
+        self.kernels
     }
 
     /// Largest storage binding in bytes.
@@ -385,7 +409,7 @@ impl GpuContext {
             "adapter: {} ({:?}, {:?}, driver {} {})\n\
              limits: max_storage_buffer_binding_size {} MiB, max_buffer_size {} MiB, \
              workgroup storage {} KiB, invocations/workgroup {}, workgroups/dim {}\n\
-             features: f16 {}, subgroups {}, f32 atomics {}, timestamps {}; kernels tuned for {:?}",
+             features: f16 {}, subgroups {}, f32 atomics {}, timestamps {}; kernels chosen for {:?}{}",
             i.name,
             i.device_type,
             i.backend,
@@ -400,7 +424,12 @@ impl GpuContext {
             self.features.subgroups,
             self.features.f32_atomics,
             self.features.timestamps,
-            self.class,
+            self.kernels,
+            if self.kernels == self.class {
+                String::new()
+            } else {
+                format!(" ({KERNELS_ENV}; the adapter is {:?})", self.class)
+            },
         )
     }
 

@@ -132,7 +132,7 @@ impl Attention {
         check_u32("attention", b * nq.max(nk) * width * 3)?;
         let kernel = self
             .kernel
-            .unwrap_or_else(|| AttentionKernel::for_class(ctx.adapter_class()));
+            .unwrap_or_else(|| AttentionKernel::for_class(ctx.kernel_class()));
         if kernel == AttentionKernel::MatmulTiles {
             return self.run_tiles(ctx, (b, nq, nk, d), (q, qo), (k, ko), (v, vo));
         }

@@ -195,7 +195,68 @@ struct Dims {
     out_shape: Vec<usize>,
 }
 
+impl Dims {
+    /// (rows, columns) of A and of B as stored.
+    fn operand_shapes(&self, trans_b: bool) -> (usize, usize, usize, usize) {
+        if trans_b {
+            (self.m, self.k, self.n, self.k)
+        } else {
+            (self.m, self.k, self.k, self.n)
+        }
+    }
+}
+
 impl Matmul {
+    /// The kernel that runs for operands of these shapes on `ctx`: the one
+    /// asked for (or the adapter class's), after the fallbacks its shape
+    /// rules and the adapter impose (`Subgroup8*` need 8-lane subgroups,
+    /// `Vec4` needs K, and N unless `trans_b`, to be multiples of 4).
+    pub fn kernel_for(&self, ctx: &GpuContext, a: &[usize], b: &[usize]) -> Result<MatmulKernel> {
+        let d = self.dims(a, b, None)?;
+        Ok(self.resolve(ctx, &d))
+    }
+
+    fn resolve(&self, ctx: &GpuContext, d: &Dims) -> MatmulKernel {
+        let requested = self
+            .kernel
+            .unwrap_or_else(|| MatmulKernel::for_class(ctx.kernel_class()));
+        let vec4_ok = d.k > 0 && d.k % 4 == 0 && (self.trans_b || d.n % 4 == 0);
+        let sg8 = ctx.features().subgroups
+            && ctx.adapter_info().subgroup_min_size == 8
+            && ctx.adapter_info().subgroup_max_size == 8;
+        let (a_rows, a_cols, b_rows, b_cols) = d.operand_shapes(self.trans_b);
+        let lim = ctx.limits();
+        // Texture rows must be whole 256-byte copy rows: 64 floats.
+        let texture_ok = a_cols % 64 == 0
+            && b_cols % 64 == 0
+            && a_rows.max(b_rows) <= lim.max_texture_dimension_2d as usize
+            && a_cols.max(b_cols) / 4 <= lim.max_texture_dimension_2d as usize
+            && d.batch <= lim.max_texture_array_layers as usize;
+        let kernel = match requested {
+            MatmulKernel::Subgroup8Texture if !texture_ok => MatmulKernel::Subgroup8,
+            k => k,
+        };
+        let kernel = match kernel {
+            MatmulKernel::Subgroup8 | MatmulKernel::Subgroup8Texture if !(sg8 && vec4_ok) => {
+                MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 }
+            }
+            k => k,
+        };
+        let kernel = match kernel {
+            MatmulKernel::Vec4 { wg_x, wg_y } if !vec4_ok => MatmulKernel::Register { wg_x, wg_y },
+            k => k,
+        };
+        if kernel != requested {
+            log::debug!(
+                "matmul {}x{}x{}: {requested:?} falls back to {kernel:?}",
+                d.m,
+                d.k,
+                d.n
+            );
+        }
+        kernel
+    }
+
     /// x W^T + b, as `torch.nn.Linear` computes it.
     pub fn linear() -> Self {
         Self {
@@ -285,44 +346,25 @@ impl Matmul {
             _pad: [0; 2],
         };
         let bias_t = bias.unwrap_or(ctx.placeholder());
-        let kernel = self
-            .kernel
-            .unwrap_or_else(|| MatmulKernel::for_class(ctx.adapter_class()));
-        let vec4_ok = d.k > 0 && d.k % 4 == 0 && (self.trans_b || d.n % 4 == 0);
-        let sg8 = ctx.features().subgroups
-            && ctx.adapter_info().subgroup_min_size == 8
-            && ctx.adapter_info().subgroup_max_size == 8;
-        let (a_rows, a_cols, b_rows, b_cols) = if self.trans_b {
-            (d.m, d.k, d.n, d.k)
-        } else {
-            (d.m, d.k, d.k, d.n)
-        };
-        let lim = ctx.limits();
-        // Texture rows must be whole 256-byte copy rows: 64 floats.
-        let texture_ok = a_cols % 64 == 0
-            && b_cols % 64 == 0
-            && a_rows.max(b_rows) <= lim.max_texture_dimension_2d as usize
-            && a_cols.max(b_cols) / 4 <= lim.max_texture_dimension_2d as usize
-            && d.batch <= lim.max_texture_array_layers as usize;
-        let kernel = match kernel {
-            MatmulKernel::Subgroup8Texture if !texture_ok => MatmulKernel::Subgroup8,
-            k => k,
-        };
-        let kernel = match kernel {
-            MatmulKernel::Subgroup8 | MatmulKernel::Subgroup8Texture if !(sg8 && vec4_ok) => {
-                MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 }
-            }
-            k => k,
-        };
-        let kernel = match kernel {
-            MatmulKernel::Vec4 { wg_x, wg_y } if !vec4_ok => MatmulKernel::Register { wg_x, wg_y },
-            k => k,
-        };
+        let kernel = self.resolve(ctx, &d);
+        let (a_rows, a_cols, b_rows, b_cols) = d.operand_shapes(self.trans_b);
+        // Loop iterations one invocation runs (llvmpipe ends it, silently,
+        // past 65,535): per K step of the tiled kernel its two cooperative
+        // loads and the BK-deep product all count.
         let k_loop = match kernel {
             MatmulKernel::Register { .. } => d.k,
+            MatmulKernel::Tiled { wg_x, wg_y, bk } => {
+                let threads = (wg_x * wg_y) as usize;
+                let loads = |tile: u32| (tile * bk) as usize;
+                let per_step = 1
+                    + loads(4 * wg_y).div_ceil(threads)
+                    + loads(4 * wg_x).div_ceil(threads)
+                    + bk as usize;
+                d.k.div_ceil(bk as usize) * per_step
+            }
             _ => d.k / 4,
         };
-        ctx.check_loop_budget("matmul", k_loop as u64)?;
+        ctx.check_loop_budget(&format!("matmul ({kernel:?})"), k_loop as u64)?;
         let (spec, tile_x, tile_y) = match kernel {
             MatmulKernel::Subgroup8Texture => {
                 let layers = |batched: bool| if batched { d.batch } else { 1 };

@@ -77,7 +77,7 @@ fn run_line(
 ) -> Result<()> {
     // Invocations per line: few on CPU adapters, where each barrier switches
     // coroutines, more on GPUs.
-    let wg: u32 = match ctx.adapter_class() {
+    let wg: u32 = match ctx.kernel_class() {
         AdapterClass::Cpu => 16,
         AdapterClass::Gpu => 128,
     };
@@ -134,7 +134,7 @@ impl Softmax {
         // enough for one invocation's loop budget.
         let info = ctx.adapter_info();
         let sg_iterations = 3 * (p.y_axis.div_ceil(SOFTMAX_SG_WG) as u64) + 8;
-        if ctx.adapter_class() == AdapterClass::Cpu
+        if ctx.kernel_class() == AdapterClass::Cpu
             && ctx.features().subgroups
             && info.subgroup_min_size >= SOFTMAX_SG_WG
             && ctx.check_loop_budget("softmax_sg", sg_iterations).is_ok()

@@ -411,7 +411,7 @@ impl Header {
         let element = &self.elements[index];
         let len = element.byte_len(path)?;
         let available = body.len().saturating_sub(start);
-        if available < len {
+        if available < len || start > body.len() {
             return Err(FileError::invalid(
                 path,
                 format!(

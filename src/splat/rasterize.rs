@@ -164,7 +164,7 @@ impl Rasterizer {
             atomics: match (
                 ctx.features().f32_atomics,
                 ctx.features().subgroups,
-                ctx.adapter_class(),
+                ctx.kernel_class(),
             ) {
                 (true, true, AdapterClass::Gpu) => Atomics::Subgroup,
                 (true, _, _) => Atomics::Native,

@@ -1,6 +1,7 @@
 //! Context creation, embedding, pooling, caching and the binding limit.
 
 use splatting_tapir::gpu::{ContextOptions, GpuContext, GpuError, Tensor};
+use splatting_tapir::ops::matmul::MatmulKernel;
 use splatting_tapir::ops::{Activation, HostTensor, Matmul, Unary};
 
 use crate::common::{assert_close, ctx, random, TOL};
@@ -10,9 +11,32 @@ fn describes_adapter_and_real_limits() {
     let c = ctx();
     let d = c.describe();
     assert!(d.contains("adapter:"), "{d}");
-    // The device must carry the adapter's limits, not wgpu's defaults
-    // (whose workgroup storage is 16 KiB; every adapter we run on has more).
-    assert!(c.limits().max_compute_workgroup_storage_size >= 16384);
+    // The device carries the adapter's own limits, not wgpu's defaults: the
+    // same adapter, found again, reports exactly the context's limits.
+    let instance =
+        wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env());
+    let adapter = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()))
+        .into_iter()
+        .find(|a| a.get_info() == *c.adapter_info())
+        .expect("the context's adapter is enumerable");
+    assert_eq!(
+        *c.limits(),
+        adapter.limits(),
+        "device limits vs the adapter's"
+    );
+    // A control: a device made with wgpu's defaults, embedded, reports those,
+    // so the comparison above would catch a context that asked for defaults.
+    let (device, queue) =
+        pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor::default()))
+            .expect("a default device");
+    let embedded = GpuContext::from_device(device, queue);
+    assert_eq!(
+        embedded.limits().max_storage_buffer_binding_size,
+        wgpu::Limits::default().max_storage_buffer_binding_size
+    );
+    if adapter.limits() != wgpu::Limits::default() {
+        assert_ne!(*embedded.limits(), *c.limits());
+    }
     assert!(c.max_binding_bytes() >= 128 << 20);
 }
 
@@ -165,13 +189,31 @@ fn kernel_profiling_times_every_dispatch() {
     relu.forward(&c, &z).unwrap();
     assert_eq!(y.to_vec(&c).unwrap(), plain);
     let profile = c.kernel_profile();
+    // Exactly one matmul dispatch, of the kernel `kernel_for` says runs,
+    // and two element-wise ones: nothing else.
     let total: u64 = profile.iter().map(|k| k.calls).sum();
-    assert!(total >= 3, "{profile:?}");
+    assert_eq!(total, 3, "{profile:?}");
+    let entry = match mm.kernel_for(&c, &[33, 20], &[20, 17]).unwrap() {
+        MatmulKernel::Register { .. } => "::matmul_reg",
+        MatmulKernel::Tiled { .. } => "::matmul_tiled",
+        other => panic!("K = 20, N = 17 cannot run {other:?}"),
+    };
     let matmul = profile
         .iter()
         .find(|k| k.kernel.starts_with("ops/matmul"))
         .unwrap_or_else(|| panic!("no matmul in {profile:?}"));
-    assert!(matmul.calls >= 1 && matmul.secs > 0.0, "{matmul:?}");
+    assert!(
+        matmul.kernel.ends_with(entry),
+        "{} ran, not {entry}",
+        matmul.kernel
+    );
+    assert!(matmul.calls == 1 && matmul.secs > 0.0, "{matmul:?}");
+    let unary: u64 = profile
+        .iter()
+        .filter(|k| k.kernel.starts_with("ops/elementwise"))
+        .map(|k| k.calls)
+        .sum();
+    assert_eq!(unary, 2, "{profile:?}");
     assert!(profile.windows(2).all(|w| w[0].secs >= w[1].secs));
     let table = splatting_tapir::gpu::KernelTime::table(&profile);
     assert!(

@@ -6,7 +6,7 @@ use splatting_tapir::ops::{Activation, HostTensor, Matmul};
 
 use crate::common::{assert_close, ctx, random, TOL};
 
-const KERNELS: [MatmulKernel; 6] = [
+const KERNELS: [MatmulKernel; 7] = [
     MatmulKernel::Subgroup8Texture,
     MatmulKernel::Register { wg_x: 8, wg_y: 8 },
     MatmulKernel::Register { wg_x: 4, wg_y: 2 },
@@ -17,7 +17,74 @@ const KERNELS: [MatmulKernel; 6] = [
         wg_y: 8,
         bk: 8,
     },
+    // What every GPU adapter gets (`for_class(Gpu)`).
+    MatmulKernel::Tiled {
+        wg_x: 16,
+        wg_y: 16,
+        bk: 16,
+    },
 ];
+
+#[test]
+fn every_class_default_is_in_the_kernel_list() {
+    use splatting_tapir::gpu::AdapterClass;
+    for class in [AdapterClass::Cpu, AdapterClass::Gpu] {
+        assert!(
+            KERNELS.contains(&MatmulKernel::for_class(class)),
+            "{class:?}'s default is not tested"
+        );
+    }
+}
+
+#[test]
+fn the_kernel_that_runs_is_reported_with_its_fallbacks() {
+    let c = ctx();
+    let info = c.adapter_info();
+    let sg8 = c.features().subgroups && info.subgroup_min_size == 8 && info.subgroup_max_size == 8;
+    let with = |k| Matmul {
+        kernel: Some(k),
+        ..Matmul::default()
+    };
+    // K a multiple of 64: the texture kernel runs where subgroups are 8 wide.
+    let got = with(MatmulKernel::Subgroup8Texture)
+        .kernel_for(c, &[32, 64], &[64, 64])
+        .unwrap();
+    let want = if sg8 {
+        MatmulKernel::Subgroup8Texture
+    } else {
+        MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 }
+    };
+    assert_eq!(got, want);
+    // K not a multiple of 4: the vector kernels fall back to the scalar one.
+    for k in [
+        MatmulKernel::Subgroup8,
+        MatmulKernel::Vec4 { wg_x: 8, wg_y: 8 },
+    ] {
+        assert_eq!(
+            with(k).kernel_for(c, &[5, 7], &[7, 3]).unwrap(),
+            MatmulKernel::Register { wg_x: 8, wg_y: 8 }
+        );
+    }
+    // Tiled has no shape rule: it runs as asked.
+    let tiled = MatmulKernel::Tiled {
+        wg_x: 16,
+        wg_y: 16,
+        bk: 16,
+    };
+    assert_eq!(with(tiled).kernel_for(c, &[5, 7], &[7, 3]).unwrap(), tiled);
+    // With no kernel asked for, the kernel class's default.
+    let default = Matmul::default()
+        .kernel_for(c, &[32, 64], &[64, 64])
+        .unwrap();
+    match c.kernel_class() {
+        splatting_tapir::gpu::AdapterClass::Gpu => assert_eq!(default, tiled),
+        splatting_tapir::gpu::AdapterClass::Cpu => assert_eq!(default, want),
+    }
+    eprintln!(
+        "kernel class {:?}: the default matmul is {default:?}",
+        c.kernel_class()
+    );
+}
 
 fn check(mm: Matmul, a_shape: &[usize], b_shape: &[usize], bias: bool, seed: u64) {
     let c = ctx();
@@ -161,14 +228,44 @@ fn shape_errors_are_clear() {
 }
 
 #[test]
-fn loop_budget_is_an_error_on_cpu_adapters() {
+fn loop_budget_is_an_error_on_cpu_adapters_only() {
     let c = ctx();
-    if c.adapter_class() != splatting_tapir::gpu::AdapterClass::Cpu {
-        return; // only CPU adapters stop long-running invocations
-    }
     // The scalar kernel loops once per K: 70,000 exceeds llvmpipe's budget.
     let a = splatting_tapir::Tensor::zeros(c, &[1, 70_000]).unwrap();
     let b = splatting_tapir::Tensor::zeros(c, &[70_000, 1]).unwrap();
-    let e = Matmul::default().forward(c, &a, &b, None).unwrap_err();
-    assert!(e.to_string().contains("llvmpipe"), "{e}");
+    let r = Matmul::default().forward(c, &a, &b, None);
+    match c.adapter_class() {
+        splatting_tapir::gpu::AdapterClass::Cpu => {
+            let e = r.unwrap_err().to_string();
+            // The message names llvmpipe's limit and the kernel that ran.
+            assert!(e.contains("llvmpipe") && e.contains("matmul ("), "{e}");
+        }
+        // A GPU runs it (a 1 x 1 result of zeros).
+        splatting_tapir::gpu::AdapterClass::Gpu => {
+            assert_eq!(r.unwrap().to_vec(c).unwrap(), vec![0.0]);
+        }
+    }
+    // The tiled kernel (a GPU's default) runs 25 iterations per 16-deep K
+    // step: K = 48,000 is 75,000 of them, past the budget although K / 4 is
+    // not. Found by the GPU-kernel pass (SPLATTING_TAPIR_KERNELS=gpu), where
+    // it gave NaN instead of an error.
+    let a = splatting_tapir::Tensor::full(c, &[1, 48_000], 1.0).unwrap();
+    let b = splatting_tapir::Tensor::full(c, &[48_000, 1], 0.5).unwrap();
+    let tiled = Matmul {
+        kernel: Some(MatmulKernel::Tiled {
+            wg_x: 16,
+            wg_y: 16,
+            bk: 16,
+        }),
+        ..Matmul::default()
+    };
+    match (c.adapter_class(), tiled.forward(c, &a, &b, None)) {
+        (splatting_tapir::gpu::AdapterClass::Cpu, r) => {
+            let e = r.unwrap_err().to_string();
+            assert!(e.contains("llvmpipe") && e.contains("Tiled"), "{e}");
+        }
+        (splatting_tapir::gpu::AdapterClass::Gpu, r) => {
+            assert_eq!(r.unwrap().to_vec(c).unwrap(), vec![24_000.0]);
+        }
+    }
 }

@@ -137,3 +137,38 @@ fn default_resolutions_are_tapnets() {
         vec![(256, 256), (408, 496), (664, 976), (1080, 1920)]
     );
 }
+
+/// `Tracks::visible` is tapnet's rule `(1 - σ(occ)) (1 - σ(expd)) > 0.5`,
+/// checked where the simpler `occ < 0` would answer otherwise.
+#[test]
+fn visibility_is_tapnets_rule_not_the_occlusion_sign() {
+    use splatting_tapir::track::Tracks;
+    let cases = [
+        // (occlusion logit, expected-distance logit, visible)
+        (-0.5, 0.0, false),  // occ < 0, but 0.622 x 0.5 = 0.311
+        (-3.0, -3.0, true),  // 0.953 x 0.953 = 0.908
+        (-2.0, -0.2, false), // 0.881 x 0.550 = 0.484
+        (0.1, -9.0, false),  // occ > 0: 0.475 x 1.0
+        (-1.0, -1.0, true),  // 0.731 x 0.731 = 0.534
+        (-0.9, -0.9, true),  // 0.711 x 0.711 = 0.505
+    ];
+    let s = |x: f64| 1.0 / (1.0 + (-x).exp());
+    let tracks = Tracks {
+        points: cases.len(),
+        frames: 1,
+        tracks: vec![0.0; 2 * cases.len()],
+        occlusion: cases.iter().map(|c| c.0 as f32).collect(),
+        expected_dist: cases.iter().map(|c| c.1 as f32).collect(),
+    };
+    for (got, (occ, expd, listed)) in tracks.visible().iter().zip(&cases) {
+        // The rule computed independently in f64, and by hand above.
+        let want = (1.0 - s(*occ)) * (1.0 - s(*expd)) > 0.5;
+        assert_eq!(want, *listed, "the table: occ {occ}, expd {expd}");
+        assert_eq!(*got, want, "occ {occ}, expd {expd}");
+    }
+    // At least one case where occ < 0 yet invisible: the simple rule differs.
+    assert!(cases
+        .iter()
+        .zip(tracks.visible())
+        .any(|(c, v)| c.0 < 0.0 && !v));
+}
