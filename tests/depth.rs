@@ -544,6 +544,48 @@ fn depth_command_writes_three_outputs_per_frame() {
         let preview = image::open(out.join(format!("{stem}.preview.png"))).unwrap();
         assert_eq!((preview.width(), preview.height()), (60, 45));
     }
+    // Issue 18: each written map is the library's output for its frame
+    // (the same checkpoint and size through `DepthEstimator`), and the
+    // frames' maps differ from one another.
+    let mut estimator = splatting_tapir::depth::DepthEstimator::load(
+        ctx(),
+        &weights,
+        splatting_tapir::depth::ConfigSource::HfJson(&dir.path().join("config.json")),
+    )
+    .unwrap();
+    estimator.preprocess = Preprocess {
+        target: 56,
+        ..estimator.preprocess
+    };
+    let mut maps = Vec::new();
+    for stem in ["frame_1", "frame_2", "frame_10"] {
+        let bytes = std::fs::read(out.join(format!("{stem}.npy"))).unwrap();
+        let (_, written) = splatting_tapir::npy::decode_f32(&bytes).unwrap();
+        let frame = image::open(frames.join(format!("{stem}.png")))
+            .unwrap()
+            .to_rgb8();
+        let want = estimator
+            .infer(ctx(), &estimator.preprocess.prepare(&frame))
+            .unwrap();
+        let worst = written
+            .iter()
+            .zip(&want.data)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(
+            worst <= 1e-4,
+            "{stem}.npy differs from the library's map by {worst}"
+        );
+        maps.push(written);
+    }
+    for (i, j) in [(0, 1), (1, 2), (0, 2)] {
+        let diff = maps[i]
+            .iter()
+            .zip(&maps[j])
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0f32, f32::max);
+        assert!(diff > 1e-3, "maps {i} and {j} are the same map ({diff})");
+    }
     // A re-run reuses finished frames.
     let before = std::fs::metadata(out.join("frame_2.npy"))
         .unwrap()

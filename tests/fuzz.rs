@@ -36,7 +36,11 @@ fn every_fuzz_corpus_replays_without_panics() {
         for p in entries.map(|e| e.unwrap().path()) {
             let data = std::fs::read(&p).unwrap();
             let r = std::panic::catch_unwind(|| harness::run(target, &data));
-            assert!(r.is_ok(), "{target}: regression {} panics again", p.display());
+            assert!(
+                r.is_ok(),
+                "{target}: regression {} panics again",
+                p.display()
+            );
             total += 1;
         }
     }
