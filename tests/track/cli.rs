@@ -70,12 +70,75 @@ fn track_command_writes_every_output_and_reuses_them() {
             .unwrap(),
         stamp
     );
+    // Issue 18: the written tracks and logits are `Tracker::track`'s on the
+    // same frames and queries (the command's defaults: temperature 20,
+    // chunks of 64), and visible.npy is tapnet's rule on those logits.
+    let first3 = Clip::new(clip("orbit_256x256").frames()[..3].to_vec()).unwrap();
+    let mut model = Tapir::load(ctx(), &weights, None, Temporal::Offline).unwrap();
+    model.config_mut().softmax_temperature = 20.0;
+    let options = TrackOptions {
+        query_chunk_size: 64,
+        ..TrackOptions::default()
+    };
+    let tracker = Tracker::new(ctx(), &model, 3, first3.size(), options).unwrap();
+    let queries = read_queries(&out.join("queries.npy")).unwrap();
+    let want = tracker.track(ctx(), &first3, &queries).unwrap();
+    assert_eq!(
+        npy("tracks.npy").1,
+        want.tracks,
+        "tracks.npy vs Tracker::track"
+    );
+    assert_eq!(npy("occlusion.npy").1, want.occlusion);
+    assert_eq!(npy("expected_dist.npy").1, want.expected_dist);
+    let (_, vis) = splatting_tapir::npy::decode_bool(&visible).unwrap();
+    assert_eq!(vis, want.visible(), "visible.npy vs tapnet's rule");
     // Issue 17, defect 4: a truncated output is recomputed, not an error,
     // and comes back equal.
     let tracks = std::fs::read(out.join("tracks.npy")).unwrap();
     std::fs::write(out.join("tracks.npy"), &tracks[..tracks.len() - 7]).unwrap();
     assert!(!run().contains("reusing"));
     assert_eq!(std::fs::read(out.join("tracks.npy")).unwrap(), tracks);
+    // Issue 18: another --seed, another --num-points, --overwrite, or the
+    // checkpoint replaced in place each recompute; the same arguments reuse.
+    let again = |extra: &[&str]| {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+            .args(["track", "--weights"])
+            .arg(&weights)
+            .args(["--max-frames", "3", "--out"])
+            .arg(&out)
+            .args(extra)
+            .arg(&frames)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).contains("reusing")
+    };
+    assert!(
+        !again(&["--num-points", "20", "--seed", "5"]),
+        "--seed 5 reused"
+    );
+    assert!(
+        !again(&["--num-points", "21", "--seed", "5"]),
+        "--num-points 21 reused"
+    );
+    assert!(
+        again(&["--num-points", "21", "--seed", "5"]),
+        "the same arguments recomputed"
+    );
+    assert!(
+        !again(&["--num-points", "21", "--seed", "5", "--overwrite"]),
+        "--overwrite reused"
+    );
+    synthetic::write_checkpoint(
+        &weights,
+        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
+        SEED + 1,
+    )
+    .unwrap();
+    assert!(
+        !again(&["--num-points", "21", "--seed", "5"]),
+        "a replaced checkpoint reused"
+    );
 }
 
 /// Issue 17, defects 1 and 5 for `track`: the frames folder (or one inside
