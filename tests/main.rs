@@ -2,6 +2,7 @@
 //! nested as `src/` is: each module covers the part of the library it names.
 
 mod architecture;
+mod cli;
 mod common;
 mod datasets;
 mod depth;
