@@ -167,9 +167,35 @@ fn simsync_noisy_errors_bounded_and_certified() {
     assert!(c.relative_gap < 1e-9, "{c:?}");
     let rot = max_rotation_error_deg(&rec.poses, &s.poses);
     let (_, ds, dt) = pose_differences(&rec.poses, &s.poses);
-    assert!(rot < 0.3, "rotation error {rot} deg");
-    assert!(ds < 0.01, "scale error {ds}");
-    assert!(dt < 0.03, "translation error {dt}");
+    // Bounds at about 3x the errors measured over seeds 2..8 at this noise
+    // (rotation 0.085-0.124 deg, scale 0.0007-0.0017, translation
+    // 0.0036-0.0090), checked on six scenes.
+    let bounded = |rot: f64, ds: f64, dt: f64, what: &str| {
+        assert!(rot < 0.3, "{what}: rotation error {rot} deg");
+        assert!(ds < 0.004, "{what}: scale error {ds}");
+        assert!(dt < 0.02, "{what}: translation error {dt}");
+    };
+    bounded(rot, ds, dt, "seed 2");
+    for seed in 3..8 {
+        let s = scene(12, 80, noise, seed, |_, _| true);
+        let rec = &synchronize(&s.frames, &complete_config()).unwrap()[0];
+        let (_, ds, dt) = pose_differences(&rec.poses, &s.poses);
+        bounded(
+            max_rotation_error_deg(&rec.poses, &s.poses),
+            ds,
+            dt,
+            &format!("seed {seed}"),
+        );
+    }
+    // The error comes from the noise, not from a bias: twice the noise on
+    // the same scene, about twice the rotation error.
+    let s2 = scene(12, 80, 2.0 * noise, 2, |_, _| true);
+    let rec2 = &synchronize(&s2.frames, &complete_config()).unwrap()[0];
+    let ratio = max_rotation_error_deg(&rec2.poses, &s2.poses) / rot;
+    assert!(
+        (1.4..2.8).contains(&ratio),
+        "rotation error grew {ratio}x with twice the noise"
+    );
     let mean_residual =
         rec.points.iter().map(|p| p.residual).sum::<f64>() / rec.points.len() as f64;
     assert!(
