@@ -131,13 +131,31 @@ fn temporal_mix_matches_its_reference() {
         );
         outs.push(want);
     }
-    // Causal output at frame 0 ignores later frames: changing frame 6 leaves frames 0..5 alone.
+    // Causality on the GPU kernel itself: changing the last frame of the
+    // first track leaves that track's earlier frames bit for bit alone and
+    // moves the last one.
+    let gpu = |normed: &HostTensor| {
+        let y = TemporalMix { causal: true }
+            .forward(
+                ctx(),
+                &normed.to_gpu(ctx()).unwrap(),
+                &x.to_gpu(ctx()).unwrap(),
+                &weights,
+            )
+            .unwrap();
+        HostTensor::from_gpu(ctx(), &y).unwrap()
+    };
     let mut later = normed.clone();
     for v in &mut later.data[(t - 1) * c..t * c] {
         *v += 1.0;
     }
-    let moved = TemporalMix { causal: true }.reference(&later, &x, [&w[0], &w[1], &w[2], &w[3]]);
-    assert_eq!(moved.data[..(t - 1) * c], outs[1].data[..(t - 1) * c]);
+    let (before, after) = (gpu(&normed), gpu(&later));
+    assert_eq!(after.data[..(t - 1) * c], before.data[..(t - 1) * c]);
+    assert_ne!(
+        after.data[(t - 1) * c..t * c],
+        before.data[(t - 1) * c..t * c]
+    );
+    // The offline mix does read later frames.
     assert_ne!(outs[0].data, outs[1].data);
 }
 
