@@ -3,9 +3,10 @@
 //! each newly finished output, while the next is written); after every kill
 //! each file under an output name is complete (equal to the uninterrupted
 //! run's, or for report.json valid JSON), and the final re-run gives outputs
-//! equal to an uninterrupted run. `splat` is not here: its backward pass adds
-//! float gradients atomically, so two runs differ in the last bits (its
-//! checkpoint resume is tested in tests/splat/train.rs).
+//! equal to an uninterrupted run. For `splat`, whose backward pass adds float
+//! gradients atomically so that two uninterrupted runs differ in the last
+//! bits, every file must instead be complete in its format after each kill
+//! and after resuming from its checkpoints.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -39,6 +40,28 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
+/// What a resumed run's outputs must be.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Same {
+    /// Byte-equal to the uninterrupted run's.
+    Bytes,
+    /// Complete files of their format: for `splat`, whose float atomics
+    /// make two uninterrupted runs differ in the last bits.
+    Complete,
+}
+
+/// Whether `bytes` are a whole file of the format `name` says.
+fn complete(name: &str, bytes: &[u8]) -> bool {
+    let path = Path::new(name);
+    match path.extension().and_then(|e| e.to_str()) {
+        Some("ply") => splatting_tapir::splat::ply::decode_ply(bytes, path).is_ok(),
+        Some("png") => image::load_from_memory(bytes).is_ok(),
+        Some("json") => serde_json::from_slice::<serde_json::Value>(bytes).is_ok(),
+        Some("safetensors") => safetensors::SafeTensors::deserialize(bytes).is_ok(),
+        _ => !bytes.is_empty(),
+    }
+}
+
 /// Outputs that legitimately differ between two complete runs (timings).
 fn volatile(name: &str) -> bool {
     name.ends_with("report.json")
@@ -54,6 +77,7 @@ fn kill_and_resume(
     command: &dyn Fn(&Path) -> Command,
     dir: &Path,
     kills: u64,
+    same: Same,
 ) -> usize {
     let reference_dir = dir.join(format!("{what}_reference"));
     let t = Instant::now();
@@ -118,6 +142,14 @@ fn kill_and_resume(
                 assert!(v.is_ok(), "{what}: kill {k} at {at:?} left a torn {name}");
             } else if let Some(want) = reference.get(&name) {
                 finished_seen += 1;
+                if same == Same::Complete {
+                    assert!(
+                        complete(&name, &bytes),
+                        "{what}: kill {k} at {at:?} left {name} torn ({} bytes)",
+                        bytes.len()
+                    );
+                    continue;
+                }
                 assert!(
                     &bytes == want,
                     "{what}: kill {k} at {at:?} left {name} partial or different ({} of {} bytes)",
@@ -135,9 +167,26 @@ fn kill_and_resume(
     );
     let got = files(&out);
     for (name, want) in &reference {
-        if !volatile(name) && !name.ends_with(".cache") {
-            assert_eq!(got.get(name), Some(want), "{what}: {name} after resuming");
+        if volatile(name) || name.ends_with(".cache") {
+            continue;
         }
+        match same {
+            Same::Bytes => assert_eq!(got.get(name), Some(want), "{what}: {name} after resuming"),
+            Same::Complete => {
+                let bytes = got
+                    .get(name)
+                    .unwrap_or_else(|| panic!("{what}: no {name} after resuming"));
+                assert!(complete(name, bytes), "{what}: {name} torn after resuming");
+            }
+        }
+    }
+    if same == Same::Complete {
+        // It continued from a checkpoint a killed run left, not from scratch.
+        let log = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            log.contains("resuming at step"),
+            "{what} did not resume: {log}"
+        );
     }
     // Not vacuous: some kills came after outputs were finished, so the
     // check above compared real files and the re-runs resumed from them.
@@ -147,7 +196,12 @@ fn kill_and_resume(
     );
     eprintln!(
         "{what}: {landed} of {kills} kills landed in a {full:?} run, {finished_seen} finished \
-         outputs seen after them, all complete; outputs after resuming equal"
+         outputs seen after them, all complete; outputs after resuming {}",
+        if same == Same::Bytes {
+            "equal"
+        } else {
+            "complete"
+        }
     );
     landed
 }
@@ -228,12 +282,39 @@ fn killed_depth_track_and_run_resume_to_the_same_outputs() {
         c
     };
     let mut landed = 0;
-    landed += kill_and_resume("depth", &depth, dir, 5);
-    landed += kill_and_resume("track", &track, dir, 5);
-    landed += kill_and_resume("run", &run, dir, 5);
+    landed += kill_and_resume("depth", &depth, dir, 5, Same::Bytes);
+    landed += kill_and_resume("track", &track, dir, 5, Same::Bytes);
+    landed += kill_and_resume("run", &run, dir, 5, Same::Bytes);
+    // splat: resumed from its checkpoints (--resume), every 20 steps.
+    let small = write_sequence(
+        &dir.join("small_room"),
+        &SynthOptions {
+            scene: SceneKind::TexturedRoom,
+            frames: 8,
+            width: 64,
+            height: 48,
+            distortion: false,
+            corrupt_depth: false,
+        },
+    )
+    .unwrap()
+    .root;
+    let splat = |out: &Path| {
+        let mut c = bin();
+        c.arg("splat").arg(&small).arg("--out").arg(out);
+        c.args([
+            "--iterations",
+            "160",
+            "--checkpoint-every",
+            "40",
+            "--resume",
+        ]);
+        c
+    };
+    landed += kill_and_resume("splat", &splat, dir, 5, Same::Complete);
     // The harness is not vacuous: most kills came before the end.
     assert!(
-        landed >= 9,
-        "only {landed} of 15 kills landed before completion"
+        landed >= 12,
+        "only {landed} of 20 kills landed before completion"
     );
 }
