@@ -287,6 +287,38 @@ fn every_bad_input_gets_a_clear_error_and_exit_code_1() {
         view,
         &["no display", "xvfb-run"],
     ));
+    // A folder this process cannot write: read-only for a user, immutable
+    // (chattr +i) for root, whom permissions do not stop.
+    let locked = dir.join("locked");
+    std::fs::create_dir(&locked).unwrap();
+    let lock = |on: bool| {
+        let root = Command::new("id")
+            .arg("-u")
+            .output()
+            .is_ok_and(|o| o.stdout.starts_with(b"0"));
+        let ok = if root {
+            Command::new("chattr")
+                .arg(if on { "+i" } else { "-i" })
+                .arg(&locked)
+                .status()
+                .is_ok_and(|s| s.success())
+        } else {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = if on { 0o555 } else { 0o755 };
+            std::fs::set_permissions(&locked, std::fs::Permissions::from_mode(mode)).is_ok()
+        };
+        assert!(
+            ok,
+            "cannot make {} read-only (chattr needs e2fsprogs and an ext4/xfs disk)",
+            locked.display()
+        );
+    };
+    lock(true);
+    rows.push(row(
+        "read-only output folder",
+        depth(&dir.join("absent.safetensors"), &good, &locked),
+        &["locked", "not writable"],
+    ));
     let mut failures = Vec::new();
     for mut r in rows {
         let o = r.command.output().unwrap();
@@ -310,5 +342,6 @@ fn every_bad_input_gets_a_clear_error_and_exit_code_1() {
             ));
         }
     }
+    lock(false);
     assert!(failures.is_empty(), "{failures:#?}");
 }

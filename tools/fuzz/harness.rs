@@ -8,6 +8,7 @@
 
 use std::path::{Path, PathBuf};
 
+use splatting_tapir::datasets::kitti::{KittiCalibration, KittiCamera};
 use splatting_tapir::datasets::tum::read_calibration;
 use splatting_tapir::depth::DepthConfig;
 use splatting_tapir::export::{ply as points_ply, ColmapModel, NerfstudioTransforms};
@@ -25,6 +26,7 @@ pub const TARGETS: &[&str] = &[
     "points_ply",
     "trajectory",
     "calibration",
+    "kitti_calibration",
     "colmap",
     "transforms",
     "depth_config",
@@ -95,6 +97,21 @@ pub fn run(name: &str, data: &[u8]) {
         "calibration" => {
             let p = file("calibration.txt", data);
             named(read_calibration(&p, 640, 480), &p);
+        }
+        "kitti_calibration" => {
+            let p = file("calib.txt", data);
+            match KittiCalibration::read(&p) {
+                Ok(c) => {
+                    for i in 0..4 {
+                        let _ = c.camera(i, 1241, 376);
+                    }
+                    let _ = (
+                        c.baseline(KittiCamera::Gray),
+                        c.baseline(KittiCamera::Color),
+                    );
+                }
+                Err(e) => named(Err::<(), _>(e), &p),
+            }
         }
         "colmap" => {
             // Three files split at NUL bytes: cameras, images, points.

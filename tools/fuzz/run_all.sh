@@ -9,7 +9,7 @@ SECONDS_EACH="${1:-600}"
 shift || true
 TARGETS=("$@")
 if [ ${#TARGETS[@]} -eq 0 ]; then
-  TARGETS=(safetensors splat_ply npy colmap points_ply trajectory transforms queries calibration depth_config)
+  TARGETS=(safetensors splat_ply npy colmap points_ply trajectory transforms queries calibration kitti_calibration depth_config)
 fi
 : > tools/fuzz/last_run.txt
 for t in "${TARGETS[@]}"; do
@@ -19,7 +19,7 @@ for t in "${TARGETS[@]}"; do
     -max_total_time="$SECONDS_EACH" -max_len=65536 -rss_limit_mb=4096 \
     -artifact_prefix="tools/fuzz/artifacts/$t/" > "tools/fuzz/artifacts/$t/log.txt" 2>&1
   code=$?
-  execs=$(grep -o 'stat::number_of_executed_units: *[0-9]*' "tools/fuzz/artifacts/$t/log.txt" | grep -o '[0-9]*$' | tail -1)
+  execs=$(grep -o "Done [0-9]* runs" "tools/fuzz/artifacts/$t/log.txt" | grep -o "[0-9]*" | tail -1)
   echo "$t $(( $(date +%s) - start )) $code ${execs:-?}" >> tools/fuzz/last_run.txt
   cargo +nightly fuzz cmin "$t" --fuzz-dir tools/fuzz -O > /dev/null 2>&1 || true
 done

@@ -84,3 +84,7 @@ put("transforms", "transforms.json", json.dumps({
 for f in sorted(os.listdir(os.path.join(FIX, "depth"))):
     if f.endswith(".config.json"):
         put("depth_config", f, open(os.path.join(FIX, "depth", f), "rb").read())
+# KITTI calib.txt: the fixtures' two sequences and a short one.
+for seq in ["00", "01"]:
+    put("kitti_calibration", "seq" + seq, open(os.path.join(FIX, "kitti", "sequences", seq, "calib.txt"), "rb").read())
+put("kitti_calibration", "short", "P0: 1 0 0 0 0 1 0 0 0 0 1 0\n")
