@@ -211,6 +211,33 @@ impl ViewRenderer {
     }
 }
 
+/// A buffer entry of a bind group layout, seen by `visibility`.
+fn buffer_entry(
+    binding: u32,
+    visibility: wgpu::ShaderStages,
+    ty: wgpu::BufferBindingType,
+) -> wgpu::BindGroupLayoutEntry {
+    wgpu::BindGroupLayoutEntry {
+        binding,
+        visibility,
+        ty: wgpu::BindingType::Buffer {
+            ty,
+            has_dynamic_offset: false,
+            min_binding_size: None,
+        },
+        count: None,
+    }
+}
+
+/// A tensor's elements as a binding (its buffer may be a larger pooled one).
+fn whole(t: &crate::gpu::Tensor) -> wgpu::BindingResource<'_> {
+    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+        buffer: t.buffer(),
+        offset: 0,
+        size: NonZeroU64::new(t.bytes()),
+    })
+}
+
 /// Reads an 8-bit RGBA texture back as RGB pixels.
 fn read_texture_rgb(ctx: &GpuContext, texture: &wgpu::Texture) -> Result<image::RgbImage> {
     let (w, h) = (texture.width(), texture.height());
@@ -218,9 +245,8 @@ fn read_texture_rgb(ctx: &GpuContext, texture: &wgpu::Texture) -> Result<image::
         (4 * w).div_ceil(wgpu::COPY_BYTES_PER_ROW_ALIGNMENT) * wgpu::COPY_BYTES_PER_ROW_ALIGNMENT;
     let staging = ctx.device().create_buffer(&wgpu::BufferDescriptor {
         label: Some("view readback"),
-        size: NonZeroU64::new(row as u64 * h as u64)
-            .map(|n| n.get())
-            .unwrap_or(4),
+        // w and h are at least 1 (checked by the caller).
+        size: row as u64 * h as u64,
         usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
         mapped_at_creation: false,
     });

@@ -4,10 +4,10 @@
 //! and the sRGB encoding of the target undone where it has one.
 
 use std::collections::HashMap;
-use std::num::NonZeroU64;
 
 use bytemuck::{Pod, Zeroable};
 
+use super::{buffer_entry, whole};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/view/present.wgsl`.
@@ -15,6 +15,8 @@ pub static SHADER: Shader = Shader {
     name: "view/present.wgsl",
     source: include_str!("../../shaders/view/present.wgsl"),
 };
+
+const STORAGE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: true };
 
 /// Characters the overlay holds (`PresentParams::text` in the shader).
 pub const MAX_TEXT: usize = 64;
@@ -70,19 +72,6 @@ fn glyph_words() -> Vec<u32> {
         .collect()
 }
 
-fn storage_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::FRAGMENT,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only: true },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
 impl Presenter {
     /// Creates the shader and constant buffers on `ctx`'s device.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
@@ -95,17 +84,12 @@ impl Presenter {
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("present"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                storage_entry(1),
+                buffer_entry(
+                    0,
+                    wgpu::ShaderStages::FRAGMENT,
+                    wgpu::BufferBindingType::Uniform,
+                ),
+                buffer_entry(1, wgpu::ShaderStages::FRAGMENT, STORAGE),
                 wgpu::BindGroupLayoutEntry {
                     binding: 2,
                     visibility: wgpu::ShaderStages::FRAGMENT,
@@ -116,7 +100,7 @@ impl Presenter {
                     },
                     count: None,
                 },
-                storage_entry(3),
+                buffer_entry(3, wgpu::ShaderStages::FRAGMENT, STORAGE),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
@@ -262,25 +246,9 @@ impl Presenter {
                         format!("colour {:?} for a {width}x{height} image", t.shape()),
                     ));
                 }
-                (
-                    wgpu::BufferBinding {
-                        buffer: t.buffer(),
-                        offset: 0,
-                        size: NonZeroU64::new(t.bytes()),
-                    },
-                    &self.dummy_texture,
-                    false,
-                )
+                (whole(t), &self.dummy_texture, false)
             }
-            Source::Texture(view) => (
-                wgpu::BufferBinding {
-                    buffer: &self.dummy_buffer,
-                    offset: 0,
-                    size: None,
-                },
-                view,
-                true,
-            ),
+            Source::Texture(view) => (self.dummy_buffer.as_entire_binding(), view, true),
         };
         let bind_group = ctx.device().create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("present"),
@@ -292,7 +260,7 @@ impl Presenter {
                 },
                 wgpu::BindGroupEntry {
                     binding: 1,
-                    resource: wgpu::BindingResource::Buffer(rgb),
+                    resource: rgb,
                 },
                 wgpu::BindGroupEntry {
                     binding: 2,

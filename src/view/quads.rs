@@ -5,10 +5,9 @@
 //! blending). What web-splat and most real-time viewers do; whether it beats
 //! the tile rasterizer depends on the adapter (BENCHMARKS.md).
 
-use std::num::NonZeroU64;
-
 use bytemuck::{Pod, Zeroable};
 
+use super::{buffer_entry, whole};
 use crate::gpu::{GpuContext, Result, Shader, Tensor};
 use crate::splat::project::{project, Projection};
 use crate::splat::rasterize::depth_order;
@@ -19,6 +18,8 @@ pub static SHADER: Shader = Shader {
     name: "view/quads.wgsl",
     source: include_str!("../../shaders/view/quads.wgsl"),
 };
+
+const STORAGE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: true };
 
 /// The accumulation format: blendable everywhere, 11 bits of precision
 /// (PSNR against the f32 tile rasterizer in tests/view).
@@ -52,27 +53,6 @@ pub struct QuadFrame {
     pub order: Tensor,
 }
 
-fn storage_entry(binding: u32) -> wgpu::BindGroupLayoutEntry {
-    wgpu::BindGroupLayoutEntry {
-        binding,
-        visibility: wgpu::ShaderStages::VERTEX,
-        ty: wgpu::BindingType::Buffer {
-            ty: wgpu::BufferBindingType::Storage { read_only: true },
-            has_dynamic_offset: false,
-            min_binding_size: None,
-        },
-        count: None,
-    }
-}
-
-fn whole(t: &Tensor) -> wgpu::BindingResource<'_> {
-    wgpu::BindingResource::Buffer(wgpu::BufferBinding {
-        buffer: t.buffer(),
-        offset: 0,
-        size: NonZeroU64::new(t.bytes()),
-    })
-}
-
 impl QuadRenderer {
     /// Creates the pipeline on `ctx`'s device.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
@@ -85,18 +65,13 @@ impl QuadRenderer {
         let layout = device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
             label: Some("quads"),
             entries: &[
-                wgpu::BindGroupLayoutEntry {
-                    binding: 0,
-                    visibility: wgpu::ShaderStages::VERTEX_FRAGMENT,
-                    ty: wgpu::BindingType::Buffer {
-                        ty: wgpu::BufferBindingType::Uniform,
-                        has_dynamic_offset: false,
-                        min_binding_size: None,
-                    },
-                    count: None,
-                },
-                storage_entry(1),
-                storage_entry(2),
+                buffer_entry(
+                    0,
+                    wgpu::ShaderStages::VERTEX_FRAGMENT,
+                    wgpu::BufferBindingType::Uniform,
+                ),
+                buffer_entry(1, wgpu::ShaderStages::VERTEX, STORAGE),
+                buffer_entry(2, wgpu::ShaderStages::VERTEX, STORAGE),
             ],
         });
         let pipeline_layout = device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
