@@ -7,7 +7,9 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 
 use splatting_tapir::datasets::TumDataset;
-use splatting_tapir::eval::tracks::{ground_truth, tapvid_metrics, THRESHOLDS};
+use splatting_tapir::eval::tracks::{
+    ground_truth, tapvid_metrics, to_tapvid_frame, QueryMode, THRESHOLDS,
+};
 use splatting_tapir::fileio::write_atomically;
 use splatting_tapir::npy;
 use splatting_tapir::track::read_queries;
@@ -24,6 +26,23 @@ pub struct EvalTracksArgs {
     /// Ground truth is visible where the frame's depth is within this fraction of the point's.
     #[arg(long, default_value_t = 0.03)]
     depth_tolerance: f64,
+    /// Score in the video's own pixels instead of TAP-Vid's 256x256 frame
+    /// (the thresholds 1-16 px are then pixels of the video).
+    #[arg(long)]
+    native_pixels: bool,
+    /// Which frames are scored: every frame but the query's (strided), or
+    /// only those after it (first, TAP-Vid's query-first protocol).
+    #[arg(long, value_enum, default_value_t = ModeArg::Strided)]
+    query_mode: ModeArg,
+}
+
+/// tapnet's query modes, as the command line names them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum ModeArg {
+    /// Every frame but the query's own.
+    Strided,
+    /// Only the frames after the query's.
+    First,
 }
 
 /// Runs the command.
@@ -71,11 +90,26 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
         );
     }
     let truth = ground_truth(&queries, &depths, &poses, &data.camera, a.depth_tolerance);
-    let predicted: Vec<[f64; 2]> = pos.chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect();
-    let m = tapvid_metrics(&predicted, &visible, &truth, &queries, t);
+    let mut predicted: Vec<[f64; 2]> = pos.chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect();
+    let mut truth = truth;
+    let (w, h) = (data.camera.width as usize, data.camera.height as usize);
+    if !a.native_pixels {
+        predicted = to_tapvid_frame(&predicted, w, h);
+        truth.positions = to_tapvid_frame(&truth.positions, w, h);
+    }
+    let mode = match a.query_mode {
+        ModeArg::Strided => QueryMode::Strided,
+        ModeArg::First => QueryMode::First,
+    };
+    let m = tapvid_metrics(&predicted, &visible, &truth, &queries, t, mode);
+    let unit = if a.native_pixels {
+        format!("pixels of the {w}x{h} video")
+    } else {
+        "pixels of TAP-Vid's 256x256 frame".to_string()
+    };
     println!(
-        "{n} tracks over {t} frames: {} pairs scored ({} visible in the ground truth)\n",
-        m.pairs, m.visible_pairs
+        "{n} tracks over {t} frames: {} pairs scored ({} visible in the ground truth), {:?} queries; thresholds in {unit}\n",
+        m.pairs, m.visible_pairs, a.query_mode
     );
     println!("{:<28} {:>8}", "metric", "value");
     println!("{:<28} {:>8.4}", "occlusion accuracy", m.occlusion_accuracy);
@@ -94,7 +128,7 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
     let json = serde_json::json!({
         "dataset": a.dataset, "tracks": a.tracks, "points": n, "frames": t, "pairs": m.pairs,
         "visible_pairs": m.visible_pairs, "occlusion_accuracy": m.occlusion_accuracy,
-        "thresholds_px": THRESHOLDS, "position_accuracy": m.position_accuracy, "jaccard": m.jaccard,
+        "thresholds_px": THRESHOLDS, "threshold_pixels": unit, "query_mode": format!("{:?}", a.query_mode).to_lowercase(), "position_accuracy": m.position_accuracy, "jaccard": m.jaccard,
         "average_position_accuracy": m.average_position_accuracy, "average_jaccard": m.average_jaccard,
     });
     let out = a.tracks.join("tapvid.json");

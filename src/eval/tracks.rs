@@ -11,8 +11,30 @@ use crate::geometry::camera::sample_depth;
 use crate::geometry::{Camera, DepthMap, Pose};
 use crate::track::Query;
 
-/// The distance thresholds of TAP-Vid, pixels.
+/// The distance thresholds of TAP-Vid, pixels of a [`TAPVID_SIZE`]² frame.
 pub const THRESHOLDS: [f64; 5] = [1.0, 2.0, 4.0, 8.0, 16.0];
+
+/// TAP-Vid scores positions in frames resized to 256×256: the thresholds
+/// are pixels of that size, whatever the video's.
+pub const TAPVID_SIZE: f64 = 256.0;
+
+/// Which frames of a track are scored (tapnet's `query_mode`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum QueryMode {
+    /// Every frame but the query's own (queries anywhere in the video).
+    #[default]
+    Strided,
+    /// Only frames after the query's (TAP-Vid's "query first": the point is
+    /// taken to be unseen before).
+    First,
+}
+
+/// Positions `[x, y]` in a `width`×`height` frame scaled to TAP-Vid's
+/// 256×256 frame (x and y each by their own factor, as its resizing does).
+pub fn to_tapvid_frame(positions: &[[f64; 2]], width: usize, height: usize) -> Vec<[f64; 2]> {
+    let (sx, sy) = (TAPVID_SIZE / width as f64, TAPVID_SIZE / height as f64);
+    positions.iter().map(|p| [p[0] * sx, p[1] * sy]).collect()
+}
 
 /// Ground-truth tracks: `[N, T]` raster positions and visibility.
 #[derive(Clone, Debug, PartialEq)]
@@ -87,27 +109,34 @@ pub struct TapVidMetrics {
     pub average_position_accuracy: f64,
     /// Mean of `jaccard` (AJ).
     pub average_jaccard: f64,
-    /// Evaluated pairs (every frame but each query's own).
+    /// Evaluated pairs (the frames the query mode scores).
     pub pairs: usize,
     /// Of them, visible in the ground truth.
     pub visible_pairs: usize,
 }
 
 /// The metrics of predicted `[N, T]` positions and visibility against the
-/// truth, the query frames not scored (tapnet's "strided" evaluation).
+/// truth, in the frames `mode` scores (the query frames never), with the
+/// thresholds in the positions' pixels (scale them with
+/// [`to_tapvid_frame`] first for TAP-Vid's numbers).
 pub fn tapvid_metrics(
     predicted: &[[f64; 2]],
     predicted_visible: &[bool],
     truth: &TrackTruth,
     queries: &[Query],
     frames: usize,
+    mode: QueryMode,
 ) -> TapVidMetrics {
     let mut m = TapVidMetrics::default();
     let (mut occ_right, mut tp, mut fp, mut correct) =
         (0usize, [0usize; 5], [0usize; 5], [0usize; 5]);
     for (n, q) in queries.iter().enumerate() {
         for f in 0..frames {
-            if f == q.frame {
+            let scored = match mode {
+                QueryMode::Strided => f != q.frame,
+                QueryMode::First => f > q.frame,
+            };
+            if !scored {
                 continue;
             }
             let i = n * frames + f;
