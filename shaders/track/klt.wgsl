@@ -4,7 +4,8 @@
 // fractional bits of intensity); its float sums run in another order, so
 // positions agree to about 1e-3 px, not bit for bit.
 // Coordinates here are OpenCV's: (0, 0) is the top-left pixel's centre.
-// CPU twin: src/track/klt/reference.rs.
+// Checked against OpenCV itself (tests/track/klt.rs, fixtures from
+// tools/klt_fixtures.py) rather than a CPU twin.
 //#include "common/grid.wgsl"
 
 override WG: u32 = 64u;
@@ -183,49 +184,114 @@ fn prev_sample(ip: vec2<i32>, x: i32, y: i32, w4: vec4<i32>, w: i32, h: i32) -> 
     return vec3<f32>(f32(ival), f32(ix), f32(iy));
 }
 
-// One pyramid level of the iterative solve for every point (the host runs
-// the levels coarse to fine, so no invocation loops over levels). The
-// window's previous-frame samples are recomputed each iteration rather than
-// kept: a 441-entry private array is slower than the loads on llvmpipe.
+// The window's previous-frame samples, shared by the workgroup of a point
+// (MAX_WINDOW² entries; src/track/klt/mod.rs).
+const MAX_PIXELS: u32 = 961u;
+var<workgroup> win_i: array<f32, MAX_PIXELS>;
+var<workgroup> win_dx: array<f32, MAX_PIXELS>;
+var<workgroup> win_dy: array<f32, MAX_PIXELS>;
+// Per-lane partial sums (up to 256 lanes), then per group of eight, then
+// the total; the point's guess and status, read once for the workgroup.
+var<workgroup> partial: array<vec4<f32>, 256>;
+var<workgroup> partial8: array<vec4<f32>, 8>;
+var<workgroup> total: vec4<f32>;
+var<workgroup> point_state: vec4<f32>;
+
+// The sum over the workgroup of every lane's `v`, the same in every lane
+// and uniform (so the solve's branches on it keep the barriers uniform):
+// lanes to eights to one, in a fixed order.
+fn workgroup_sum(v: vec4<f32>, lid: u32) -> vec4<f32> {
+    partial[lid] = v;
+    workgroupBarrier();
+    if lid < 8u {
+        var s = vec4<f32>(0.0);
+        for (var k = lid; k < WG; k += 8u) {
+            s += partial[k];
+        }
+        partial8[lid] = s;
+    }
+    workgroupBarrier();
+    if lid == 0u {
+        var s = vec4<f32>(0.0);
+        for (var k = 0u; k < 8u; k++) {
+            s += partial8[k];
+        }
+        total = s;
+    }
+    return workgroupUniformLoad(&total);
+}
+
+// The next frame's sample at window pixel (x, y) from the top-left
+// integer position `at`, with reflect-101 only where the window reaches
+// past the image (`inside` is uniform over the workgroup).
+fn next_sample(at: vec2<i32>, x: i32, y: i32, w4: vec4<i32>, w: i32, h: i32, inside: bool) -> i32 {
+    if inside {
+        let k = u32((at.y + y) * w + at.x + x);
+        let v = w4.x * i32(next_img[k]) + w4.y * i32(next_img[k + 1u])
+            + w4.z * i32(next_img[k + u32(w)]) + w4.w * i32(next_img[k + u32(w) + 1u]);
+        return (v + 256) >> 9u;
+    }
+    return (image_sum(NEXT, at.x + x, at.y + y, w4, w, h) + 256) >> 9u;
+}
+
+// One pyramid level of the iterative solve, one workgroup per point (the
+// host runs the levels coarse to fine). The lanes split the window: each
+// samples its pixels of the previous frame once into workgroup memory, then
+// every iteration samples the next frame at those pixels, and the Gram
+// matrix and mismatch vector are summed over the workgroup. Every branch of
+// the solve depends only on those sums, so all lanes take it together.
 @compute @workgroup_size(WG)
-fn lk_level(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_id(gid, nwg, WG);
-    if i >= p.n || status[i] == 0u {
+fn lk_level(
+    @builtin(workgroup_id) wid: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_index) lid: u32,
+) {
+    let i = wid.x + wid.y * nwg.x;
+    // status and next_pts are read-write: their loads are not uniform, so
+    // one lane reads them and the workgroup shares what it read.
+    if lid == 0u {
+        var state = vec4<f32>(0.0);
+        if i < p.n && status[i] != 0u {
+            state = vec4<f32>(next_pts[i], 1.0, 0.0);
+        }
+        point_state = state;
+    }
+    let state = workgroupUniformLoad(&point_state);
+    if state.z == 0.0 {
         return;
     }
     let w = i32(p.width);
     let h = i32(p.height);
     let win = i32(p.win);
+    let pixels = p.win * p.win;
     let half = f32(p.win - 1u) * 0.5;
     let scale = 1.0 / f32(1u << p.level);
     let prev_pt = prev_pts[i] * scale - vec2<f32>(half);
-    var next_pt = next_pts[i] * scale - vec2<f32>(half);
+    var next_pt = state.xy * scale - vec2<f32>(half);
     let ip = vec2<i32>(floor(prev_pt));
     if ip.x < -win || ip.x >= w || ip.y < -win || ip.y >= h {
-        if p.last_level != 0u {
+        if p.last_level != 0u && lid == 0u {
             status[i] = 0u;
         }
         return;
     }
     let wp = weights(prev_pt - floor(prev_pt));
-    var a11 = 0.0;
-    var a12 = 0.0;
-    var a22 = 0.0;
-    for (var y = 0; y < win; y++) {
-        for (var x = 0; x < win; x++) {
-            let s = prev_sample(ip, x, y, wp, w, h);
-            a11 += s.y * s.y;
-            a12 += s.y * s.z;
-            a22 += s.z * s.z;
-        }
+    var g = vec4<f32>(0.0);
+    for (var k = lid; k < pixels; k += WG) {
+        let s = prev_sample(ip, i32(k % p.win), i32(k / p.win), wp, w, h);
+        win_i[k] = s.x;
+        win_dx[k] = s.y;
+        win_dy[k] = s.z;
+        g += vec4<f32>(s.y * s.y, s.y * s.z, s.z * s.z, 0.0);
     }
-    a11 *= FLT_SCALE;
-    a12 *= FLT_SCALE;
-    a22 *= FLT_SCALE;
+    let gram = workgroup_sum(g, lid) * FLT_SCALE;
+    let a11 = gram.x;
+    let a12 = gram.y;
+    let a22 = gram.z;
     let det = a11 * a22 - a12 * a12;
     let min_eig = (a22 + a11 - sqrt((a11 - a22) * (a11 - a22) + 4.0 * a12 * a12)) / (2.0 * f32(win * win));
     if min_eig < p.min_eig || det < 1.1920929e-7 {
-        if p.last_level != 0u {
+        if p.last_level != 0u && lid == 0u {
             status[i] = 0u;
         }
         return;
@@ -235,33 +301,34 @@ fn lk_level(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     for (var j = 0u; j < p.iterations; j++) {
         let inext = vec2<i32>(floor(next_pt));
         if inext.x < -win || inext.x >= w || inext.y < -win || inext.y >= h {
-            if p.last_level != 0u {
+            if p.last_level != 0u && lid == 0u {
                 status[i] = 0u;
             }
             break;
         }
+        let inside = inext.x >= 0 && inext.y >= 0 && inext.x + win < w && inext.y + win < h;
         let wn = weights(next_pt - floor(next_pt));
-        var b1 = 0.0;
-        var b2 = 0.0;
-        for (var y = 0; y < win; y++) {
-            for (var x = 0; x < win; x++) {
-                let s = prev_sample(ip, x, y, wp, w, h);
-                let jval = (image_sum(NEXT, inext.x + x, inext.y + y, wn, w, h) + 256) >> 9u;
-                let diff = f32(jval) - s.x;
-                b1 += diff * s.y;
-                b2 += diff * s.z;
-            }
+        var b = vec4<f32>(0.0);
+        for (var k = lid; k < pixels; k += WG) {
+            let jval = next_sample(inext, i32(k % p.win), i32(k / p.win), wn, w, h, inside);
+            let diff = f32(jval) - win_i[k];
+            b += vec4<f32>(diff * win_dx[k], diff * win_dy[k], 0.0, 0.0);
         }
-        b1 *= FLT_SCALE;
-        b2 *= FLT_SCALE;
+        let mismatch = workgroup_sum(b, lid) * FLT_SCALE;
+        let b1 = mismatch.x;
+        let b2 = mismatch.y;
         let delta = vec2<f32>((a12 * b2 - a22 * b1) * inv, (a12 * b1 - a11 * b2) * inv);
         next_pt += delta;
-        next_pts[i] = (next_pt + vec2<f32>(half)) / scale;
+        if lid == 0u {
+            next_pts[i] = (next_pt + vec2<f32>(half)) / scale;
+        }
         if dot(delta, delta) <= p.eps2 {
             break;
         }
         if j > 0u && abs(delta.x + prev_delta.x) < 0.01 && abs(delta.y + prev_delta.y) < 0.01 {
-            next_pts[i] = (next_pt - 0.5 * delta + vec2<f32>(half)) / scale;
+            if lid == 0u {
+                next_pts[i] = (next_pt - 0.5 * delta + vec2<f32>(half)) / scale;
+            }
             break;
         }
         prev_delta = delta;

@@ -261,6 +261,7 @@ impl Klt {
                 last_level: (l == 0) as u32,
                 ..Default::default()
             };
+            // One workgroup per point (the lanes share its window).
             dispatch(
                 ctx,
                 &LK_LEVEL,
@@ -268,7 +269,7 @@ impl Klt {
                 &[
                     &a.image, &a.dx, &a.dy, &b.image, &prev_pts, &next_pts, &status,
                 ],
-                n,
+                n * WG as usize,
             )?;
         }
         let pos = next_pts.to_vec(ctx)?;
