@@ -9,7 +9,7 @@
 
 use std::time::Instant;
 
-use splatting_tapir::gpu::{ContextOptions, GpuContext};
+use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime};
 use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
 use splatting_tapir::track::klt::{corner_queries, CornerOptions, Klt};
 use splatting_tapir::track::Clip;
@@ -82,6 +82,17 @@ fn main() {
         "| {frames} | {w}x{h} | {} | {corners_s:.2} | {track_s:.1} | {:.0} | {alive} |",
         queries.len(),
         1e3 * track_s / (frames - 1) as f64
+    );
+    // Where the time goes: every dispatch of tracking the first frame pair,
+    // run alone and timed.
+    let pair = Clip::new(clip.frames()[..2].to_vec()).expect("clip");
+    ctx.set_kernel_profiling(true);
+    klt.track(&ctx, &pair, &queries).expect("profiled track");
+    let times: Vec<KernelTime> = ctx.kernel_profile();
+    ctx.set_kernel_profiling(false);
+    println!(
+        "\nper-kernel profile of the first frame pair:\n{}",
+        KernelTime::table(&times)
     );
     println!(
         "\nframes and corners for tools/bench_klt_opencv.py: {}",

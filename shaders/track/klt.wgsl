@@ -184,62 +184,111 @@ fn prev_sample(ip: vec2<i32>, x: i32, y: i32, w4: vec4<i32>, w: i32, h: i32) -> 
     return vec3<f32>(f32(ival), f32(ix), f32(iy));
 }
 
-// The window's previous-frame samples, shared by the workgroup of a point
-// (MAX_WINDOW² entries; src/track/klt/mod.rs).
+// The window's previous-frame samples (intensity, x and y derivative),
+// shared by the workgroup of a point: MAX_WINDOW² entries
+// (src/track/klt/mod.rs), within the 16 KiB every adapter offers.
 const MAX_PIXELS: u32 = 961u;
-var<workgroup> win_i: array<f32, MAX_PIXELS>;
-var<workgroup> win_dx: array<f32, MAX_PIXELS>;
-var<workgroup> win_dy: array<f32, MAX_PIXELS>;
-// Per-lane partial sums (up to 256 lanes), then per group of eight, then
-// the total; the point's guess and status, read once for the workgroup.
-var<workgroup> partial: array<vec4<f32>, 256>;
-var<workgroup> partial8: array<vec4<f32>, 8>;
+var<workgroup> window: array<vec4<f32>, MAX_PIXELS>;
+// Per-lane partial sums (at most 32 lanes), their total, and the point's
+// guess and status read once for the workgroup.
+var<workgroup> partial: array<vec4<f32>, 32>;
 var<workgroup> total: vec4<f32>;
 var<workgroup> point_state: vec4<f32>;
 
 // The sum over the workgroup of every lane's `v`, the same in every lane
-// and uniform (so the solve's branches on it keep the barriers uniform):
-// lanes to eights to one, in a fixed order.
+// and uniform (so the solve's branches on it keep the barriers uniform).
 fn workgroup_sum(v: vec4<f32>, lid: u32) -> vec4<f32> {
     partial[lid] = v;
     workgroupBarrier();
-    if lid < 8u {
-        var s = vec4<f32>(0.0);
-        for (var k = lid; k < WG; k += 8u) {
-            s += partial[k];
-        }
-        partial8[lid] = s;
-    }
-    workgroupBarrier();
     if lid == 0u {
         var s = vec4<f32>(0.0);
-        for (var k = 0u; k < 8u; k++) {
-            s += partial8[k];
+        for (var k = 0u; k < WG; k++) {
+            s += partial[k];
         }
         total = s;
     }
     return workgroupUniformLoad(&total);
 }
 
-// The next frame's sample at window pixel (x, y) from the top-left
-// integer position `at`, with reflect-101 only where the window reaches
-// past the image (`inside` is uniform over the workgroup).
-fn next_sample(at: vec2<i32>, x: i32, y: i32, w4: vec4<i32>, w: i32, h: i32, inside: bool) -> i32 {
+// Samples window row `r` of the previous frame from the top-left integer
+// position `at` into workgroup memory and returns its share of the Gram
+// matrix (Ix², Ix·Iy, Iy²). Inside the image the row is walked left to
+// right, loading only the two new right-hand neighbours of each buffer.
+fn window_row(r: i32, at: vec2<i32>, w4: vec4<i32>, w: i32, h: i32, win: i32, inside: bool) -> vec4<f32> {
+    var g = vec4<f32>(0.0);
+    let base = u32(r * win);
     if inside {
-        let k = u32((at.y + y) * w + at.x + x);
-        let v = w4.x * i32(next_img[k]) + w4.y * i32(next_img[k + 1u])
-            + w4.z * i32(next_img[k + u32(w)]) + w4.w * i32(next_img[k + u32(w) + 1u]);
-        return (v + 256) >> 9u;
+        var k = u32((at.y + r) * w + at.x);
+        let down = u32(w);
+        var tl = vec3<i32>(i32(prev_img[k]), i32(prev_dx[k]), i32(prev_dy[k]));
+        var bl = vec3<i32>(i32(prev_img[k + down]), i32(prev_dx[k + down]), i32(prev_dy[k + down]));
+        for (var x = 0; x < win; x++) {
+            let kr = k + 1u;
+            let tr = vec3<i32>(i32(prev_img[kr]), i32(prev_dx[kr]), i32(prev_dy[kr]));
+            let kb = kr + down;
+            let br = vec3<i32>(i32(prev_img[kb]), i32(prev_dx[kb]), i32(prev_dy[kb]));
+            let v = w4.x * tl + w4.y * tr + w4.z * bl + w4.w * br;
+            let ival = (v.x + 256) >> 9u;
+            let ix = (v.y + 8192) >> 14u;
+            let iy = (v.z + 8192) >> 14u;
+            let s = vec3<f32>(f32(ival), f32(ix), f32(iy));
+            window[base + u32(x)] = vec4<f32>(s, 0.0);
+            g += vec4<f32>(s.y * s.y, s.y * s.z, s.z * s.z, 0.0);
+            tl = tr;
+            bl = br;
+            k = kr;
+        }
+    } else {
+        for (var x = 0; x < win; x++) {
+            let s = prev_sample(at, x, r, w4, w, h);
+            window[base + u32(x)] = vec4<f32>(s, 0.0);
+            g += vec4<f32>(s.y * s.y, s.y * s.z, s.z * s.z, 0.0);
+        }
     }
-    return (image_sum(NEXT, at.x + x, at.y + y, w4, w, h) + 256) >> 9u;
+    return g;
+}
+
+// Σ over window row `r` of (J - I)·(Ix, Iy), J the next frame sampled from
+// the top-left integer position `at` with the weights `w4`. Inside the
+// image the row is walked left to right, each step loading only the two
+// new right-hand neighbours (the loads dominate on CPU adapters); near the
+// border every sample reflects its coordinates as OpenCV's padding does.
+fn mismatch_row(r: i32, at: vec2<i32>, w4: vec4<i32>, w: i32, h: i32, win: i32, inside: bool) -> vec2<f32> {
+    var b = vec2<f32>(0.0);
+    let base = u32(r * win);
+    if inside {
+        var k = u32((at.y + r) * w + at.x);
+        let down = u32(w);
+        var tl = i32(next_img[k]);
+        var bl = i32(next_img[k + down]);
+        for (var x = 0; x < win; x++) {
+            let tr = i32(next_img[k + 1u]);
+            let br = i32(next_img[k + down + 1u]);
+            let jval = (w4.x * tl + w4.y * tr + w4.z * bl + w4.w * br + 256) >> 9u;
+            let s = window[base + u32(x)];
+            let diff = f32(jval) - s.x;
+            b += diff * s.yz;
+            tl = tr;
+            bl = br;
+            k += 1u;
+        }
+    } else {
+        for (var x = 0; x < win; x++) {
+            let jval = (image_sum(NEXT, at.x + x, at.y + r, w4, w, h) + 256) >> 9u;
+            let s = window[base + u32(x)];
+            b += (f32(jval) - s.x) * s.yz;
+        }
+    }
+    return b;
 }
 
 // One pyramid level of the iterative solve, one workgroup per point (the
-// host runs the levels coarse to fine). The lanes split the window: each
-// samples its pixels of the previous frame once into workgroup memory, then
-// every iteration samples the next frame at those pixels, and the Gram
-// matrix and mismatch vector are summed over the workgroup. Every branch of
-// the solve depends only on those sums, so all lanes take it together.
+// host runs the levels coarse to fine). The lanes split the window by rows:
+// each samples its rows of the previous frame once into workgroup memory,
+// then every iteration samples the next frame along those rows, and the
+// Gram matrix and mismatch vector are summed over the workgroup. Every
+// branch of the solve depends only on those sums, so all lanes take it
+// together.
 @compute @workgroup_size(WG)
 fn lk_level(
     @builtin(workgroup_id) wid: vec3<u32>,
@@ -263,7 +312,6 @@ fn lk_level(
     let w = i32(p.width);
     let h = i32(p.height);
     let win = i32(p.win);
-    let pixels = p.win * p.win;
     let half = f32(p.win - 1u) * 0.5;
     let scale = 1.0 / f32(1u << p.level);
     let prev_pt = prev_pts[i] * scale - vec2<f32>(half);
@@ -276,13 +324,10 @@ fn lk_level(
         return;
     }
     let wp = weights(prev_pt - floor(prev_pt));
+    let prev_inside = ip.x >= 0 && ip.y >= 0 && ip.x + win < w && ip.y + win < h;
     var g = vec4<f32>(0.0);
-    for (var k = lid; k < pixels; k += WG) {
-        let s = prev_sample(ip, i32(k % p.win), i32(k / p.win), wp, w, h);
-        win_i[k] = s.x;
-        win_dx[k] = s.y;
-        win_dy[k] = s.z;
-        g += vec4<f32>(s.y * s.y, s.y * s.z, s.z * s.z, 0.0);
+    for (var r = i32(lid); r < win; r += i32(WG)) {
+        g += window_row(r, ip, wp, w, h, win, prev_inside);
     }
     let gram = workgroup_sum(g, lid) * FLT_SCALE;
     let a11 = gram.x;
@@ -308,13 +353,11 @@ fn lk_level(
         }
         let inside = inext.x >= 0 && inext.y >= 0 && inext.x + win < w && inext.y + win < h;
         let wn = weights(next_pt - floor(next_pt));
-        var b = vec4<f32>(0.0);
-        for (var k = lid; k < pixels; k += WG) {
-            let jval = next_sample(inext, i32(k % p.win), i32(k / p.win), wn, w, h, inside);
-            let diff = f32(jval) - win_i[k];
-            b += vec4<f32>(diff * win_dx[k], diff * win_dy[k], 0.0, 0.0);
+        var b = vec2<f32>(0.0);
+        for (var r = i32(lid); r < win; r += i32(WG)) {
+            b += mismatch_row(r, inext, wn, w, h, win, inside);
         }
-        let mismatch = workgroup_sum(b, lid) * FLT_SCALE;
+        let mismatch = workgroup_sum(vec4<f32>(b, 0.0, 0.0), lid) * FLT_SCALE;
         let b1 = mismatch.x;
         let b2 = mismatch.y;
         let delta = vec2<f32>((a12 * b2 - a22 * b1) * inv, (a12 * b1 - a11 * b2) * inv);

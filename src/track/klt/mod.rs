@@ -21,7 +21,7 @@ use super::points::Query;
 use super::tracker::{Clip, Tracks};
 use crate::geometry::ImageSize;
 use crate::gpu::kernel::grid_1d;
-use crate::gpu::{GpuContext, Result as GpuResult, Shader, Tensor};
+use crate::gpu::{AdapterClass, GpuContext, Result as GpuResult, Shader, Tensor};
 
 /// `shaders/track/klt.wgsl`.
 pub static SHADER: Shader = Shader {
@@ -124,13 +124,36 @@ fn dispatch(
     bufs: &[&Tensor],
     threads: usize,
 ) -> GpuResult<()> {
-    let kernel = entry.kernel().with("WG", WG);
+    dispatch_lanes(ctx, entry, p, bufs, threads, WG)
+}
+
+/// Lanes of a point's workgroup, each taking whole window rows: one
+/// 8-wide SIMD batch on a CPU adapter (llvmpipe runs a larger workgroup
+/// as several batches that must meet at every barrier), a 32-lane warp
+/// elsewhere (21 rows of the default window keep most of it busy).
+fn lk_lanes(ctx: &GpuContext) -> u32 {
+    if ctx.adapter_class() == AdapterClass::Cpu {
+        8
+    } else {
+        32
+    }
+}
+
+fn dispatch_lanes(
+    ctx: &GpuContext,
+    entry: &'static crate::gpu::Entry<KltParams>,
+    p: &KltParams,
+    bufs: &[&Tensor],
+    threads: usize,
+    wg: u32,
+) -> GpuResult<()> {
+    let kernel = entry.kernel().with("WG", wg);
     let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
     ctx.dispatch(
         kernel.spec(),
         bytemuck::bytes_of(p),
         &bindings,
-        grid_1d(ctx, threads, WG),
+        grid_1d(ctx, threads, wg),
     )
 }
 
@@ -262,14 +285,16 @@ impl Klt {
                 ..Default::default()
             };
             // One workgroup per point (the lanes share its window).
-            dispatch(
+            let lanes = lk_lanes(ctx);
+            dispatch_lanes(
                 ctx,
                 &LK_LEVEL,
                 &p,
                 &[
                     &a.image, &a.dx, &a.dy, &b.image, &prev_pts, &next_pts, &status,
                 ],
-                n * WG as usize,
+                n * lanes as usize,
+                lanes,
             )?;
         }
         let pos = next_pts.to_vec(ctx)?;
