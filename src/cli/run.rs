@@ -126,6 +126,10 @@ pub struct RunArgs {
     /// Skip the fly-through video.
     #[arg(long)]
     no_video: bool,
+    /// Weight of the splat trainer's depth term on the frames' depth maps, decaying
+    /// log-linearly to a hundredth of it (INRIA's depth regularisation); 0 turns it off.
+    #[arg(long, default_value_t = 1.0)]
+    depth_loss: f32,
     /// SIM-Sync's view graph: partners per frame (0: every pair sharing enough tracks).
     #[arg(long, default_value_t = 8)]
     neighbours: usize,
@@ -145,6 +149,12 @@ pub struct RunArgs {
 
 impl RunArgs {
     fn options(&self) -> anyhow::Result<RunOptions> {
+        if !(self.depth_loss >= 0.0 && self.depth_loss.is_finite()) {
+            anyhow::bail!(
+                "--depth-loss {}: expected a weight of 0 or more",
+                self.depth_loss
+            );
+        }
         let tracker = match (self.tracker, &self.track_weights) {
             (Some(TrackerArg::Klt), _) | (None, None) => TrackerChoice::Klt,
             (Some(t), Some(w)) => TrackerChoice::Tapir {
@@ -225,6 +235,7 @@ impl RunArgs {
             refine: self.refine,
             until: self.until.into(),
             splat_iterations: self.iterations,
+            depth_loss: self.depth_loss,
             neighbours: (self.neighbours > 0).then_some(self.neighbours),
             noise_bound: self.noise_bound,
             ..RunOptions::default()

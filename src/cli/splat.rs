@@ -13,10 +13,11 @@ use splatting_tapir::fileio::prepare_output_folder;
 use splatting_tapir::fileio::{write_atomically, write_png};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::splat::loss::Target;
-use splatting_tapir::splat::metrics::{psnr, ssim, to_unit};
+use splatting_tapir::splat::metrics::{depth_abs_rel, psnr, ssim, to_unit};
 use splatting_tapir::splat::scene::{Scene, SceneSource};
 use splatting_tapir::splat::train::{
-    random_in_frusta, view_for_step, DefaultStrategy, McmcStrategy, Strategy, TrainConfig, Trainer,
+    random_in_frusta, view_for_step, DefaultStrategy, DepthWeight, McmcStrategy, Strategy,
+    TrainConfig, Trainer,
 };
 use splatting_tapir::splat::{checkpoint, ply, HostSplats, RenderOptions, SplatCamera};
 
@@ -70,6 +71,11 @@ pub struct SplatArgs {
     /// Initial points at most (from the depth maps or the model's points).
     #[arg(long, default_value_t = 100_000)]
     max_points: usize,
+    /// Weight of the depth term on views with a depth map (a TUM RGB-D
+    /// input), decaying log-linearly to a hundredth of it (INRIA's depth
+    /// regularisation); 0 turns it off.
+    #[arg(long, default_value_t = 1.0)]
+    depth_loss: f32,
     /// Continue from <out>/checkpoint.safetensors.
     #[arg(long)]
     resume: bool,
@@ -110,6 +116,12 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     if a.iterations == 0 {
         bail!("--iterations must be at least 1");
     }
+    if !(a.depth_loss >= 0.0 && a.depth_loss.is_finite()) {
+        bail!(
+            "--depth-loss {}: expected a weight of 0 or more",
+            a.depth_loss
+        );
+    }
     let source = SceneSource::detect(&a.input, a.images.as_deref())?;
     let scene = Scene::load(&source, a.downscale.max(1), a.max_points)?;
     let (train, test) = scene.split(a.eval_every);
@@ -121,13 +133,19 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
         );
     }
     let size = scene.views[0].camera.size;
+    let depth_views = scene.views.iter().filter(|v| v.depth.is_some()).count();
     eprintln!(
-        "{} views at {size} ({} train, {} held out), {} initial points, extent {:.3}",
+        "{} views at {size} ({} train, {} held out), {} initial points, extent {:.3}, {}",
         scene.views.len(),
         train.len(),
         test.len(),
         scene.points.len(),
-        scene.extent
+        scene.extent,
+        match (depth_views, a.depth_loss > 0.0) {
+            (0, _) => "no depth maps".to_string(),
+            (n, true) => format!("depth term on {n} views (weight {})", a.depth_loss),
+            (n, false) => format!("{n} depth maps, depth term off"),
+        }
     );
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let config = TrainConfig {
@@ -146,6 +164,10 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
             ..RenderOptions::default()
         },
         seed: a.seed,
+        depth_weight: DepthWeight {
+            init: a.depth_loss,
+            last: a.depth_loss / 100.0,
+        },
         ..TrainConfig::default()
     };
     let ckpt = a.out.join("checkpoint.safetensors");
@@ -168,7 +190,14 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     };
     let targets: Vec<Target> = train
         .iter()
-        .map(|&i| Target::upload(ctx, &scene.views[i].image))
+        .map(|&i| {
+            let v = &scene.views[i];
+            Target::upload_with_depth(
+                ctx,
+                &v.image,
+                v.depth.as_deref().filter(|_| a.depth_loss > 0.0),
+            )
+        })
         .collect::<Result<_, _>>()?;
     let bar = ProgressBar::new(a.iterations as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} (eta {eta}) {msg}")
@@ -203,14 +232,20 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     let mut frames = Vec::new();
     for &i in &test {
         let v = &scene.views[i];
-        let (rgb, img) = rasterizer.render_image(ctx, trainer.splats(), &v.camera)?;
+        let render = rasterizer.render(ctx, trainer.splats(), &v.camera)?;
+        let (rgb, img) = render.image(ctx)?;
         let truth = to_unit(&v.image);
         let (p, s) = (
             psnr(&rgb, &truth),
             ssim(&rgb, &truth, img.width() as usize, img.height() as usize),
         );
         write_png(&renders.join(format!("{}.png", v.name)), &img)?;
-        frames.push(serde_json::json!({"frame": v.name, "psnr": p, "ssim": s}));
+        let mut frame = serde_json::json!({"frame": v.name, "psnr": p, "ssim": s});
+        if let Some(known) = &v.depth {
+            frame["depth_abs_rel"] =
+                serde_json::json!(depth_abs_rel(&render.depth.to_vec(ctx)?, known));
+        }
+        frames.push(frame);
     }
     let mean = |key: &str| -> Option<f64> {
         (!frames.is_empty()).then(|| {
@@ -221,12 +256,19 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
                 / frames.len() as f64
         })
     };
+    let depth_errors: Vec<f64> = frames
+        .iter()
+        .filter_map(|f| f["depth_abs_rel"].as_f64())
+        .collect();
+    let depth_error = (!depth_errors.is_empty())
+        .then(|| depth_errors.iter().sum::<f64>() / depth_errors.len() as f64);
     let report = serde_json::json!({
         "input": a.input, "views": scene.views.len(), "train_views": train.len(),
         "test_views": test.len(), "eval_every": a.eval_every, "width": size.width, "height": size.height,
         "iterations": a.iterations, "splats": host.len(), "sh_degree": a.sh_degree,
         "strategy": format!("{:?}", a.strategy), "seconds": seconds, "seconds_per_iteration": per_step,
-        "psnr": mean("psnr"), "ssim": mean("ssim"), "test": frames, "adapter": ctx.adapter_info().name,
+        "psnr": mean("psnr"), "ssim": mean("ssim"), "depth_abs_rel": depth_error,
+        "depth_loss": a.depth_loss, "test": frames, "adapter": ctx.adapter_info().name,
     });
     write_atomically(
         &a.out.join("metrics.json"),
@@ -234,10 +276,13 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     )?;
     match mean("psnr") {
         Some(p) => println!(
-            "{} splats after {} steps ({per_step:.3} s/step); held-out PSNR {p:.2} dB, SSIM {:.4} over {} views",
+            "{} splats after {} steps ({per_step:.3} s/step); held-out PSNR {p:.2} dB, SSIM {:.4}{} over {} views",
             host.len(),
             a.iterations,
             mean("ssim").unwrap_or(0.0),
+            depth_error
+                .map(|e| format!(", depth AbsRel {e:.4}"))
+                .unwrap_or_default(),
             test.len()
         ),
         None => println!("{} splats after {} steps ({per_step:.3} s/step)", host.len(), a.iterations),

@@ -222,6 +222,39 @@ pub fn sample_rgb(image: &RgbImage, pixel: DVec2) -> Option<[f64; 3]> {
     Some(out)
 }
 
+/// Resamples a depth map taken with `camera` as the distortion-free `target`
+/// camera would see it, as [`undistort_image`] does for colour but with the
+/// nearest source pixel: interpolating across an object's edge would invent
+/// depths that lie on neither surface. Depth along the optical axis does not
+/// change (the camera frame is the same); unmapped pixels are 0 (unknown).
+pub fn undistort_depth(
+    depth: &crate::geometry::DepthMap,
+    camera: &Camera,
+    target: &Camera,
+) -> crate::geometry::DepthMap {
+    let (tw, th) = (target.width as usize, target.height as usize);
+    let mut data = vec![0.0f32; tw * th];
+    for (i, out) in data.iter_mut().enumerate() {
+        let n = DVec3::new(
+            ((i % tw) as f64 - target.cx) / target.fx,
+            ((i / tw) as f64 - target.cy) / target.fy,
+            1.0,
+        );
+        if let Some(p) = camera.project(n) {
+            let (x, y) = (p.x.round(), p.y.round());
+            if x >= 0.0 && y >= 0.0 && (x as usize) < depth.width && (y as usize) < depth.height {
+                *out = depth.at(x as usize, y as usize);
+            }
+        }
+    }
+    crate::geometry::DepthMap {
+        width: tw,
+        height: th,
+        data,
+        unit: depth.unit,
+    }
+}
+
 /// Resamples `image`, taken with `camera` (distortion included), as the
 /// distortion-free `target` camera would see it: each target pixel's ray is
 /// projected through `camera` and the source is sampled bilinearly. Target

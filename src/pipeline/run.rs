@@ -31,7 +31,7 @@ use crate::seeded::fnv1a_bytes;
 use crate::splat::loss::Target;
 use crate::splat::metrics::{psnr, ssim, to_unit};
 use crate::splat::scene::{depth_points, make_view, Scene};
-use crate::splat::train::{view_for_step, TrainConfig, Trainer};
+use crate::splat::train::{view_for_step, DepthWeight, TrainConfig, Trainer};
 use crate::splat::{ply, HostSplats};
 
 /// A stage failed; the message names the stage and what to do.
@@ -87,6 +87,9 @@ pub struct RunOptions {
     pub eval_every: usize,
     /// Highest SH degree of the splats.
     pub sh_degree: usize,
+    /// Initial weight of the splat trainer's depth term on each frame's
+    /// depth map (brought to the world's scale by its Sim(3)); 0: off.
+    pub depth_loss: f32,
     /// SIM-Sync's view graph: partners per frame (`None`: every pair that
     /// shares enough tracks).
     pub neighbours: Option<usize>,
@@ -109,6 +112,7 @@ impl Default for RunOptions {
             splat_iterations: 7000,
             eval_every: 8,
             sh_degree: 3,
+            depth_loss: 1.0,
             neighbours: Some(8),
             noise_bound: None,
         }
@@ -510,26 +514,35 @@ fn run_in(
     let mut seeds = Vec::new();
     for (k, &f) in rec.frames.iter().enumerate() {
         let pose = estimate.poses[k];
-        views.push(make_view(
+        // A frame's depth is in its own units: Sim(3)'s scale maps them to the world's.
+        let mut map = depths[f].clone();
+        let scale = rec.poses[k].scale as f32;
+        map.data.iter_mut().for_each(|z| *z *= scale);
+        let view = make_view(
             inp.stems[f].clone(),
             inp.frames[f].clone(),
             &camera,
             &pose,
             1,
-        ));
+        );
         if f % 5 == 0 {
-            // A frame's depth is in its own units: Sim(3)'s scale maps them to the world's.
-            let mut map = depths[f].clone();
-            let scale = rec.poses[k].scale as f32;
-            map.data.iter_mut().for_each(|z| *z *= scale);
             seeds.extend(depth_points(&map, &inp.frames[f], &camera, &pose, 4000));
         }
+        views.push(if options.depth_loss > 0.0 {
+            view.with_depth(&map, &camera)
+        } else {
+            view
+        });
     }
     let scene = Scene::new(views, seeds);
     let (train, test) = scene.split(options.eval_every);
     let config = TrainConfig {
         iterations: options.splat_iterations,
         sh_degree: options.sh_degree,
+        depth_weight: DepthWeight {
+            init: options.depth_loss,
+            last: options.depth_loss / 100.0,
+        },
         ..TrainConfig::default()
     };
     let splat_dir = out.join("stages/splats");
@@ -542,7 +555,7 @@ fn run_in(
         "frames_fnv1a": inp.frames_hash, "poses_fnv1a": fnv1a_bytes(estimate.to_tum().as_bytes()),
         "scales_fnv1a": fnv1a_bytes(&scales), "depth": depth_choice.name(),
         "iterations": options.splat_iterations, "sh": options.sh_degree,
-        "eval_every": options.eval_every, "version": 2,
+        "eval_every": options.eval_every, "depth_loss": options.depth_loss, "version": 3,
     });
     let mut cache = StageCache::open(&splat_dir, "splats", &splat_key)
         .map_err(|x| err("splats")(x.to_string()))?;
@@ -560,7 +573,10 @@ fn run_in(
                 .map_err(|x| err("splats")(x.to_string()))?;
             let targets: Vec<Target> = train
                 .iter()
-                .map(|&i| Target::upload(ctx, &scene.views[i].image))
+                .map(|&i| {
+                    let v = &scene.views[i];
+                    Target::upload_with_depth(ctx, &v.image, v.depth.as_deref())
+                })
                 .collect::<Result<_, _>>()
                 .map_err(|x| err("splats")(x.to_string()))?;
             while trainer.steps() < options.splat_iterations {

@@ -1,7 +1,9 @@
 //! The photometric loss `(1 - λ) L1 + λ (1 - SSIM)` and its gradient on the
 //! GPU (`shaders/splat/loss.wgsl`), with the f64 CPU reference beside it.
 //! SSIM is INRIA's: an 11×11 Gaussian window (σ = 1.5) with zero padding,
-//! C1 = 0.01², C2 = 0.03², averaged over pixels and channels.
+//! C1 = 0.01², C2 = 0.03², averaged over pixels and channels. When a depth
+//! map is known, [`DepthLoss`] adds INRIA's depth regularisation
+//! (`shaders/splat/depth_loss.wgsl`).
 
 use bytemuck::{Pod, Zeroable};
 
@@ -34,6 +36,23 @@ crate::kernel_entry!(static SSIM_V: LossParams = SHADER, "ssim_v";);
 crate::kernel_entry!(static SSIM_GRAD_H: LossParams = SHADER, "ssim_grad_h";);
 crate::kernel_entry!(static SSIM_GRAD_V: LossParams = SHADER, "ssim_grad_v";);
 
+/// `shaders/splat/depth_loss.wgsl`.
+pub static DEPTH_SHADER: Shader = Shader {
+    name: "splat/depth_loss.wgsl",
+    source: include_str!("../../shaders/splat/depth_loss.wgsl"),
+};
+
+#[repr(C)]
+#[derive(Clone, Copy, Pod, Zeroable)]
+struct DepthLossParams {
+    pixels: u32,
+    _pad: u32,
+    weight: f32,
+    weight_over_count: f32,
+}
+
+crate::kernel_entry!(static DEPTH_L1: DepthLossParams = DEPTH_SHADER, "depth_l1";);
+
 /// The normalised 11-tap Gaussian window of σ = 1.5.
 pub fn gaussian_taps() -> [f64; 2 * RADIUS + 1] {
     let mut t = [0.0; 2 * RADIUS + 1];
@@ -45,7 +64,8 @@ pub fn gaussian_taps() -> [f64; 2 * RADIUS + 1] {
     t.map(|v| v / sum)
 }
 
-/// A target image on the GPU: RGBA8 words, row-major.
+/// A target image on the GPU: RGBA8 words, row-major, and the view's
+/// depth map when one is known.
 pub struct Target {
     /// Width.
     pub width: usize,
@@ -53,6 +73,8 @@ pub struct Target {
     pub height: usize,
     /// `[H * W]` packed RGBA8.
     pub words: Tensor,
+    /// `[H * W]` depth along the optical axis (0 where unknown).
+    pub depth: Option<Tensor>,
 }
 
 impl Target {
@@ -66,7 +88,102 @@ impl Target {
             width: image.width() as usize,
             height: image.height() as usize,
             words: Tensor::from_u32(ctx, &words, &[words.len().max(1)])?,
+            depth: None,
         })
+    }
+
+    /// Uploads an RGB image and, when given, its depth map (`[H * W]`, in
+    /// the scene's units, 0 where unknown).
+    pub fn upload_with_depth(
+        ctx: &GpuContext,
+        image: &image::RgbImage,
+        depth: Option<&[f32]>,
+    ) -> Result<Self> {
+        let mut t = Self::upload(ctx, image)?;
+        if let Some(d) = depth {
+            if d.len() != t.width * t.height {
+                return Err(GpuError::shape(
+                    "depth target",
+                    format!("{} depths for a {}x{} image", d.len(), t.width, t.height),
+                ));
+            }
+            t.depth = Some(Tensor::from_slice(ctx, d, &[d.len().max(1)])?);
+        }
+        Ok(t)
+    }
+}
+
+/// INRIA's depth regularisation: `weight · mean |1/D - 1/D*|` over all
+/// pixels, where D is the rendered (alpha-normalised) expected depth and
+/// D* the known depth; pixels without a target or without a render add 0.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthLoss {
+    /// The term's weight at this step.
+    pub weight: f32,
+}
+
+impl DepthLoss {
+    /// Adds the term's gradient into the depth slot of `v_image`
+    /// (`[H, W, 5]`) and returns its per-pixel values (`[H, W]`; their mean
+    /// is the term).
+    pub fn forward(
+        &self,
+        ctx: &GpuContext,
+        depth: &Tensor,
+        target: &Tensor,
+        v_image: &Tensor,
+    ) -> Result<Tensor> {
+        let n = depth.numel();
+        if target.numel() != n || v_image.numel() != 5 * n {
+            return Err(GpuError::shape(
+                "depth loss",
+                format!(
+                    "render depth {:?}, target {:?}, v_image {:?}",
+                    depth.shape(),
+                    target.shape(),
+                    v_image.shape()
+                ),
+            ));
+        }
+        let loss_map = Tensor::uninit(ctx, &[n.max(1)])?;
+        let p = DepthLossParams {
+            pixels: n as u32,
+            _pad: 0,
+            weight: self.weight,
+            weight_over_count: self.weight / n.max(1) as f32,
+        };
+        ctx.dispatch(
+            DEPTH_L1.kernel().with("WG", WG).spec(),
+            bytemuck::bytes_of(&p),
+            &[
+                depth.binding(),
+                target.binding(),
+                v_image.binding(),
+                loss_map.binding(),
+            ],
+            grid_1d(ctx, n, WG),
+        )?;
+        Ok(loss_map)
+    }
+
+    /// CPU reference in f64: the term for rendered depths `d` against
+    /// targets `t` (same length) and its gradient with respect to `d`.
+    pub fn reference(&self, d: &[f64], t: &[f64]) -> (f64, Vec<f64>) {
+        assert_eq!(d.len(), t.len());
+        let n = d.len().max(1) as f64;
+        let w = self.weight as f64;
+        let mut loss = 0.0;
+        let mut grad = vec![0.0; d.len()];
+        for (i, (&d, &t)) in d.iter().zip(t).enumerate() {
+            let known = |v: f64| v > 0.0 && v.is_finite();
+            if !(known(d) && known(t)) {
+                continue;
+            }
+            let r = 1.0 / d - 1.0 / t;
+            loss += w * r.abs();
+            grad[i] = w * r.signum() * (r != 0.0) as u8 as f64 * (-1.0 / (d * d)) / n;
+        }
+        (loss / n, grad)
     }
 }
 

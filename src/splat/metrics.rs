@@ -1,5 +1,6 @@
 //! Image quality of renders against held-out photographs: PSNR and SSIM
-//! (INRIA's: 11×11 Gaussian window, σ = 1.5, zero padding), in f64 on the CPU.
+//! (INRIA's: 11×11 Gaussian window, σ = 1.5, zero padding), in f64 on the
+//! CPU; and the rendered depth's error where the view's depth is known.
 
 use image::RgbImage;
 
@@ -24,6 +25,21 @@ pub fn psnr(x: &[f64], y: &[f64]) -> f64 {
         .sum::<f64>()
         / x.len().max(1) as f64;
     -10.0 * mse.log10()
+}
+
+/// Mean absolute relative error `|D - D*| / D*` of a rendered depth map
+/// against the known one, over the pixels where both are positive and
+/// finite; `None` when there are none.
+pub fn depth_abs_rel(rendered: &[f32], known: &[f32]) -> Option<f64> {
+    let ok = |v: f32| v > 0.0 && v.is_finite();
+    let (sum, n) = rendered
+        .iter()
+        .zip(known)
+        .filter(|(d, t)| ok(**d) && ok(**t))
+        .fold((0.0, 0usize), |(s, n), (&d, &t)| {
+            (s + ((d - t) / t).abs() as f64, n + 1)
+        });
+    (n > 0).then(|| sum / n as f64)
 }
 
 /// Mean SSIM of `x` against `y` (`[H, W, 3]` in 0..1).

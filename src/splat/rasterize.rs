@@ -129,6 +129,21 @@ pub struct Render {
     windows: Vec<(u32, u32)>,
 }
 
+impl Render {
+    /// The colour read back: values (0..1 unclamped, `[H, W, 3]`) for
+    /// metrics and 8-bit pixels for files.
+    pub fn image(&self, ctx: &GpuContext) -> Result<(Vec<f64>, image::RgbImage)> {
+        let rgb: Vec<f64> = self.rgb.to_vec(ctx)?.iter().map(|&v| v as f64).collect();
+        let px: Vec<u8> = rgb
+            .iter()
+            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+            .collect();
+        let img = image::RgbImage::from_raw(self.width as u32, self.height as u32, px)
+            .expect("the render has width x height x 3 values");
+        Ok((rgb, img))
+    }
+}
+
 /// The splats of `projection` front to back: ids sorted by camera depth,
 /// culled splats last (their key is `u32::MAX`). The compositing order of
 /// both the tile rasterizer and the viewer's quads.
@@ -325,15 +340,7 @@ impl Rasterizer {
         splats: &Splats,
         camera: &SplatCamera,
     ) -> Result<(Vec<f64>, image::RgbImage)> {
-        let r = self.render(ctx, splats, camera)?;
-        let rgb: Vec<f64> = r.rgb.to_vec(ctx)?.iter().map(|&v| v as f64).collect();
-        let px: Vec<u8> = rgb
-            .iter()
-            .map(|v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
-            .collect();
-        let img = image::RgbImage::from_raw(r.width as u32, r.height as u32, px)
-            .expect("the render has width x height x 3 values");
-        Ok((rgb, img))
+        self.render(ctx, splats, camera)?.image(ctx)
     }
 
     /// Windows of each tile's list, one dispatch each: the whole list on a

@@ -14,8 +14,8 @@ use super::camera::SplatCamera;
 use crate::datasets::TumDataset;
 use crate::export::{ColmapModel, NerfstudioTransforms};
 use crate::fileio::FileError;
-use crate::geometry::camera::undistort_image;
-use crate::geometry::{Camera, Pose};
+use crate::geometry::camera::{undistort_depth, undistort_image};
+use crate::geometry::{Camera, DepthMap, Pose};
 
 /// One posed image.
 #[derive(Clone, Debug)]
@@ -26,6 +26,36 @@ pub struct View {
     pub camera: SplatCamera,
     /// The pixels (undistorted, downscaled).
     pub image: RgbImage,
+    /// Depth along the optical axis per pixel of `image` (0 where unknown),
+    /// when the input has depth maps: the trainer's depth term.
+    pub depth: Option<Vec<f32>>,
+}
+
+impl View {
+    /// This view with `depth`, taken by `camera` (the camera `make_view`
+    /// was given: distortion included, full resolution), resampled onto the
+    /// view's pixels by the nearest source pixel.
+    pub fn with_depth(mut self, depth: &DepthMap, camera: &Camera) -> Self {
+        let pinhole = camera.pinhole();
+        let depth = if camera.distortion.is_none() {
+            depth.clone()
+        } else {
+            undistort_depth(depth, camera, &pinhole)
+        };
+        let (w, h) = (self.image.width() as usize, self.image.height() as usize);
+        let mut out = vec![0.0f32; w * h];
+        for (i, v) in out.iter_mut().enumerate() {
+            let x = ((i % w) as f64 + 0.5) * depth.width as f64 / w as f64;
+            let y = ((i / w) as f64 + 0.5) * depth.height as f64 / h as f64;
+            let (x, y) = (
+                (x as usize).min(depth.width - 1),
+                (y as usize).min(depth.height - 1),
+            );
+            *v = depth.at(x, y);
+        }
+        self.depth = (depth.width > 0 && depth.height > 0).then_some(out);
+        self
+    }
 }
 
 /// Training views, an initial coloured point cloud, and the scene's extent.
@@ -140,6 +170,7 @@ pub fn make_view(
         name,
         camera,
         image,
+        depth: None,
     }
 }
 
@@ -224,39 +255,46 @@ impl Scene {
     fn from_tum(root: &Path, factor: usize, max_points: usize) -> Result<Self, FileError> {
         let data = TumDataset::open(root)?;
         let camera = data.camera;
+        // Initial points from the depth maps of a spread of (at most 12) frames.
+        let with_depth = data
+            .frames
+            .iter()
+            .filter(|f| f.pose.is_some() && f.depth.is_some())
+            .count();
+        let per_frame = max_points / with_depth.clamp(1, 12);
+        let stride = with_depth.div_ceil(12).max(1);
         let mut views = Vec::new();
-        let mut depth_frames = Vec::new();
+        let mut points = Vec::new();
+        let mut seen_depth = 0;
         for (i, f) in data.frames.iter().enumerate() {
             let Some(pose) = f.pose else {
                 continue;
             };
             let image = data.read_rgb(i)?;
-            if f.depth.is_some() {
-                depth_frames.push((i, pose, image.clone()));
+            let depth = data.read_depth(i)?;
+            if let Some(d) = &depth {
+                if seen_depth % stride == 0 {
+                    points.extend(depth_points(d, &image, &camera, &pose, per_frame));
+                }
+                seen_depth += 1;
             }
-            views.push(make_view(
+            let view = make_view(
                 stem(&f.rgb.to_string_lossy()),
                 image,
                 &camera,
                 &pose,
                 factor,
-            ));
+            );
+            views.push(match &depth {
+                Some(d) => view.with_depth(d, &camera),
+                None => view,
+            });
         }
         if views.is_empty() {
             return Err(FileError::invalid(
                 &root.join("groundtruth.txt"),
                 "no frame has a ground-truth pose: training needs posed frames",
             ));
-        }
-        // Initial points from the depth maps of a spread of frames.
-        let per_frame = max_points / depth_frames.len().clamp(1, 12);
-        let stride = depth_frames.len().div_ceil(12).max(1);
-        let mut points = Vec::new();
-        for (i, pose, image) in depth_frames.iter().step_by(stride) {
-            let Some(depth) = data.read_depth(*i)? else {
-                continue;
-            };
-            points.extend(depth_points(&depth, image, &camera, pose, per_frame));
         }
         Ok(Self::new(views, points))
     }

@@ -7,7 +7,8 @@
 //! resets ([`Strategy::Default`]), or a budgeted relocation of dead splats
 //! as gsplat's MCMCStrategy does ([`Strategy::Mcmc`]). Densification changes
 //! the splat count, so it runs on the CPU every `refine_every` steps (the
-//! parameters and Adam moments round-trip once per hundred steps).
+//! parameters and Adam moments round-trip once per hundred steps). Views
+//! with a depth map add INRIA's inverse-depth term ([`DepthWeight`]).
 
 use bytemuck::{Pod, Zeroable};
 use glam::{DMat3, DQuat, DVec3};
@@ -15,7 +16,7 @@ use glam::{DMat3, DQuat, DVec3};
 use super::adam::{Adam, AdamState, Rates};
 use super::camera::SplatCamera;
 use super::gpu::{chunk_len, param_widths, Splats};
-use super::loss::{PhotometricLoss, Target};
+use super::loss::{DepthLoss, PhotometricLoss, Target};
 use super::rasterize::Rasterizer;
 use super::splats::{logit, HostSplats};
 use super::RenderOptions;
@@ -185,6 +186,49 @@ pub enum Strategy {
     Mcmc(McmcStrategy),
 }
 
+/// Weight of the depth term on views with a depth map: INRIA's depth
+/// regularisation, log-linear from `init` at the first step to `last` at
+/// the last (so depth shapes the early geometry and colour refines it
+/// later); `init = 0` turns the term off.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthWeight {
+    /// Weight at the first step (INRIA: 1).
+    pub init: f32,
+    /// Weight at the last step (INRIA: 0.01).
+    pub last: f32,
+}
+
+impl Default for DepthWeight {
+    fn default() -> Self {
+        Self {
+            init: 1.0,
+            last: 0.01,
+        }
+    }
+}
+
+impl DepthWeight {
+    /// No depth term.
+    pub const OFF: Self = Self {
+        init: 0.0,
+        last: 0.0,
+    };
+
+    /// The weight at `t` of `iterations` steps (0-based).
+    pub fn at(&self, t: usize, iterations: usize) -> f32 {
+        if self.init <= 0.0 {
+            return 0.0;
+        }
+        log_linear(self.init, self.last.max(1e-12), t, iterations)
+    }
+}
+
+/// `a` at step 0 to `b` at step `iterations`, log-linearly.
+fn log_linear(a: f32, b: f32, t: usize, iterations: usize) -> f32 {
+    let f = (t as f64 / iterations.max(1) as f64).clamp(0.0, 1.0);
+    ((a as f64).ln() * (1.0 - f) + (b as f64).ln() * f).exp() as f32
+}
+
 /// What a training run does.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TrainConfig {
@@ -200,6 +244,8 @@ pub struct TrainConfig {
     pub strategy: Strategy,
     /// The loss's SSIM weight.
     pub lambda: f32,
+    /// The depth term's weight on views with a depth map.
+    pub depth_weight: DepthWeight,
     /// The renderer's constants (background, antialiasing, ...).
     pub render: RenderOptions,
     /// Seed of the view order and of the densification's sampling.
@@ -215,6 +261,7 @@ impl Default for TrainConfig {
             lr: LearningRates::default(),
             strategy: Strategy::Default(DefaultStrategy::default()),
             lambda: 0.2,
+            depth_weight: DepthWeight::default(),
             render: RenderOptions::default(),
             seed: 0,
         }
@@ -226,7 +273,8 @@ impl Default for TrainConfig {
 pub struct StepStats {
     /// The step just taken (1-based).
     pub step: usize,
-    /// The loss of this step's view, when it was read back.
+    /// The loss of this step's view (the depth term included), when it was
+    /// read back.
     pub loss: Option<f64>,
     /// Splats after the step.
     pub splats: usize,
@@ -304,16 +352,13 @@ impl Trainer {
 
     /// The means' learning rate at step `t` (0-based), times the extent.
     pub fn means_lr(&self, t: usize) -> f32 {
-        let f = (t as f64 / self.config.iterations.max(1) as f64).clamp(0.0, 1.0);
-        let (a, b) = (
-            self.config.lr.means_init as f64,
-            self.config.lr.means_final as f64,
-        );
-        ((a.ln() * (1.0 - f) + b.ln() * f).exp() * self.extent as f64) as f32
+        let lr = &self.config.lr;
+        log_linear(lr.means_init, lr.means_final, t, self.config.iterations) * self.extent
     }
 
-    /// One step on `camera`'s view of `target`; reads the loss back when
-    /// `read_loss` (a readback costs a sync).
+    /// One step on `camera`'s view of `target` (with the depth term when
+    /// the target has a depth map); reads the loss back when `read_loss`
+    /// (a readback costs a sync).
     pub fn step(
         &mut self,
         ctx: &GpuContext,
@@ -324,6 +369,16 @@ impl Trainer {
         let rast = self.rasterizer(ctx);
         let render = rast.render(ctx, &self.splats, camera)?;
         let out = self.loss.forward(ctx, &render.rgb, target)?;
+        let weight = self
+            .config
+            .depth_weight
+            .at(self.step, self.config.iterations);
+        let depth_map = match &target.depth {
+            Some(d) if weight > 0.0 => {
+                Some(DepthLoss { weight }.forward(ctx, &render.depth, d, &out.v_image)?)
+            }
+            _ => None,
+        };
         let (grads, v_projected) =
             rast.backward(ctx, &self.splats, camera, &render, &out.v_image)?;
         // Densification statistics.
@@ -357,8 +412,15 @@ impl Trainer {
         }
         self.step += 1;
         let loss = if read_loss {
-            let v = out.loss_map.to_vec(ctx)?;
-            Some(v.iter().map(|&x| x as f64).sum::<f64>() / v.len() as f64)
+            let mean = |t: &Tensor| -> Result<f64> {
+                let v = t.to_vec(ctx)?;
+                Ok(v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64)
+            };
+            let depth = match &depth_map {
+                Some(m) => mean(m)?,
+                None => 0.0,
+            };
+            Some(mean(&out.loss_map)? + depth)
         } else {
             None
         };

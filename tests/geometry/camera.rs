@@ -1,7 +1,10 @@
 //! Camera model: distortion round trips, lifting and depth sampling.
 
 use glam::{DVec2, DVec3};
-use splatting_tapir::geometry::camera::{sample_depth, undistort_image, Camera, Distortion};
+use splatting_tapir::geometry::camera::{
+    sample_depth, undistort_depth, undistort_image, Camera, Distortion,
+};
+use splatting_tapir::geometry::{DepthMap, DepthUnit};
 
 /// TUM RGB-D Freiburg 1 (the benchmark's published calibration): strong
 /// radial distortion, a demanding case for the inverse.
@@ -175,5 +178,65 @@ fn whole_image_undistortion_agrees_with_point_undistortion() {
     assert!(
         worst > 50.0,
         "distortion too weak for the test to mean anything: {worst}"
+    );
+}
+
+/// Depth is resampled by the nearest source pixel (no value between two
+/// surfaces is invented): a map whose value names its pixel must come back
+/// naming, at every target pixel, the source pixel its ray lands nearest
+/// to, via point undistortion; unmapped pixels are 0 (unknown).
+#[test]
+fn depth_undistortion_takes_the_nearest_source_pixel() {
+    let cam = freiburg1();
+    let (w, h) = (cam.width as usize, cam.height as usize);
+    let src = DepthMap {
+        width: w,
+        height: h,
+        data: (0..w * h).map(|i| 1.0 + i as f32).collect(),
+        unit: DepthUnit::Metres,
+    };
+    let zoomed = Camera {
+        fx: 0.8 * cam.fx,
+        fy: 0.8 * cam.fy,
+        ..cam.pinhole()
+    };
+    let out = undistort_depth(&src, &cam, &zoomed);
+    let (mut exact, mut near_edge, mut unknown) = (0, 0, 0);
+    for v in 0..h {
+        for u in 0..w {
+            let got = out.at(u, v);
+            let n = DVec3::new(
+                (u as f64 - zoomed.cx) / zoomed.fx,
+                (v as f64 - zoomed.cy) / zoomed.fy,
+                1.0,
+            );
+            let p = cam.project(n).unwrap();
+            let (x, y) = (p.x.round(), p.y.round());
+            if x < 0.0 || y < 0.0 || x >= w as f64 || y >= h as f64 {
+                assert_eq!(got, 0.0, "({u}, {v}) maps outside the source");
+                unknown += 1;
+                continue;
+            }
+            let want = 1.0 + (y as usize * w + x as usize) as f32;
+            if got == want {
+                exact += 1;
+            } else {
+                // Only where the projection lies on a rounding boundary.
+                let frac = (p - p.round()).abs();
+                assert!(
+                    frac.x > 0.499 || frac.y > 0.499,
+                    "({u}, {v}): {got} vs {want}"
+                );
+                near_edge += 1;
+            }
+        }
+    }
+    assert!(
+        unknown > 0,
+        "the zoomed-out view should see past the source's border"
+    );
+    assert!(
+        exact > 150_000 && near_edge < 100,
+        "{exact} exact, {near_edge} on a boundary"
     );
 }

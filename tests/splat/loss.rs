@@ -1,10 +1,10 @@
-//! The photometric loss and Adam: GPU against the f64 references, and the
-//! loss gradient against central finite differences.
+//! The photometric loss, the depth term and Adam: GPU against the f64
+//! references, and the loss gradients against central finite differences.
 
 use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
 use splatting_tapir::splat::adam::{Adam, AdamState, Rates};
-use splatting_tapir::splat::loss::{PhotometricLoss, Target};
+use splatting_tapir::splat::loss::{DepthLoss, PhotometricLoss, Target};
 
 use super::rel_max;
 use crate::common::ctx;
@@ -84,6 +84,103 @@ fn loss_gradient_matches_finite_differences() {
         .sqrt();
     let norm = fd.iter().map(|a| a * a).sum::<f64>().sqrt();
     assert!(diff / norm < 1e-5, "relative L2 {}", diff / norm);
+}
+
+/// Rendered depths around 1-5 and their targets, with every case the term
+/// must skip: unknown targets (0, negative, NaN, inf) and undrawn pixels.
+fn depth_pair(n: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
+    let mut rng = rand::rngs::StdRng::seed_from_u64(seed);
+    let d: Vec<f64> = (0..n)
+        .map(|i| match i % 17 {
+            3 => 0.0,
+            _ => rng.random_range(0.5..5.0),
+        })
+        .collect();
+    let t: Vec<f64> = d
+        .iter()
+        .enumerate()
+        .map(|(i, &d)| match i % 13 {
+            1 => 0.0,
+            4 => -1.0,
+            7 => f64::NAN,
+            9 => f64::INFINITY,
+            _ => d * rng.random_range(0.7..1.4),
+        })
+        .collect();
+    (d, t)
+}
+
+#[test]
+fn depth_term_matches_the_reference_and_adds_into_the_depth_slot() {
+    let (w, h) = (23, 11);
+    let (d, t) = depth_pair(w * h, 3);
+    let term = DepthLoss { weight: 0.7 };
+    let (want, grad) = term.reference(&d, &t);
+    let up = |v: &[f64]| {
+        let f: Vec<f32> = v.iter().map(|&x| x as f32).collect();
+        Tensor::from_slice(ctx(), &f, &[h, w]).unwrap()
+    };
+    // v_image already holds the photometric gradient: the term adds to it.
+    let before: Vec<f32> = (0..w * h * 5).map(|i| (i % 7) as f32 * 0.01).collect();
+    let v_image = Tensor::from_slice(ctx(), &before, &[h, w, 5]).unwrap();
+    let map = term.forward(ctx(), &up(&d), &up(&t), &v_image).unwrap();
+    let got = map
+        .to_vec(ctx())
+        .unwrap()
+        .iter()
+        .map(|&v| v as f64)
+        .sum::<f64>()
+        / (w * h) as f64;
+    assert!(want > 0.0);
+    assert!((got - want).abs() < 1e-5 * want, "term {got} vs {want}");
+    let v = v_image.to_vec(ctx()).unwrap();
+    let g: Vec<f64> = (0..w * h)
+        .map(|i| (v[5 * i + 3] - before[5 * i + 3]) as f64)
+        .collect();
+    let e = rel_max(&g, &grad, 1e-12);
+    assert!(e < 1e-4, "gradient differs by {e} of its largest value");
+    let skipped = (0..w * h).filter(|&i| grad[i] == 0.0).count();
+    assert!(skipped > (w * h) / 4, "the masked cases were not exercised");
+    for i in 0..w * h {
+        for c in [0, 1, 2, 4] {
+            assert_eq!(
+                v[5 * i + c],
+                before[5 * i + c],
+                "slot {c} of pixel {i} changed"
+            );
+        }
+        if grad[i] == 0.0 {
+            assert_eq!(v[5 * i + 3], before[5 * i + 3], "skipped pixel {i} changed");
+        }
+    }
+}
+
+#[test]
+fn depth_term_gradient_matches_finite_differences() {
+    let (d, t) = depth_pair(200, 4);
+    let term = DepthLoss { weight: 1.3 };
+    let (_, grad) = term.reference(&d, &t);
+    let eps = 1e-7;
+    let fd: Vec<f64> = (0..d.len())
+        .map(|i| {
+            let (mut a, mut b) = (d.clone(), d.clone());
+            a[i] += eps;
+            b[i] -= eps;
+            (term.reference(&a, &t).0 - term.reference(&b, &t).0) / (2.0 * eps)
+        })
+        .collect();
+    // Undrawn pixels (depth 0) are a kink of the mask: compare elsewhere.
+    let (mut diff, mut norm) = (0.0, 0.0);
+    for i in (0..d.len()).filter(|&i| d[i] > 0.0) {
+        diff += (grad[i] - fd[i]).powi(2);
+        norm += fd[i] * fd[i];
+    }
+    assert!(norm > 0.0);
+    assert!(
+        (diff / norm).sqrt() < 1e-5,
+        "relative L2 {}",
+        (diff / norm).sqrt()
+    );
 }
 
 #[test]

@@ -1,13 +1,16 @@
 //! The trainer on a synthetic scene with exact poses: held-out PSNR must rise
-//! from a grey start well above what the start gives; densification and the
-//! MCMC relocation change the set as their rules say; a checkpoint resumes.
+//! from a grey start well above what the start gives; the depth term must
+//! bring misplaced splats onto the depth maps; densification and the MCMC
+//! relocation change the set as their rules say; a checkpoint resumes.
 
 use glam::DVec3;
+use rand::{Rng, SeedableRng};
 use splatting_tapir::splat::loss::Target;
-use splatting_tapir::splat::metrics::{psnr, to_unit};
+use splatting_tapir::splat::metrics::{depth_abs_rel, psnr, to_unit};
 use splatting_tapir::splat::scene::{Scene, SceneSource};
 use splatting_tapir::splat::train::{
-    relocated, view_for_step, DefaultStrategy, McmcStrategy, Strategy, TrainConfig, Trainer,
+    relocated, view_for_step, DefaultStrategy, DepthWeight, McmcStrategy, Strategy, TrainConfig,
+    Trainer,
 };
 use splatting_tapir::splat::{checkpoint, HostSplats, Rasterizer, Splats};
 
@@ -89,6 +92,76 @@ fn held_out_psnr_rises_from_a_grey_start() {
         "held-out PSNR only {after:.2} dB after 400 steps"
     );
     assert_ne!(trainer.splats().len, init.len(), "densification never ran");
+}
+
+/// Mean held-out depth AbsRel of the trainer's renders against the views'
+/// depth maps.
+fn held_out_depth_error(trainer: &Trainer, scene: &Scene, test: &[usize]) -> f64 {
+    let rast: Rasterizer = trainer.rasterizer(ctx());
+    let mut total = 0.0;
+    for &i in test {
+        let v = &scene.views[i];
+        let r = rast.render(ctx(), trainer.splats(), &v.camera).unwrap();
+        let known = v.depth.as_ref().expect("TUM views carry their depth maps");
+        total += depth_abs_rel(&r.depth.to_vec(ctx()).unwrap(), known).unwrap();
+    }
+    total / test.len() as f64
+}
+
+#[test]
+fn the_depth_term_pulls_misplaced_splats_onto_the_depth_maps() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = synth_scene(dir.path(), 16);
+    let (train_ids, test) = scene.split(8);
+    assert!(scene.views.iter().all(|v| v.depth.is_some()));
+    // The depth points pushed along their rays by up to ±35 % from the
+    // first camera's centre: colour can be fitted from the wrong depths
+    // (the views are close), the depth maps say where the surfaces are.
+    let centre = scene.views[0].camera.centre();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(9);
+    let moved: Vec<(DVec3, [f32; 3])> = scene
+        .points
+        .iter()
+        .map(|&(p, c)| (centre + (p - centre) * rng.random_range(0.65..1.35), c))
+        .collect();
+    let init = HostSplats::from_points(&moved, 0);
+    let run = |depth_weight: DepthWeight| {
+        let config = TrainConfig {
+            iterations: 200,
+            sh_degree: 0,
+            depth_weight,
+            ..TrainConfig::default()
+        };
+        let mut trainer = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+        let targets: Vec<Target> = train_ids
+            .iter()
+            .map(|&i| {
+                let v = &scene.views[i];
+                Target::upload_with_depth(ctx(), &v.image, v.depth.as_deref()).unwrap()
+            })
+            .collect();
+        let before = held_out_depth_error(&trainer, &scene, &test);
+        train(&mut trainer, &scene, &train_ids, &targets, 200);
+        let after = held_out_depth_error(&trainer, &scene, &test);
+        (before, after, held_out_psnr(&trainer, &scene, &test))
+    };
+    let (start, without, psnr_without) = run(DepthWeight::OFF);
+    let (_, with, psnr_with) = run(DepthWeight::default());
+    eprintln!(
+        "held-out depth AbsRel {start:.4} at the start; after 200 steps {without:.4} \
+         without the depth term ({psnr_without:.2} dB), {with:.4} with it ({psnr_with:.2} dB)"
+    );
+    assert!(start > 0.05, "the start is already right ({start:.4})");
+    // Measured: 0.134 without, 0.092 with (photometric consistency across
+    // the views alone already halves the start's error).
+    assert!(
+        with < 0.8 * without,
+        "the depth term gave depth AbsRel {with:.4}, no better than {without:.4} without it"
+    );
+    assert!(
+        psnr_with > psnr_without - 1.0,
+        "the depth term cost colour: {psnr_with:.2} vs {psnr_without:.2} dB"
+    );
 }
 
 #[test]
