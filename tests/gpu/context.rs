@@ -225,3 +225,19 @@ fn kernel_profiling_times_every_dispatch() {
     c.sync().unwrap();
     assert!(c.kernel_profile().is_empty());
 }
+
+/// A tensor larger than one binding may be is still filled, piece by piece
+/// (the trainer's Adam moments for a million SH-3 splats are 192 MB).
+#[test]
+fn a_tensor_over_the_binding_limit_is_filled_to_its_last_element() {
+    let c = ctx();
+    let n = (c.max_binding_bytes() / 4) as usize + 1000;
+    if (n as u64 * 4) > c.limits().max_buffer_size {
+        panic!("the adapter's buffers cannot exceed its binding limit: nothing to test");
+    }
+    let t = Tensor::full(c, &[n], 2.5).unwrap();
+    let v = t.to_vec(c).unwrap();
+    assert_eq!(v.len(), n);
+    let wrong = v.iter().filter(|&&x| x != 2.5).count();
+    assert_eq!(wrong, 0, "{wrong} of {n} elements not filled");
+}
