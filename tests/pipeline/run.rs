@@ -339,3 +339,95 @@ fn a_kitti_sequence_is_read_with_its_calibration_times_and_poses() {
         "times.txt's timestamps"
     );
 }
+
+/// A video (encoded by the real ffmpeg, lossy H.264 as users' videos are)
+/// with the intrinsics given and a depth folder keyed by the video's frame
+/// stems: decoded, tracked and posed; timestamps are frame index / the
+/// video's frame rate.
+#[test]
+fn a_video_is_decoded_tracked_and_posed() {
+    use splatting_tapir::eval::{absolute_error, Alignment};
+    let dir = tempfile::tempdir().unwrap();
+    let data = crate::common::textured_room(&dir.path().join("room"), 12, (160, 120), false).root;
+    let video = dir.path().join("room.mp4");
+    let o = std::process::Command::new("ffmpeg")
+        .args([
+            "-v",
+            "error",
+            "-framerate",
+            "25",
+            "-pattern_type",
+            "glob",
+            "-i",
+        ])
+        .arg(data.join("rgb/*.png"))
+        .args(["-c:v", "libx264", "-crf", "12", "-pix_fmt", "yuv420p"])
+        .arg(&video)
+        .output()
+        .expect("ffmpeg (the CI installs it)");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The depth maps under the video's frame stems (rgb.txt order is time order).
+    let depth = dir.path().join("depth");
+    std::fs::create_dir_all(&depth).unwrap();
+    let mut maps: Vec<_> = std::fs::read_dir(data.join("depth"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    maps.sort_by(|a, b| {
+        let t = |p: &std::path::Path| {
+            p.file_stem()
+                .unwrap()
+                .to_str()
+                .unwrap()
+                .parse::<f64>()
+                .unwrap()
+        };
+        t(a).total_cmp(&t(b))
+    });
+    assert_eq!(maps.len(), 12);
+    for (i, m) in maps.iter().enumerate() {
+        std::fs::copy(m, depth.join(format!("frame_{i:06}.png"))).unwrap();
+    }
+    let calibration = std::fs::read_to_string(data.join("calibration.txt")).unwrap();
+    let k: Vec<&str> = calibration
+        .lines()
+        .find(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .unwrap()
+        .split_whitespace()
+        .take(4)
+        .collect();
+    let out = dir.path().join("out");
+    let (_, stderr) = run_bin(&[
+        video.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--intrinsics",
+        &k.join(","),
+        "--depth",
+        depth.to_str().unwrap(),
+        "--until",
+        "poses",
+        "--points",
+        "400",
+        "--noise-bound",
+        "0.01",
+    ]);
+    let report = read_report(&out);
+    let input = report["sources"]["input"].as_str().unwrap();
+    assert!(input.starts_with("video "), "{report}");
+    assert_eq!(report["posed_frames"], 12, "{stderr}");
+    let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
+    for (i, t) in est.timestamps.iter().enumerate() {
+        assert!((t - i as f64 / 25.0).abs() < 1e-9, "frame {i} at {t}");
+    }
+    let mut gt = Trajectory::read_tum(data.join("groundtruth.txt")).unwrap();
+    gt.timestamps = est.timestamps.clone();
+    let ape = absolute_error(&gt, &est, Alignment::Sim3).unwrap();
+    let path: f64 = gt
+        .poses
+        .windows(2)
+        .map(|w| (w[1].translation - w[0].translation).length())
+        .sum();
+    let ate = 100.0 * ape.translation_stats.rmse / path;
+    assert!(ate < 2.0, "ATE {ate} % of the path from the video");
+}

@@ -238,3 +238,76 @@ fn track_command_protects_its_inputs() {
         out.display()
     );
 }
+
+/// Issue 18: `--variant`, `--grid` and `--torch-sampling` reach the tracker
+/// through the binary. A TAPIR checkpoint is refused as BootsTAPIR and
+/// accepted as TAPIR; on a non-square video the written tracks are the
+/// library's with the torch port's patch sampling, which differ from the
+/// default (JAX) sampling's; the queries are the jittered grid's.
+#[test]
+fn track_command_variant_grid_and_torch_sampling_reach_the_tracker() {
+    let dir = tempfile::tempdir().unwrap();
+    let weights = dir.path().join("tapir.safetensors");
+    synthetic::write_checkpoint(
+        &weights,
+        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
+        SEED,
+    )
+    .unwrap();
+    let frames = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tapir/forward_192x320");
+    let run = |out: &Path, extra: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+            .env_remove("RUST_BACKTRACE")
+            .args(["track", "--weights"])
+            .arg(&weights)
+            .args(["--max-frames", "2", "--num-points", "12", "--seed", "3"])
+            .args(extra)
+            .arg("--out")
+            .arg(out)
+            .arg(&frames)
+            .output()
+            .unwrap()
+    };
+    let o = run(&dir.path().join("refused"), &["--variant", "bootstapir"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        !o.status.success(),
+        "a TAPIR checkpoint passed as BootsTAPIR"
+    );
+    assert!(
+        err.contains("tapir.safetensors") && err.to_lowercase().contains("bootstapir"),
+        "{err}"
+    );
+    let out = dir.path().join("out");
+    let o = run(&out, &["--variant", "tapir", "--grid", "--torch-sampling"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let clip = Clip::new(clip("forward_192x320").frames()[..2].to_vec()).unwrap();
+    let queries = read_queries(&out.join("queries.npy")).unwrap();
+    assert_eq!(
+        queries,
+        QuerySpec::JitteredGrid { count: 12, seed: 3 }.generate(2, clip.size())
+    );
+    let mut model = Tapir::load(ctx(), &weights, None, Temporal::Offline).unwrap();
+    model.config_mut().softmax_temperature = 20.0;
+    let library = |sampling: PatchSampling| {
+        let options = TrackOptions {
+            query_chunk_size: 64,
+            sampling,
+            ..TrackOptions::default()
+        };
+        let tracker = Tracker::new(ctx(), &model, 2, clip.size(), options).unwrap();
+        tracker.track(ctx(), &clip, &queries).unwrap()
+    };
+    let written = splatting_tapir::npy::decode_f32(&std::fs::read(out.join("tracks.npy")).unwrap())
+        .unwrap()
+        .1;
+    let torch = library(PatchSampling::TorchHeightOnly);
+    assert_eq!(written, torch.tracks, "tracks.npy vs the torch sampling");
+    let raster = library(PatchSampling::Raster);
+    let moved = written
+        .iter()
+        .zip(&raster.tracks)
+        .map(|(a, b)| (a - b).abs())
+        .fold(0.0f32, f32::max);
+    assert!(moved > 1e-3, "the sampling made no difference ({moved} px)");
+}
