@@ -19,6 +19,7 @@ Per case `<name>.safetensors` (+ `<name>.tensors.json`, the state_dict names and
     (i = 0) and each refinement iteration before the last
   query_lowres.r, query_hires.r [1,N,C]: query features per resolution r
   lowres_sub.r, hires_sub.r: feature grids of frame 0, every 4th cell, first 8 channels
+  lowres_cells.r, hires_cells.r [1,T,7,C]: every channel of every frame at the cells of cells()
 and `<name>.json` with the variant, the frames folder, the refinement resolutions used.
 `causal_bootstapir_192x320` is the causal BootsTAPIR tracked online (see online_case).
 `tapir_192x320_raster` is the torch model with map_coordinates_2d's x normalisation corrected
@@ -87,6 +88,9 @@ def case(tapir_model, name, variant, frames_dir, n_queries, query_seed):
         t_[f"query_hires.{r}"] = qf.hires[r]
         t_[f"lowres_sub.{r}"] = grids.lowres[r][:, 0, ::4, ::4, :8]
         t_[f"hires_sub.{r}"] = grids.hires[r][:, 0, ::4, ::4, :8]
+        for grid, g in (("lowres", grids.lowres[r]), ("hires", grids.hires[r])):
+            ys, xs = cells(g.shape[2], g.shape[3])
+            t_[f"{grid}_cells.{r}"] = g[:, :, ys, xs, :]
     save_file({k: np.ascontiguousarray(v.numpy().astype(np.float32)) for k, v in t_.items()},
               os.path.join(OUT, f"{name}.safetensors"))
     with open(os.path.join(OUT, f"{name}.tensors.json"), "w") as f:
@@ -98,6 +102,14 @@ def case(tapir_model, name, variant, frames_dir, n_queries, query_seed):
     with open(os.path.join(OUT, f"{name}.json"), "w") as f:
         json.dump(meta, f, indent=1)
     print(name, meta, {k: tuple(v.shape) for k, v in t_.items() if "." not in k})
+
+
+def cells(h, w):
+    """The feature-grid cells whose every channel in every frame is saved: the four
+    corners (where padding shows), the centre and two inner cells."""
+    ys = [0, 0, h - 1, h - 1, h // 2, h // 3, 1]
+    xs = [0, w - 1, 0, w - 1, w // 2, (2 * w) // 3, 1]
+    return ys, xs
 
 
 def raster_map_coordinates_2d(feats, coordinates):

@@ -5,15 +5,16 @@ use super::*;
 #[test]
 fn feature_grids_and_query_features_match_tapnet() {
     let dir = tempfile::tempdir().unwrap();
-    // TAPIR at 256x256 on two frames (and the queries on them); BootsTAPIR
-    // (extra convs) at its native 192x320 size, the first frame. A frame
-    // costs tens of GFLOP, so the test stays short on lavapipe.
+    // TAPIR at 256x256 on all six frames (and the queries on them);
+    // BootsTAPIR (extra convs) at its native 192x320 size, the first frame
+    // and its four queries. A frame costs tens of GFLOP, so BootsTAPIR's
+    // other frames are left to the tracker parity tests.
     for (name, variant, folder, frames, resolution, level) in [
         (
             "tapir_256x256",
             TapirVariant::Tapir,
             "orbit_256x256",
-            2,
+            6,
             (256, 256),
             0,
         ),
@@ -37,11 +38,33 @@ fn feature_grids_and_query_features_match_tapnet() {
             .unwrap();
         let fx = fixture(name);
         for (grid, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
+            let got = HostTensor::from_gpu(ctx(), got).unwrap();
             let want = read(&fx, &format!("{grid}_sub.{level}"));
-            let got = sub4(&HostTensor::from_gpu(ctx(), got).unwrap());
-            assert_close(&got, &want, 1e-4, &format!("{name} {grid} grid"));
+            assert_close(&sub4(&got), &want, 1e-4, &format!("{name} {grid} grid"));
+            // Every channel of every computed frame at the corners (where
+            // padding shows), the centre and two inner cells.
+            let want = read(&fx, &format!("{grid}_cells.{level}"));
+            let (h, w, c) = (got.shape[1], got.shape[2], got.shape[3]);
+            let (ys, xs) = (
+                [0, 0, h - 1, h - 1, h / 2, h / 3, 1],
+                [0, w - 1, 0, w - 1, w / 2, 2 * w / 3, 1],
+            );
+            let mut mine = Vec::new();
+            for f in 0..frames {
+                for (&y, &x) in ys.iter().zip(&xs) {
+                    let at = ((f * h + y) * w + x) * c;
+                    mine.extend_from_slice(&got.data[at..at + c]);
+                }
+            }
+            let theirs = &want.data[..frames * 7 * c];
+            assert_close(
+                &HostTensor::new(&[frames, 7, c], mine),
+                &HostTensor::new(&[frames, 7, c], theirs.to_vec()),
+                1e-4,
+                &format!("{name} {grid} grid, all channels"),
+            );
         }
-        if frames > 1 {
+        {
             let q = read(&fx, "query_points");
             let rows: Vec<usize> = (0..q.shape[1])
                 .filter(|&i| q.data[3 * i] < frames as f32)
@@ -53,8 +76,11 @@ fn feature_grids_and_query_features_match_tapnet() {
                 .collect();
             let (h, w) = (clip.shape[2], clip.shape[3]);
             let (lo, hi) = grids.sample(ctx(), &queries, (h, w)).unwrap();
-            for (key, got) in [("query_lowres.0", lo), ("query_hires.0", hi)] {
-                let all = read(&fx, key);
+            for (key, got) in [
+                (format!("query_lowres.{level}"), lo),
+                (format!("query_hires.{level}"), hi),
+            ] {
+                let all = read(&fx, &key);
                 let c = all.shape[2];
                 let want: Vec<f32> = rows
                     .iter()
