@@ -10,7 +10,10 @@ use std::path::{Path, PathBuf};
 
 use image::RgbImage;
 use splatting_tapir::depth::model::PosInterpolation;
-use splatting_tapir::depth::{DepthConfig, DepthError, DepthModel, Naming, Preprocess, SizeRule};
+use splatting_tapir::depth::{
+    DepthConfig, DepthError, DepthKind, DepthModel, EncoderSize, Naming, Preprocess, SizeRule,
+    Version,
+};
 use splatting_tapir::gpu::synthetic;
 use splatting_tapir::gpu::{WeightError, Weights};
 use splatting_tapir::ops::{HostTensor, Resize};
@@ -738,4 +741,98 @@ fn depth_command_protects_inputs_and_recomputes_what_changed() {
         "{stdout}{err}"
     );
     assert_ne!(read("g.npy"), at70, "another checkpoint gives another map");
+}
+
+/// An original Depth-Anything checkpoint (`depth_anything_vits14.pth`'s
+/// layout) against the original repository's own code (tools/
+/// depth_anything_original_fixtures.py: LiheYoung/Depth-Anything at
+/// 1d03336, ViT-S) at a non-square size, loaded with the default options
+/// (so the original's scale_factor position interpolation), under the
+/// state_dict key list that code really has.
+#[test]
+fn original_repository_checkpoints_match_its_code_off_square() {
+    let dir = tempfile::tempdir().unwrap();
+    let name = "original_v1_vits_196x280";
+    let list: Vec<(String, Vec<usize>)> = serde_json::from_str(
+        &std::fs::read_to_string(fixture(&format!("{name}.tensors.json"))).unwrap(),
+    )
+    .unwrap();
+    // The key list this project expects of original checkpoints is the real
+    // one, names and shapes.
+    let config = DepthConfig::preset(EncoderSize::Small, Version::V1, DepthKind::Relative);
+    let ours = sorted(config.tensors(Naming::Original, 1370));
+    let theirs = sorted(list.clone());
+    let missing: Vec<_> = theirs.iter().filter(|t| !ours.contains(t)).collect();
+    let extra: Vec<_> = ours.iter().filter(|t| !theirs.contains(t)).collect();
+    assert!(
+        missing.is_empty() && extra.is_empty(),
+        "not expected: {missing:?}; expected but absent: {extra:?}"
+    );
+    let path = dir.path().join("depth_anything_vits14.safetensors");
+    synthetic::write_checkpoint(&path, &list, SEED).unwrap();
+    let weights = Weights::open(&path).unwrap();
+    assert_eq!(Naming::detect(&weights).unwrap(), Naming::Original);
+    let m = DepthModel::load(ctx(), &weights, config.clone(), None).unwrap();
+    let (h, w) = (196, 280);
+    let values: Vec<f32> = synthetic::uniform("pixel_values", SEED, 3 * h * w)
+        .into_iter()
+        .map(|u| 2.0 * u)
+        .collect();
+    let pixels = Tensor::from_slice(ctx(), &values, &[1, 3, h, w]).unwrap();
+    let s = m.forward_stages(ctx(), &pixels).unwrap();
+    // Every `step`-th token of `[1, T, D]` from token `first`.
+    let tokens = |t: &Tensor, first: usize, step: usize| {
+        let x = gpu(t);
+        let (n, d) = (x.shape[1], x.shape[2]);
+        let rows: Vec<usize> = (first..n).step_by(step).collect();
+        let data = rows
+            .iter()
+            .flat_map(|&r| x.data[r * d..(r + 1) * d].to_vec())
+            .collect();
+        HostTensor::new(&[1, rows.len(), d], data)
+    };
+    let fx = Weights::open(fixture(&format!("{name}.safetensors"))).unwrap();
+    assert_close(
+        &tokens(&s.embeddings, 0, 4),
+        &read(&fx, "embeddings_sub4"),
+        1e-4,
+        "embeddings (scale_factor position interpolation)",
+    );
+    for (i, f) in s.features.iter().enumerate() {
+        // The original returns the patch tokens only: skip the class token.
+        let want = read(&fx, &format!("feature_maps.{i}_sub8"));
+        assert_close(&tokens(f, 1, 8), &want, 1e-4, &format!("tapped layer {i}"));
+    }
+    // The control: transformers' size-based interpolation is another
+    // function at this size, so the default is what made the match.
+    let hf = DepthModel::load(
+        ctx(),
+        &weights,
+        config.clone(),
+        Some(PosInterpolation::Size),
+    )
+    .unwrap();
+    let other = tokens(&hf.forward_stages(ctx(), &pixels).unwrap().embeddings, 0, 4);
+    let want = read(&fx, "embeddings_sub4");
+    let off = other
+        .data
+        .iter()
+        .zip(&want.data)
+        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    assert!(
+        off > 1e-2,
+        "the size rule matches too ({off}): the test cannot tell them apart"
+    );
+    let d = gpu(&s.depth);
+    let sub2: Vec<f32> = (0..h)
+        .step_by(2)
+        .flat_map(|y| (0..w).step_by(2).map(move |x| (y, x)))
+        .map(|(y, x)| d.data[y * w + x])
+        .collect();
+    let want = read(&fx, "depth_sub2");
+    assert!(
+        want.data.iter().filter(|&&v| v > 0.0).count() > 1000,
+        "the reference depth is mostly ReLU zeros"
+    );
+    assert_close(&HostTensor::new(&want.shape, sub2), &want, 1e-3, "depth");
 }
