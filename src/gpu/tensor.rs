@@ -91,11 +91,15 @@ impl Tensor {
             ));
         }
         // A queue write lands before commands still pending in the batch; the
-        // pooled buffer may be one those commands read, so submit them first.
+        // pooled buffer may be one those commands read (its last tensor was
+        // dropped after recording them), so submit them first. The buffer is
+        // taken before the check: taken after it, another thread could record
+        // a read of it and release it in between, and this write would land
+        // before that read.
+        let (t, _) = Self::alloc(ctx, shape)?;
         if ctx.has_pending() {
             ctx.flush();
         }
-        let (t, _) = Self::alloc(ctx, shape)?;
         if !data.is_empty() {
             ctx.queue()
                 .write_buffer(t.buffer(), 0, bytemuck::cast_slice(data));

@@ -127,12 +127,13 @@ fn dispatch(
     dispatch_lanes(ctx, entry, p, bufs, threads, WG)
 }
 
-/// Lanes of a point's workgroup, each taking whole window rows: one
-/// 8-wide SIMD batch on a CPU adapter (llvmpipe runs a larger workgroup
+/// Lanes of a point's workgroup, each taking whole window rows (a kernel
+/// choice, so `SPLATTING_TAPIR_KERNELS` overrides it): one 8-wide SIMD
+/// batch on a CPU adapter (llvmpipe runs a larger workgroup
 /// as several batches that must meet at every barrier), a 32-lane warp
 /// elsewhere (21 rows of the default window keep most of it busy).
 fn lk_lanes(ctx: &GpuContext) -> u32 {
-    if ctx.adapter_class() == AdapterClass::Cpu {
+    if ctx.kernel_class() == AdapterClass::Cpu {
         8
     } else {
         32
