@@ -38,6 +38,15 @@ pub fn random(shape: &[usize], seed: u64) -> HostTensor {
     )
 }
 
+/// Largest |a - b| of two equally long slices.
+pub fn max_diff(a: &[f32], b: &[f32]) -> f32 {
+    assert_eq!(a.len(), b.len());
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y).abs())
+        .fold(0.0, f32::max)
+}
+
 /// Asserts max |got - want| <= tol * max(|want|, 1e-30), the engine's fp32 criterion.
 #[track_caller]
 pub fn assert_close(got: &HostTensor, want: &HostTensor, tol: f32, what: &str) {

@@ -19,7 +19,7 @@ use splatting_tapir::gpu::{WeightError, Weights};
 use splatting_tapir::ops::{HostTensor, Resize};
 use splatting_tapir::Tensor;
 
-use crate::common::{assert_close, ctx};
+use crate::common::{assert_close, ctx, max_diff};
 
 /// The seed of tools/depth_anything_fixtures.py.
 const SEED: u64 = 20241214;
@@ -187,11 +187,7 @@ fn non_square_inputs_need_the_transformers_position_interpolation() {
     let pixels = read(&fx, "pixel_values").to_gpu(ctx()).unwrap();
     let got = gpu(&original.forward_stages(ctx(), &pixels).unwrap().embeddings);
     let want = read(&fx, "embeddings");
-    let diff = got
-        .data
-        .iter()
-        .zip(&want.data)
-        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    let diff = max_diff(&got.data, &want.data);
     assert!(
         diff > 1e-2,
         "scale_factor interpolation should differ, max diff {diff}"
@@ -814,11 +810,7 @@ fn original_repository_checkpoints_match_its_code_off_square() {
     .unwrap();
     let other = tokens(&hf.forward_stages(ctx(), &pixels).unwrap().embeddings, 0, 4);
     let want = read(&fx, "embeddings_sub4");
-    let off = other
-        .data
-        .iter()
-        .zip(&want.data)
-        .fold(0f32, |m, (a, b)| m.max((a - b).abs()));
+    let off = max_diff(&other.data, &want.data);
     assert!(
         off > 1e-2,
         "the size rule matches too ({off}): the test cannot tell them apart"

@@ -89,9 +89,8 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
                 .with_context(|| format!("frame {i} has no ground-truth pose"))?,
         );
     }
-    let truth = ground_truth(&queries, &depths, &poses, &data.camera, a.depth_tolerance);
+    let mut truth = ground_truth(&queries, &depths, &poses, &data.camera, a.depth_tolerance);
     let mut predicted: Vec<[f64; 2]> = pos.chunks(2).map(|c| [c[0] as f64, c[1] as f64]).collect();
-    let mut truth = truth;
     let (w, h) = (data.camera.width as usize, data.camera.height as usize);
     if !a.native_pixels {
         predicted = to_tapvid_frame(&predicted, w, h);
@@ -102,14 +101,17 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
         ModeArg::First => QueryMode::First,
     };
     let m = tapvid_metrics(&predicted, &visible, &truth, &queries, t, mode);
+    let mode_name = format!("{:?}", a.query_mode).to_lowercase();
     let unit = if a.native_pixels {
         format!("pixels of the {w}x{h} video")
     } else {
         "pixels of TAP-Vid's 256x256 frame".to_string()
     };
     println!(
-        "{n} tracks over {t} frames: {} pairs scored ({} visible in the ground truth), {:?} queries; thresholds in {unit}\n",
-        m.pairs, m.visible_pairs, a.query_mode
+        "{n} tracks over {t} frames: {} pairs scored ({} visible in the ground truth), query mode {}; thresholds in {unit}\n",
+        m.pairs,
+        m.visible_pairs,
+        mode_name
     );
     println!("{:<28} {:>8}", "metric", "value");
     println!("{:<28} {:>8.4}", "occlusion accuracy", m.occlusion_accuracy);
@@ -128,7 +130,7 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
     let json = serde_json::json!({
         "dataset": a.dataset, "tracks": a.tracks, "points": n, "frames": t, "pairs": m.pairs,
         "visible_pairs": m.visible_pairs, "occlusion_accuracy": m.occlusion_accuracy,
-        "thresholds_px": THRESHOLDS, "threshold_pixels": unit, "query_mode": format!("{:?}", a.query_mode).to_lowercase(), "position_accuracy": m.position_accuracy, "jaccard": m.jaccard,
+        "thresholds_px": THRESHOLDS, "threshold_pixels": unit, "query_mode": mode_name, "position_accuracy": m.position_accuracy, "jaccard": m.jaccard,
         "average_position_accuracy": m.average_position_accuracy, "average_jaccard": m.average_jaccard,
     });
     let out = a.tracks.join("tapvid.json");

@@ -128,7 +128,7 @@ pub struct RunArgs {
     no_video: bool,
     /// Weight of the splat trainer's depth term on the frames' depth maps, decaying
     /// log-linearly to a hundredth of it (INRIA's depth regularisation); 0 turns it off.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = super::splat::parse_weight)]
     depth_loss: f32,
     /// SIM-Sync's view graph: partners per frame (0: every pair sharing enough tracks).
     #[arg(long, default_value_t = 8)]
@@ -149,12 +149,6 @@ pub struct RunArgs {
 
 impl RunArgs {
     fn options(&self) -> anyhow::Result<RunOptions> {
-        if !(self.depth_loss >= 0.0 && self.depth_loss.is_finite()) {
-            anyhow::bail!(
-                "--depth-loss {}: expected a weight of 0 or more",
-                self.depth_loss
-            );
-        }
         let tracker = match (self.tracker, &self.track_weights) {
             (Some(TrackerArg::Klt), _) | (None, None) => TrackerChoice::Klt,
             (Some(t), Some(w)) => TrackerChoice::Tapir {

@@ -74,7 +74,7 @@ pub struct SplatArgs {
     /// Weight of the depth term on views with a depth map (a TUM RGB-D
     /// input), decaying log-linearly to a hundredth of it (INRIA's depth
     /// regularisation); 0 turns it off.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, value_parser = parse_weight)]
     depth_loss: f32,
     /// Continue from <out>/checkpoint.safetensors.
     #[arg(long)]
@@ -82,6 +82,14 @@ pub struct SplatArgs {
     /// Steps between checkpoints.
     #[arg(long, default_value_t = 1000)]
     checkpoint_every: usize,
+}
+
+/// Parses a loss weight: a finite number, 0 or more.
+pub fn parse_weight(s: &str) -> Result<f32, String> {
+    match s.trim().parse::<f32>() {
+        Ok(w) if w >= 0.0 && w.is_finite() => Ok(w),
+        _ => Err(format!("'{s}': expected a weight of 0 or more")),
+    }
 }
 
 /// Parses `r,g,b` in 0..1.
@@ -115,12 +123,6 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     }
     if a.iterations == 0 {
         bail!("--iterations must be at least 1");
-    }
-    if !(a.depth_loss >= 0.0 && a.depth_loss.is_finite()) {
-        bail!(
-            "--depth-loss {}: expected a weight of 0 or more",
-            a.depth_loss
-        );
     }
     let source = SceneSource::detect(&a.input, a.images.as_deref())?;
     let scene = Scene::load(&source, a.downscale.max(1), a.max_points)?;
@@ -164,10 +166,7 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
             ..RenderOptions::default()
         },
         seed: a.seed,
-        depth_weight: DepthWeight {
-            init: a.depth_loss,
-            last: a.depth_loss / 100.0,
-        },
+        depth_weight: DepthWeight::starting_at(a.depth_loss),
         ..TrainConfig::default()
     };
     let ckpt = a.out.join("checkpoint.safetensors");

@@ -539,10 +539,7 @@ fn run_in(
     let config = TrainConfig {
         iterations: options.splat_iterations,
         sh_degree: options.sh_degree,
-        depth_weight: DepthWeight {
-            init: options.depth_loss,
-            last: options.depth_loss / 100.0,
-        },
+        depth_weight: DepthWeight::starting_at(options.depth_loss),
         ..TrainConfig::default()
     };
     let splat_dir = out.join("stages/splats");

@@ -42,6 +42,10 @@ impl View {
         } else {
             undistort_depth(depth, camera, &pinhole)
         };
+        if depth.width == 0 || depth.height == 0 {
+            self.depth = None;
+            return self;
+        }
         let (w, h) = (self.image.width() as usize, self.image.height() as usize);
         let mut out = vec![0.0f32; w * h];
         for (i, v) in out.iter_mut().enumerate() {
@@ -53,7 +57,7 @@ impl View {
             );
             *v = depth.at(x, y);
         }
-        self.depth = (depth.width > 0 && depth.height > 0).then_some(out);
+        self.depth = Some(out);
         self
     }
 }

@@ -200,10 +200,7 @@ pub struct DepthWeight {
 
 impl Default for DepthWeight {
     fn default() -> Self {
-        Self {
-            init: 1.0,
-            last: 0.01,
-        }
+        Self::starting_at(1.0)
     }
 }
 
@@ -213,6 +210,14 @@ impl DepthWeight {
         init: 0.0,
         last: 0.0,
     };
+
+    /// INRIA's schedule from `init`: down to a hundredth of it by the last step.
+    pub fn starting_at(init: f32) -> Self {
+        Self {
+            init,
+            last: init / 100.0,
+        }
+    }
 
     /// The weight at `t` of `iterations` steps (0-based).
     pub fn at(&self, t: usize, iterations: usize) -> f32 {

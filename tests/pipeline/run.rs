@@ -2,6 +2,10 @@
 //! output is written, the poses match the ground truth, the certificate is
 //! reported, and a second run reuses the finished stages.
 
+use std::path::Path;
+
+use splatting_tapir::datasets::TumDataset;
+use splatting_tapir::eval::{absolute_error, Alignment};
 use splatting_tapir::geometry::Trajectory;
 
 #[test]
@@ -90,29 +94,46 @@ fn read_report(out: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
 }
 
+/// `--intrinsics` for a synthetic room: its camera as the TUM reader sees it.
+fn intrinsics_arg(data: &Path) -> String {
+    let c = TumDataset::open(data).unwrap().camera;
+    format!("{},{},{},{}", c.fx, c.fy, c.cx, c.cy)
+}
+
+/// ATE in % of the path of `out`'s trajectory, aligned (Sim(3)) to `data`'s
+/// ground truth in frame order, for an input without timestamps of its
+/// own: checks there are `frames` poses stamped index / `fps`.
+fn ate_in_frame_order(data: &Path, out: &Path, frames: usize, fps: f64) -> f64 {
+    let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
+    assert_eq!(est.len(), frames);
+    for (i, t) in est.timestamps.iter().enumerate() {
+        assert!((t - i as f64 / fps).abs() < 1e-9, "frame {i} at {t}");
+    }
+    let mut gt = Trajectory::read_tum(data.join("groundtruth.txt")).unwrap();
+    gt.timestamps = est.timestamps.clone();
+    let ape = absolute_error(&gt, &est, Alignment::Sim3).unwrap();
+    let path: f64 = gt
+        .poses
+        .windows(2)
+        .map(|w| (w[1].translation - w[0].translation).length())
+        .sum();
+    100.0 * ape.translation_stats.rmse / path
+}
+
 /// A plain folder of frames with the intrinsics given and a folder of depth
 /// maps, tracked in linked chunks, gives the ground truth's poses (the
 /// folder has no ground truth: the test aligns them itself).
 #[test]
 fn frames_with_given_intrinsics_and_a_depth_folder_track_in_linked_chunks() {
-    use splatting_tapir::eval::{absolute_error, Alignment};
     let dir = tempfile::tempdir().unwrap();
     let data = crate::common::textured_room(&dir.path().join("room"), 16, (160, 120), false).root;
-    let calibration = std::fs::read_to_string(data.join("calibration.txt")).unwrap();
-    let k: Vec<&str> = calibration
-        .lines()
-        .find(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .unwrap()
-        .split_whitespace()
-        .take(4)
-        .collect();
     let out = dir.path().join("out");
     let (stdout, stderr) = run_bin(&[
         data.join("rgb").to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--intrinsics",
-        &k.join(","),
+        &intrinsics_arg(&data),
         "--depth",
         data.join("depth").to_str().unwrap(),
         "--until",
@@ -154,20 +175,7 @@ fn frames_with_given_intrinsics_and_a_depth_folder_track_in_linked_chunks() {
     );
     // Timestamps are frame index / 30 fps; aligned to the ground truth in
     // frame order, the poses are within 1 % of the path.
-    let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
-    assert_eq!(est.len(), 16);
-    for (i, t) in est.timestamps.iter().enumerate() {
-        assert!((t - i as f64 / 30.0).abs() < 1e-9, "frame {i} at {t}");
-    }
-    let mut gt = Trajectory::read_tum(data.join("groundtruth.txt")).unwrap();
-    gt.timestamps = est.timestamps.clone();
-    let ape = absolute_error(&gt, &est, Alignment::Sim3).unwrap();
-    let path: f64 = gt
-        .poses
-        .windows(2)
-        .map(|w| (w[1].translation - w[0].translation).length())
-        .sum();
-    let ate = 100.0 * ape.translation_stats.rmse / path;
+    let ate = ate_in_frame_order(&data, &out, 16, 30.0);
     assert!(ate < 1.0, "ATE {ate} % of the path");
     // Without --intrinsics the camera is guessed, with a warning.
     let out2 = dir.path().join("guessed");
@@ -346,7 +354,6 @@ fn a_kitti_sequence_is_read_with_its_calibration_times_and_poses() {
 /// video's frame rate.
 #[test]
 fn a_video_is_decoded_tracked_and_posed() {
-    use splatting_tapir::eval::{absolute_error, Alignment};
     let dir = tempfile::tempdir().unwrap();
     let data = crate::common::textured_room(&dir.path().join("room"), 12, (160, 120), false).root;
     let video = dir.path().join("room.mp4");
@@ -366,43 +373,22 @@ fn a_video_is_decoded_tracked_and_posed() {
         .output()
         .expect("ffmpeg (the CI installs it)");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    // The depth maps under the video's frame stems (rgb.txt order is time order).
+    // The depth maps under the video's frame stems, in the dataset's order.
     let depth = dir.path().join("depth");
     std::fs::create_dir_all(&depth).unwrap();
-    let mut maps: Vec<_> = std::fs::read_dir(data.join("depth"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    maps.sort_by(|a, b| {
-        let t = |p: &std::path::Path| {
-            p.file_stem()
-                .unwrap()
-                .to_str()
-                .unwrap()
-                .parse::<f64>()
-                .unwrap()
-        };
-        t(a).total_cmp(&t(b))
-    });
-    assert_eq!(maps.len(), 12);
-    for (i, m) in maps.iter().enumerate() {
-        std::fs::copy(m, depth.join(format!("frame_{i:06}.png"))).unwrap();
+    let frames = TumDataset::open(&data).unwrap().frames;
+    assert_eq!(frames.len(), 12);
+    for (i, f) in frames.iter().enumerate() {
+        let (_, map) = f.depth.as_ref().expect("the room has depth");
+        std::fs::copy(map, depth.join(format!("frame_{i:06}.png"))).unwrap();
     }
-    let calibration = std::fs::read_to_string(data.join("calibration.txt")).unwrap();
-    let k: Vec<&str> = calibration
-        .lines()
-        .find(|l| !l.starts_with('#') && !l.trim().is_empty())
-        .unwrap()
-        .split_whitespace()
-        .take(4)
-        .collect();
     let out = dir.path().join("out");
     let (_, stderr) = run_bin(&[
         video.to_str().unwrap(),
         "--out",
         out.to_str().unwrap(),
         "--intrinsics",
-        &k.join(","),
+        &intrinsics_arg(&data),
         "--depth",
         depth.to_str().unwrap(),
         "--until",
@@ -416,18 +402,6 @@ fn a_video_is_decoded_tracked_and_posed() {
     let input = report["sources"]["input"].as_str().unwrap();
     assert!(input.starts_with("video "), "{report}");
     assert_eq!(report["posed_frames"], 12, "{stderr}");
-    let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
-    for (i, t) in est.timestamps.iter().enumerate() {
-        assert!((t - i as f64 / 25.0).abs() < 1e-9, "frame {i} at {t}");
-    }
-    let mut gt = Trajectory::read_tum(data.join("groundtruth.txt")).unwrap();
-    gt.timestamps = est.timestamps.clone();
-    let ape = absolute_error(&gt, &est, Alignment::Sim3).unwrap();
-    let path: f64 = gt
-        .poses
-        .windows(2)
-        .map(|w| (w[1].translation - w[0].translation).length())
-        .sum();
-    let ate = 100.0 * ape.translation_stats.rmse / path;
+    let ate = ate_in_frame_order(&data, &out, 12, 25.0);
     assert!(ate < 2.0, "ATE {ate} % of the path from the video");
 }

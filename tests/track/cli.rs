@@ -2,16 +2,21 @@
 
 use super::*;
 
+/// An offline TAPIR checkpoint with the official names and shapes, seeded.
+fn write_tapir(path: &Path, seed: u64) {
+    synthetic::write_checkpoint(
+        path,
+        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
+        seed,
+    )
+    .unwrap();
+}
+
 #[test]
 fn track_command_writes_every_output_and_reuses_them() {
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("tapir.safetensors");
-    synthetic::write_checkpoint(
-        &weights,
-        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
-        SEED,
-    )
-    .unwrap();
+    write_tapir(&weights, SEED);
     let frames = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tapir/orbit_256x256");
     let out = dir.path().join("out");
     let run = || {
@@ -129,12 +134,7 @@ fn track_command_writes_every_output_and_reuses_them() {
         !again(&["--num-points", "21", "--seed", "5", "--overwrite"]),
         "--overwrite reused"
     );
-    synthetic::write_checkpoint(
-        &weights,
-        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
-        SEED + 1,
-    )
-    .unwrap();
+    write_tapir(&weights, SEED + 1);
     assert!(
         !again(&["--num-points", "21", "--seed", "5"]),
         "a replaced checkpoint reused"
@@ -248,12 +248,7 @@ fn track_command_protects_its_inputs() {
 fn track_command_variant_grid_and_torch_sampling_reach_the_tracker() {
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("tapir.safetensors");
-    synthetic::write_checkpoint(
-        &weights,
-        &TapirConfig::new(TapirVariant::Tapir, Temporal::Offline).tensors(),
-        SEED,
-    )
-    .unwrap();
+    write_tapir(&weights, SEED);
     let frames = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/tapir/forward_192x320");
     let run = |out: &Path, extra: &[&str]| {
         std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
@@ -304,10 +299,6 @@ fn track_command_variant_grid_and_torch_sampling_reach_the_tracker() {
     let torch = library(PatchSampling::TorchHeightOnly);
     assert_eq!(written, torch.tracks, "tracks.npy vs the torch sampling");
     let raster = library(PatchSampling::Raster);
-    let moved = written
-        .iter()
-        .zip(&raster.tracks)
-        .map(|(a, b)| (a - b).abs())
-        .fold(0.0f32, f32::max);
+    let moved = max_diff(&written, &raster.tracks);
     assert!(moved > 1e-3, "the sampling made no difference ({moved} px)");
 }

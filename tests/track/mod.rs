@@ -24,7 +24,7 @@ use splatting_tapir::track::{
 
 use splatting_tapir::geometry::ImageSize;
 
-use crate::common::{assert_close, ctx};
+use crate::common::{assert_close, ctx, max_diff};
 
 /// The seed of tools/tapir_fixtures.py.
 pub(crate) const SEED: u64 = 20241215;
@@ -130,15 +130,6 @@ pub(super) fn meta(name: &str) -> Meta {
             .collect(),
         softmax_temperature: v["softmax_temperature"].as_f64().unwrap() as f32,
     }
-}
-
-/// Largest |a - b|.
-pub(super) fn max_diff(a: &[f32], b: &[f32]) -> f32 {
-    assert_eq!(a.len(), b.len());
-    a.iter()
-        .zip(b)
-        .map(|(x, y)| (x - y).abs())
-        .fold(0.0, f32::max)
 }
 
 /// Deterministic values in [-1, 1) for kernel tests.
