@@ -268,7 +268,7 @@ fn print_report(report: &RunReport, out: &Path) {
     }
     if let Some((p, s)) = report.splat_quality {
         println!(
-            "splats: {} ; held-out PSNR {p:.2} dB, SSIM {s:.4}",
+            "splats: {}, held-out PSNR {p:.2} dB, SSIM {s:.4}",
             report.splats
         );
     }
