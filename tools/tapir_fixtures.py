@@ -43,6 +43,24 @@ OUT = os.path.join(HERE, "..", "tests", "fixtures", "tapir")
 SEED = 20241215
 
 
+# The `motion` initialisation (tools/tapir_jax_fixtures.py; `motion_checkpoint` in the Rust
+# tests): the standard seeded values, with the cost-volume regression convs made non-negative
+# (the heatmap then rises with feature similarity instead of wherever random signs put it) and
+# the mixer's output layer scaled down (refinement then nudges tracks instead of scattering them).
+MOTION_ABS = ("torch_cost_volume_track_mods.hid1.weight", "torch_cost_volume_track_mods.hid2.weight")
+MOTION_SCALED = ("torch_pips_mixer.linear_1.weight", "torch_pips_mixer.linear_1.bias")
+MOTION_SCALE = np.float32(0.1)
+
+
+def motion_values(name, shape):
+    v = synthetic.values(name, shape, SEED)
+    if name in MOTION_ABS:
+        v = np.abs(v)
+    if name in MOTION_SCALED:
+        v = v * MOTION_SCALE
+    return v.astype(np.float32)
+
+
 def load_video(folder):
     names = sorted(os.listdir(folder))
     frames = [np.asarray(Image.open(os.path.join(folder, n)).convert("RGB")) for n in names]

@@ -1,6 +1,7 @@
 // Resampling with PyTorch's exact index conventions: bilinear and bicubic
 // interpolation (F.interpolate), grid_sample (bilinear, zeros/border
-// padding) and 2x2 average pooling. Tensors are NCHW.
+// padding) and 2x2 average pooling; and jax.image.resize's antialiased
+// bilinear. Tensors are NCHW.
 //#include "common/grid.wgsl"
 
 override WG: u32 = 256u;
@@ -79,6 +80,60 @@ fn bilinear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     let v10 = src[base + y1 * rp.in_w + x0];
     let v11 = src[base + y1 * rp.in_w + x1];
     dst[i] = (1.0 - ly) * ((1.0 - lx) * v00 + lx * v01) + ly * ((1.0 - lx) * v10 + lx * v11);
+}
+
+// jax.image.resize(method="bilinear") along one axis: the taps and weight sum
+// of a triangle filter centred on the output pixel's source position,
+// widened by the shrink factor when shrinking (antialiasing; enlarging stays
+// plain bilinear), over the input pixels that exist. JAX normalises by that
+// sum, which is what replaces clamping at the borders.
+struct Taps {
+    first: i32,
+    last: i32,
+    centre: f32,
+    width: f32,
+}
+
+fn triangle_taps(dst_i: u32, in_size: u32, scale: f32) -> Taps {
+    let centre = (f32(dst_i) + 0.5) * scale - 0.5;
+    let width = max(scale, 1.0);
+    let first = max(i32(ceil(centre - width)), 0);
+    let last = min(i32(floor(centre + width)), i32(in_size) - 1);
+    return Taps(first, last, centre, width);
+}
+
+fn triangle(t: Taps, i: i32) -> f32 {
+    return max(0.0, 1.0 - abs(t.centre - f32(i)) / t.width);
+}
+
+@compute @workgroup_size(WG)
+fn antialiased(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let i = linear_id(gid, nwg, WG);
+    if i >= rp.planes * rp.rows * rp.out_w {
+        return;
+    }
+    let ox = i % rp.out_w;
+    let oy = rp.row0 + (i / rp.out_w) % rp.rows;
+    let plane = i / (rp.out_w * rp.rows);
+    let ty = triangle_taps(oy, rp.in_h, rp.scale_h);
+    let tx = triangle_taps(ox, rp.in_w, rp.scale_w);
+    var wx_sum = 0.0;
+    for (var c = tx.first; c <= tx.last; c++) {
+        wx_sum += triangle(tx, c);
+    }
+    let base = plane * rp.in_h * rp.in_w;
+    var acc = 0.0;
+    var wy_sum = 0.0;
+    for (var r = ty.first; r <= ty.last; r++) {
+        let wy = triangle(ty, r);
+        var row = 0.0;
+        for (var c = tx.first; c <= tx.last; c++) {
+            row += triangle(tx, c) * src[base + u32(r) * rp.in_w + u32(c)];
+        }
+        acc += wy * row;
+        wy_sum += wy;
+    }
+    dst[i] = acc / (wy_sum * wx_sum);
 }
 
 // Keys' cubic convolution weights with A = -0.75 (ATen's upsample_bicubic2d).

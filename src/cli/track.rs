@@ -15,8 +15,8 @@ use splatting_tapir::seeded::fnv1a_bytes;
 use splatting_tapir::track::klt::{Klt, KltOptions};
 use splatting_tapir::track::overlay::{self, OverlayStyle};
 use splatting_tapir::track::{
-    check_queries, encode_queries, files, read_queries, Clip, PatchSampling, Query, QuerySpec,
-    Tapir, TapirVariant, Temporal, TrackOptions, Tracker, Tracks, VisibleTracks,
+    check_queries, encode_queries, files, read_queries, Clip, FrameResize, PatchSampling, Query,
+    QuerySpec, Tapir, TapirVariant, Temporal, TrackOptions, Tracker, Tracks, VisibleTracks,
 };
 
 /// The networks, as the command line names them.
@@ -82,15 +82,16 @@ pub struct TrackArgs {
     /// uniformly at random.
     #[arg(long)]
     grid: bool,
-    /// Softmax temperature of the cost volume: 20 is the torch code's default and what
-    /// TAPIR was trained with; the JAX BootsTAPIR config uses 10.
-    #[arg(long, default_value_t = 20.0)]
-    temperature: f32,
+    /// Softmax temperature of the cost volume (default: the checkpoint's training config,
+    /// 20 for TAPIR and 10 for BootsTAPIR; tapnet's torch port uses 20 for both).
+    #[arg(long)]
+    temperature: Option<f32>,
     /// Queries per chunk (results do not depend on it; memory does).
     #[arg(long, default_value_t = 64)]
     chunk: usize,
-    /// Sample correlation patches as the torch port does (x normalised by the grid height;
-    /// differs from the JAX model on non-square inputs).
+    /// tapnet torch port's conventions instead of the JAX model's: correlation patches with x
+    /// normalised by the grid height, and frames resized without antialiasing (both differ
+    /// from JAX on non-square inputs, where the checkpoints were trained).
     #[arg(long)]
     torch_sampling: bool,
     /// A folder of frames (natural order) or a video (needs ffmpeg).
@@ -293,13 +294,20 @@ fn compute(
 ) -> anyhow::Result<Tracks> {
     let weights = a.weights.as_ref().context("--weights")?;
     let mut model = Tapir::load(ctx, weights, variant, Temporal::Offline)?;
-    model.config_mut().softmax_temperature = a.temperature;
+    if let Some(t) = a.temperature {
+        model.config_mut().softmax_temperature = t;
+    }
     let options = TrackOptions {
         query_chunk_size: a.chunk,
         sampling: if a.torch_sampling {
             PatchSampling::TorchHeightOnly
         } else {
             PatchSampling::Raster
+        },
+        resize: if a.torch_sampling {
+            FrameResize::Torch
+        } else {
+            FrameResize::Jax
         },
         ..TrackOptions::default()
     };

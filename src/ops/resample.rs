@@ -1,5 +1,6 @@
 //! Interpolation with PyTorch's conventions: `F.interpolate` (bilinear,
-//! bicubic), `F.grid_sample` (bilinear) and 2x2 average pooling. NCHW.
+//! bicubic), `F.grid_sample` (bilinear) and 2x2 average pooling; and JAX's
+//! antialiased `jax.image.resize(method="bilinear")`. NCHW.
 
 use bytemuck::{Pod, Zeroable};
 
@@ -46,6 +47,7 @@ struct GridParams {
 
 crate::kernel_entry!(static BILINEAR: ResizeParams = SHADER, "bilinear";);
 crate::kernel_entry!(static BICUBIC: ResizeParams = SHADER, "bicubic";);
+crate::kernel_entry!(static ANTIALIASED: ResizeParams = SHADER, "antialiased";);
 crate::kernel_entry!(static AVG_POOL2: ResizeParams = SHADER, "avg_pool2";);
 crate::kernel_entry!(static GRID_SAMPLE: GridParams = SHADER, "grid_sample";);
 crate::kernel_entry!(static SAMPLE_POINTS: PointParams = SHADER, "sample_points";);
@@ -64,6 +66,11 @@ pub enum ResizeMode {
     Bilinear,
     /// `mode="bicubic"` (A = -0.75, clamped taps).
     Bicubic,
+    /// `jax.image.resize(method="bilinear")` (antialias on, JAX's default): a
+    /// triangle filter widened by the shrink factor when shrinking, so every
+    /// input pixel contributes; identical to [`ResizeMode::Bilinear`] when
+    /// enlarging. `align_corners` and `scale_factor` do not apply.
+    Antialiased,
 }
 
 /// `F.interpolate(x, size=(out_h, out_w), mode, align_corners)`.
@@ -90,6 +97,16 @@ impl Resize {
             mode: ResizeMode::Bilinear,
             out,
             align_corners,
+            scale_factor: None,
+        }
+    }
+
+    /// JAX's antialiased bilinear to a size.
+    pub fn antialiased(out: (usize, usize)) -> Self {
+        Self {
+            mode: ResizeMode::Antialiased,
+            out,
+            align_corners: false,
             scale_factor: None,
         }
     }
@@ -161,17 +178,22 @@ impl Resize {
         let entry = match self.mode {
             ResizeMode::Bilinear => &BILINEAR,
             ResizeMode::Bicubic => &BICUBIC,
+            ResizeMode::Antialiased => &ANTIALIASED,
         };
         let spec = entry.kernel().with("WG", WG);
         launch(ctx, &spec, &p, &[x, &y], grid_1d(ctx, y.numel(), WG))?;
         Ok(y)
     }
 
-    /// CPU reference, a direct transcription of ATen's upsample kernels in f64.
+    /// CPU reference, a direct transcription of ATen's upsample kernels (and
+    /// of JAX's `compute_weight_mat` for [`ResizeMode::Antialiased`]) in f64.
     pub fn reference(&self, x: &HostTensor) -> HostTensor {
         let (planes, h, w) = nchw("resize", &x.shape).expect("NCHW");
         let p = self.params(planes, h, w).expect("valid sizes");
         let (oh, ow) = self.out;
+        if self.mode == ResizeMode::Antialiased {
+            return antialiased_reference(x, (h, w), self.out);
+        }
         let cubic = self.mode == ResizeMode::Bicubic;
         let src = |d: usize, out: usize, inp: usize, scale: f32| -> f64 {
             if self.align_corners {
@@ -227,6 +249,47 @@ impl Resize {
         }
         HostTensor::new(&[x.shape[0], x.shape[1], oh, ow], out)
     }
+}
+
+/// JAX's weight matrix of one axis, `[out][in]`: the triangle kernel at
+/// `|sample - i| / max(in/out, 1)`, each row normalised to sum 1.
+fn triangle_weights(inp: usize, out: usize) -> Vec<Vec<f64>> {
+    let inv_scale = inp as f64 / out as f64;
+    let width = inv_scale.max(1.0);
+    (0..out)
+        .map(|o| {
+            let sample = (o as f64 + 0.5) * inv_scale - 0.5;
+            let w: Vec<f64> = (0..inp)
+                .map(|i| (1.0 - (sample - i as f64).abs() / width).max(0.0))
+                .collect();
+            let sum: f64 = w.iter().sum();
+            w.iter().map(|v| v / sum).collect()
+        })
+        .collect()
+}
+
+fn antialiased_reference(
+    x: &HostTensor,
+    (h, w): (usize, usize),
+    (oh, ow): (usize, usize),
+) -> HostTensor {
+    let (wy, wx) = (triangle_weights(h, oh), triangle_weights(w, ow));
+    let mut out = Vec::with_capacity(x.data.len() / (h * w) * oh * ow);
+    for img in x.data.chunks(h * w) {
+        for ry in &wy {
+            for rx in &wx {
+                let mut acc = 0.0;
+                for (yy, &a) in ry.iter().enumerate() {
+                    if a != 0.0 {
+                        let row = &img[yy * w..(yy + 1) * w];
+                        acc += a * rx.iter().zip(row).map(|(b, &v)| b * v as f64).sum::<f64>();
+                    }
+                }
+                out.push(acc as f32);
+            }
+        }
+    }
+    HostTensor::new(&[x.shape[0], x.shape[1], oh, ow], out)
 }
 
 fn cubic_weights(t: f64) -> [f64; 4] {

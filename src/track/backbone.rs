@@ -9,6 +9,19 @@ use crate::ops::{
     Permute, Resize, SamplePoints, Unary,
 };
 
+/// How frames are brought to a feature resolution other than their own.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum FrameResize {
+    /// `jax.image.resize(method="bilinear")`, antialiased when shrinking: the
+    /// JAX model the checkpoints were trained with.
+    #[default]
+    Jax,
+    /// tapnet torch's `F.interpolate(mode="bilinear")`, which does not
+    /// antialias: differs from JAX wherever a side shrinks (a 320-wide video
+    /// going to 256). Only for reproducing the torch code.
+    Torch,
+}
+
 struct Block {
     stride: usize,
     projection: Option<Tensor>,
@@ -104,19 +117,24 @@ impl Backbone {
     }
 
     /// Feature grids of frames `[F, 3, H, W]` in [-1, 1], computed at
-    /// `resolution` (bilinear resize first when it differs; both sides
+    /// `resolution` (resized first by `resize` when it differs; both sides
     /// multiples of 8).
     pub fn forward(
         &self,
         ctx: &GpuContext,
         frames: &Tensor,
         resolution: (usize, usize),
+        resize: FrameResize,
     ) -> GpuResult<FeatureGrids> {
         let s = frames.shape();
         let x = if (s[2], s[3]) == resolution {
             frames.clone()
         } else {
-            Resize::bilinear(resolution, false).forward(ctx, frames)?
+            match resize {
+                FrameResize::Jax => Resize::antialiased(resolution),
+                FrameResize::Torch => Resize::bilinear(resolution, false),
+            }
+            .forward(ctx, frames)?
         };
         // JAX SAME padding of the 7x7 stride-2 conv: (top 2, bottom 4, left 2, right 4).
         let conv = Conv2d {

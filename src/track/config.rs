@@ -60,8 +60,11 @@ pub struct TapirConfig {
     /// shapes are the same as offline, so this cannot be detected: it is the
     /// caller's choice and must match the checkpoint.
     pub causal: bool,
-    /// Sharpness of the cost-volume soft-argmax: the torch reference
-    /// defaults to 20 (the JAX BootsTAPIR config uses 10).
+    /// Sharpness of the cost-volume soft-argmax. The defaults are the JAX
+    /// training configs the checkpoints come from: 20 for TAPIR
+    /// (configs/tapir_config.py), 10 for BootsTAPIR
+    /// (configs/tapir_bootstrap_config.py, and tapnet's JAX colabs); tapnet's
+    /// torch port defaults to 20 for both.
     pub softmax_temperature: f32,
     /// Refinement iterations per resolution.
     pub pips_iterations: usize,
@@ -90,7 +93,10 @@ impl TapirConfig {
         Self {
             variant,
             causal: temporal == Temporal::Causal,
-            softmax_temperature: 20.0,
+            softmax_temperature: match variant {
+                TapirVariant::Tapir => 20.0,
+                TapirVariant::BootsTapir => 10.0,
+            },
             pips_iterations: 4,
             patch_size: 7,
             mixer_hidden: 512,

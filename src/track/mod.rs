@@ -21,7 +21,7 @@ pub mod points;
 pub mod refine;
 pub mod tracker;
 
-pub use backbone::{Backbone, FeatureGrids};
+pub use backbone::{Backbone, FeatureGrids, FrameResize};
 pub use config::{TapirConfig, TapirVariant, Temporal, TrackError};
 pub use online::OnlineTracker;
 pub use points::{

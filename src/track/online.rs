@@ -4,7 +4,7 @@
 
 use image::RgbImage;
 
-use super::backbone::FeatureGrids;
+use super::backbone::{FeatureGrids, FrameResize};
 use super::config::TrackError;
 use super::cost_volume::SoftArgmax;
 use super::refine::{tile_queries, update, CausalState, MixerInput, TrackState, FEATURE};
@@ -36,6 +36,7 @@ pub struct OnlineTracker<'m> {
     unique: Vec<(usize, usize)>,
     level_of: Vec<usize>,
     input: MixerInput,
+    resize: FrameResize,
     chunks: Vec<Chunk>,
     points: usize,
     seen: usize,
@@ -79,7 +80,7 @@ impl<'m> OnlineTracker<'m> {
             .iter()
             .map(|r| unique.iter().position(|u| u == r).expect("listed"))
             .collect();
-        let per_level = query_features(ctx, model, &unique, query_frame, points)?;
+        let per_level = query_features(ctx, model, &unique, options.resize, query_frame, points)?;
         let iterations = cfg.pips_iterations * (resolutions.len() - 1);
         let chunk = options.query_chunk_size.max(1);
         let mut chunks = Vec::new();
@@ -115,6 +116,7 @@ impl<'m> OnlineTracker<'m> {
                 initial,
                 sampling: options.sampling,
             },
+            resize: options.resize,
             chunks,
             points: points.len(),
             seen: 0,
@@ -141,7 +143,7 @@ impl<'m> OnlineTracker<'m> {
             )));
         }
         let points: Vec<[f32; 2]> = updates.iter().map(|&(_, p)| p).collect();
-        let per_level = query_features(ctx, self.model, &self.unique, frame, &points)?;
+        let per_level = query_features(ctx, self.model, &self.unique, self.resize, frame, &points)?;
         let host = per_level
             .iter()
             .map(|(hi, lo)| Ok((hi.to_vec(ctx)?, lo.to_vec(ctx)?)))
@@ -187,10 +189,10 @@ impl<'m> OnlineTracker<'m> {
         let clip = Clip::new(vec![frame.clone()])?;
         let mut levels: Vec<(FeatureGrids, Option<Tensor>)> = Vec::new();
         for &r in &self.unique {
-            let grids = self
-                .model
-                .backbone
-                .forward(ctx, &clip.upload(ctx, 0..1)?, r)?;
+            let grids =
+                self.model
+                    .backbone
+                    .forward(ctx, &clip.upload(ctx, 0..1)?, r, self.resize)?;
             let pooled = (cfg.pyramid_level() > 0)
                 .then(|| pool(ctx, &grids.lowres))
                 .transpose()?;
@@ -279,6 +281,7 @@ fn query_features(
     ctx: &GpuContext,
     model: &Tapir,
     unique: &[(usize, usize)],
+    resize: FrameResize,
     frame: &RgbImage,
     points: &[[f32; 2]],
 ) -> Result<Vec<(Tensor, Tensor)>, TrackError> {
@@ -287,7 +290,9 @@ fn query_features(
     let queries: Vec<[f32; 3]> = points.iter().map(|&[y, x]| [0.0, y, x]).collect();
     let mut per_level = Vec::new();
     for &r in unique {
-        let grids = model.backbone.forward(ctx, &clip.upload(ctx, 0..1)?, r)?;
+        let grids = model
+            .backbone
+            .forward(ctx, &clip.upload(ctx, 0..1)?, r, resize)?;
         let (lo, hi) = grids.sample(ctx, &queries, size)?;
         per_level.push((
             hi.reshape(&[points.len(), 128])?,

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use image::RgbImage;
 
-use super::backbone::{Backbone, FeatureGrids};
+use super::backbone::{Backbone, FeatureGrids, FrameResize};
 use super::config::{TapirConfig, TapirVariant, Temporal, TrackError};
 use super::cost_volume::{CostVolumeHead, SoftArgmax};
 use super::points::Query;
@@ -213,6 +213,8 @@ pub struct TrackOptions {
     pub refinement_resolutions: Option<Vec<(usize, usize)>>,
     /// Patch coordinate convention (see [`PatchSampling`]).
     pub sampling: PatchSampling,
+    /// How frames are resized to each feature resolution (see [`FrameResize`]).
+    pub resize: FrameResize,
     /// At most this many frames per backbone pass and grid slab (`None`:
     /// as many as the binding limit allows). Results do not depend on it.
     pub max_slab_frames: Option<usize>,
@@ -239,6 +241,7 @@ impl Default for TrackOptions {
             query_chunk_size: 64,
             refinement_resolutions: None,
             sampling: PatchSampling::Raster,
+            resize: FrameResize::Jax,
             max_slab_frames: None,
             profile: false,
         }
@@ -599,7 +602,10 @@ impl<'m> Tracker<'m> {
         for frame0 in (0..self.frames).step_by(slab_frames) {
             let f = slab_frames.min(self.frames - frame0);
             let frames = clip.upload(ctx, frame0..frame0 + f)?;
-            let grids = self.model.backbone.forward(ctx, &frames, resolution)?;
+            let grids =
+                self.model
+                    .backbone
+                    .forward(ctx, &frames, resolution, self.options.resize)?;
             let pooled = (self.model.config.pyramid_level() > 0)
                 .then(|| pool(ctx, &grids.lowres))
                 .transpose()?;

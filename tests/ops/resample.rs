@@ -27,6 +27,56 @@ fn bilinear_align_corners_both_ways() {
 }
 
 #[test]
+fn antialiased_resize_is_jaxs_triangle_filter() {
+    let c = ctx();
+    // Shrinking 4 -> 2 widens the triangle to 2 input pixels: output 0 sits
+    // at input 0.5 and weighs inputs 0, 1, 2 by 0.75, 0.75, 0.25 (input -1
+    // does not exist, so the weights are normalised by 1.75), as
+    // jax.image.resize(method="bilinear") computes them.
+    let row = HostTensor::new(&[1, 1, 1, 4], vec![1.0, 2.0, 4.0, 8.0]);
+    let op = Resize::antialiased((1, 2));
+    let want = [
+        (0.75 * 1.0 + 0.75 * 2.0 + 0.25 * 4.0) / 1.75,
+        (0.25 * 2.0 + 0.75 * 4.0 + 0.75 * 8.0) / 1.75,
+    ];
+    let got = op.reference(&row);
+    for (g, w) in got.data.iter().zip(want) {
+        assert!((g - w).abs() < 1e-6, "{got:?} vs {want:?}");
+    }
+    assert!(
+        (got.data[0] - 1.5).abs() > 0.1,
+        "the same as plain bilinear"
+    );
+    let x = random(&[2, 3, 37, 50], 12);
+    let gx = x.to_gpu(c).unwrap();
+    // Shrinking by non-integer factors, by more than 2, enlarging (plain
+    // bilinear there), and one side each way.
+    for out in [(16, 16), (29, 40), (5, 7), (74, 101), (64, 20), (37, 50)] {
+        let op = Resize::antialiased(out);
+        assert_close(
+            &gpu(&op.forward(c, &gx).unwrap()),
+            &op.reference(&x),
+            TOL,
+            &format!("{op:?}"),
+        );
+    }
+    assert_close(
+        &Resize::antialiased((74, 101)).reference(&x),
+        &Resize::bilinear((74, 101), false).reference(&x),
+        1e-5,
+        "enlarging is bilinear",
+    );
+    let band = gpu(&Resize::antialiased((29, 40))
+        .forward_rows(c, &gx, 3, 9)
+        .unwrap());
+    let full = Resize::antialiased((29, 40)).reference(&x);
+    let want: Vec<f32> = (0..6)
+        .flat_map(|pl| full.data[(pl * 29 + 3) * 40..(pl * 29 + 12) * 40].to_vec())
+        .collect();
+    assert_close(&band, &HostTensor::new(&[2, 3, 9, 40], want), TOL, "band");
+}
+
+#[test]
 fn row_bands_equal_the_full_resize() {
     let c = ctx();
     let x = random(&[1, 3, 9, 11], 13);

@@ -284,10 +284,11 @@ fn track_command_variant_grid_and_torch_sampling_reach_the_tracker() {
     );
     let mut model = Tapir::load(ctx(), &weights, None, Temporal::Offline).unwrap();
     model.config_mut().softmax_temperature = 20.0;
-    let library = |sampling: PatchSampling| {
+    let library = |sampling: PatchSampling, resize: FrameResize| {
         let options = TrackOptions {
             query_chunk_size: 64,
             sampling,
+            resize,
             ..TrackOptions::default()
         };
         let tracker = Tracker::new(ctx(), &model, 2, clip.size(), options).unwrap();
@@ -296,9 +297,9 @@ fn track_command_variant_grid_and_torch_sampling_reach_the_tracker() {
     let written = splatting_tapir::npy::decode_f32(&std::fs::read(out.join("tracks.npy")).unwrap())
         .unwrap()
         .1;
-    let torch = library(PatchSampling::TorchHeightOnly);
-    assert_eq!(written, torch.tracks, "tracks.npy vs the torch sampling");
-    let raster = library(PatchSampling::Raster);
+    let torch = library(PatchSampling::TorchHeightOnly, FrameResize::Torch);
+    assert_eq!(written, torch.tracks, "tracks.npy vs the torch conventions");
+    let raster = library(PatchSampling::Raster, FrameResize::Jax);
     let moved = max_diff(&written, &raster.tracks);
     assert!(moved > 1e-3, "the sampling made no difference ({moved} px)");
 }

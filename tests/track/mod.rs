@@ -17,9 +17,9 @@ use splatting_tapir::ops::HostTensor;
 use splatting_tapir::track::cost_volume::{CostVolumeHead, SoftArgmax};
 use splatting_tapir::track::refine::{MixerInput, TemporalMix, TemporalWeights, TrackState};
 use splatting_tapir::track::{
-    default_resolutions, read_queries, Backbone, Clip, Observation, OnlineTracker, PatchSampling,
-    Query, QuerySpec, Tapir, TapirConfig, TapirVariant, Temporal, TrackError, TrackOptions,
-    Tracker, Tracks, VisibleTracks,
+    default_resolutions, read_queries, Backbone, Clip, FrameResize, Observation, OnlineTracker,
+    PatchSampling, Query, QuerySpec, Tapir, TapirConfig, TapirVariant, Temporal, TrackError,
+    TrackOptions, Tracker, Tracks, VisibleTracks,
 };
 
 use splatting_tapir::geometry::ImageSize;
@@ -105,6 +105,8 @@ pub(super) fn clip(folder: &str) -> Clip {
 
 pub(super) struct Meta {
     frames: String,
+    /// The checkpoint's initialisation: "standard" or "motion" (see [`write_checkpoint`]).
+    init: String,
     resolutions: Vec<(usize, usize)>,
     softmax_temperature: f32,
 }
@@ -117,6 +119,7 @@ pub(super) fn meta(name: &str) -> Meta {
         serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     Meta {
         frames: v["frames"].as_str().unwrap().to_string(),
+        init: v["init"].as_str().unwrap_or("standard").to_string(),
         resolutions: v["resolutions"]
             .as_array()
             .unwrap()
@@ -130,6 +133,43 @@ pub(super) fn meta(name: &str) -> Meta {
             .collect(),
         softmax_temperature: v["softmax_temperature"].as_f64().unwrap() as f32,
     }
+}
+
+/// The fixture's seeded checkpoint of `config`. The "motion" initialisation
+/// is tools/tapir_fixtures.py's `motion_values`: the standard values with
+/// the cost-volume regression convs made non-negative and the mixer's output
+/// layer scaled by 0.1, under which tracks follow the video instead of
+/// collapsing into a corner.
+pub(super) fn write_checkpoint(path: &Path, config: &TapirConfig, init: &str) {
+    const ABS: [&str; 2] = [
+        "torch_cost_volume_track_mods.hid1.weight",
+        "torch_cost_volume_track_mods.hid2.weight",
+    ];
+    const SCALED: [&str; 2] = [
+        "torch_pips_mixer.linear_1.weight",
+        "torch_pips_mixer.linear_1.bias",
+    ];
+    let motion = match init {
+        "standard" => false,
+        "motion" => true,
+        other => panic!("unknown fixture init {other:?}"),
+    };
+    let tensors = config
+        .tensors()
+        .into_iter()
+        .map(|(name, shape)| {
+            let n = shape.iter().product();
+            let mut v = synthetic::Init::standard(&name, &shape).values(&name, SEED, n);
+            if motion && ABS.contains(&name.as_str()) {
+                v.iter_mut().for_each(|x| *x = x.abs());
+            }
+            if motion && SCALED.contains(&name.as_str()) {
+                v.iter_mut().for_each(|x| *x *= 0.1);
+            }
+            (name, (shape, v))
+        })
+        .collect();
+    synthetic::write_f32(path, &tensors).unwrap();
 }
 
 /// Deterministic values in [-1, 1) for kernel tests.

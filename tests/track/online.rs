@@ -22,18 +22,21 @@ fn online_bootstapir_matches_tapnets_live_loop() {
     .err()
     .unwrap();
     assert!(e.to_string().contains("causal"), "{e}");
-    let model = Tapir::load(
+    let mut model = Tapir::load(
         ctx(),
         &path,
         Some(TapirVariant::BootsTapir),
         Temporal::Causal,
     )
     .unwrap();
+    // The torch port's temperature, as the fixture was made.
+    model.config_mut().softmax_temperature = m.softmax_temperature;
     let fx = fixture(name);
     let q = read(&fx, "query_points");
     let points: Vec<[f32; 2]> = q.data.chunks(3).map(|c| [c[1], c[2]]).collect();
     let options = TrackOptions {
         sampling: PatchSampling::TorchHeightOnly,
+        resize: FrameResize::Torch,
         query_chunk_size: 5,
         ..TrackOptions::default()
     };

@@ -34,7 +34,12 @@ fn feature_grids_and_query_features_match_tapnet() {
         let backbone = Backbone::load(ctx(), &weights, &config).unwrap();
         let clip = video(folder, frames);
         let grids = backbone
-            .forward(ctx(), &clip.to_gpu(ctx()).unwrap(), resolution)
+            .forward(
+                ctx(),
+                &clip.to_gpu(ctx()).unwrap(),
+                resolution,
+                FrameResize::Torch,
+            )
             .unwrap();
         let fx = fixture(name);
         for (grid, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
@@ -94,16 +99,28 @@ fn feature_grids_and_query_features_match_tapnet() {
     }
 }
 
+/// The defaults with tapnet torch's frame resize, as the torch fixtures
+/// were made.
+fn torch_resize() -> TrackOptions {
+    TrackOptions {
+        resize: FrameResize::Torch,
+        ..TrackOptions::default()
+    }
+}
+
 /// The whole tracker against tapnet: the cost-volume estimate, every
 /// refinement iteration and the outputs (tracks 0.05 px, logits 1e-2).
 fn tracker_parity(name: &str, variant: TapirVariant, options: TrackOptions) -> Vec<Tracks> {
     let dir = tempfile::tempdir().unwrap();
     let m = meta(name);
-    let mut config = TapirConfig::new(variant, Temporal::Offline);
-    config.softmax_temperature = m.softmax_temperature;
     let path = dir.path().join("model.safetensors");
-    synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
-    let model = Tapir::load(ctx(), &path, Some(variant), Temporal::Offline).unwrap();
+    write_checkpoint(
+        &path,
+        &TapirConfig::new(variant, Temporal::Offline),
+        &m.init,
+    );
+    let mut model = Tapir::load(ctx(), &path, Some(variant), Temporal::Offline).unwrap();
+    model.config_mut().softmax_temperature = m.softmax_temperature;
     let video = clip(&m.frames);
     let fx = fixture(name);
     let q = read(&fx, "query_points");
@@ -146,11 +163,7 @@ fn tracker_parity(name: &str, variant: TapirVariant, options: TrackOptions) -> V
 
 #[test]
 fn tapir_matches_tapnet_at_256() {
-    tracker_parity(
-        "tapir_256x256",
-        TapirVariant::Tapir,
-        TrackOptions::default(),
-    );
+    tracker_parity("tapir_256x256", TapirVariant::Tapir, torch_resize());
 }
 
 #[test]
@@ -165,16 +178,12 @@ fn tapir_matches_tapnet_off_square_in_chunks_and_slabs() {
             query_chunk_size: 7,
             max_slab_frames: Some(4),
             sampling: PatchSampling::TorchHeightOnly,
-            ..TrackOptions::default()
+            ..torch_resize()
         },
     );
     // The default raster sampling against the torch model with its x
     // normalisation corrected.
-    tracker_parity(
-        "tapir_192x320_raster",
-        TapirVariant::Tapir,
-        TrackOptions::default(),
-    );
+    tracker_parity("tapir_192x320_raster", TapirVariant::Tapir, torch_resize());
 }
 
 #[test]
@@ -185,8 +194,64 @@ fn bootstapir_matches_tapnet() {
             TapirVariant::BootsTapir,
             TrackOptions {
                 sampling: PatchSampling::TorchHeightOnly,
-                ..TrackOptions::default()
+                ..torch_resize()
             },
+        );
+    }
+}
+
+#[test]
+fn tapir_follows_a_pan_as_tapnet_jax_does() {
+    // tapnet's JAX model (the checkpoints' own code) on a non-square video
+    // panned by whole feature cells, with weights under which its tracks
+    // follow the pan (tools/tapir_jax_fixtures.py): the default conventions
+    // (raster patch sampling, antialiased resize) against it at 0.05 px, and
+    // the reference checked to track, so the parity is about motion.
+    for (name, variant) in [
+        ("jax_tapir_192x320", TapirVariant::Tapir),
+        ("jax_bootstapir_192x320", TapirVariant::BootsTapir),
+    ] {
+        assert_eq!(
+            TapirConfig::new(variant, Temporal::Offline).softmax_temperature,
+            meta(name).softmax_temperature,
+            "{name}: the default temperature is the JAX config's"
+        );
+        tracker_parity(name, variant, TrackOptions::default());
+        let fx = fixture(name);
+        let q = read(&fx, "query_points").data;
+        let tracks = read(&fx, "tracks").data;
+        let json: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(
+                Path::new(env!("CARGO_MANIFEST_DIR"))
+                    .join(format!("tests/fixtures/tapir/{name}.json")),
+            )
+            .unwrap(),
+        )
+        .unwrap();
+        let pan: Vec<f32> = serde_json::from_value(json["pan_px_per_frame"].clone()).unwrap();
+        let video = clip(&meta(name).frames);
+        let size = (video.size().height as f32, video.size().width as f32);
+        let frames = video.len();
+        assert_eq!(tracks.len(), q.len() / 3 * frames * 2);
+        let (mut scored, mut near, mut still) = (0, 0, 0);
+        for (i, query) in q.chunks(3).enumerate() {
+            for t in 0..frames {
+                let dt = t as f32 - query[0];
+                let (x, y) = (query[2] - dt * pan[1], query[1] - dt * pan[0]);
+                let inside = (0.0..=size.1 - 1.0).contains(&x) && (0.0..=size.0 - 1.0).contains(&y);
+                if dt == 0.0 || !inside {
+                    continue;
+                }
+                let k = (i * frames + t) * 2;
+                scored += 1;
+                near += usize::from((tracks[k] - x).hypot(tracks[k + 1] - y) < 8.0);
+                still += usize::from((query[2] - x).hypot(query[1] - y) < 8.0);
+            }
+        }
+        eprintln!("{name}: {near} of {scored} reference tracks within 8 px of the pan ({still} if they stood still)");
+        assert!(
+            scored >= 40 && near * 10 >= scored * 7 && still * 3 < scored,
+            "{name}: the reference does not follow the pan"
         );
     }
 }
@@ -229,14 +294,7 @@ fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
     let fx = fixture(name);
     let q = read(&fx, "query_points");
     let queries = queries_from_tyx(&q.data);
-    let tracker = Tracker::new(
-        &small,
-        &model,
-        video.len(),
-        video.size(),
-        TrackOptions::default(),
-    )
-    .unwrap();
+    let tracker = Tracker::new(&small, &model, video.len(), video.size(), torch_resize()).unwrap();
     let got = tracker.track(&small, &video, &queries).unwrap();
     let d = max_diff(&got.tracks, &read(&fx, "tracks").data);
     assert!(d <= 0.05, "tracks {d} px off under an 8 MiB binding limit");
