@@ -43,8 +43,8 @@ OUT = os.path.join(HERE, "..", "tests", "fixtures", "tapir")
 SEED = 20241215
 
 
-# The `motion` initialisation (tools/tapir_jax_fixtures.py; `motion_checkpoint` in the Rust
-# tests): the standard seeded values, with the cost-volume regression convs made non-negative
+# The `motion` initialisation (tools/tapir_jax_fixtures.py; `write_checkpoint(.., "motion")` in
+# tests/track/mod.rs): the standard seeded values, with the cost-volume regression convs made non-negative
 # (the heatmap then rises with feature similarity instead of wherever random signs put it) and
 # the mixer's output layer scaled down (refinement then nudges tracks instead of scattering them).
 MOTION_ABS = ("torch_cost_volume_track_mods.hid1.weight", "torch_cost_volume_track_mods.hid2.weight")

@@ -131,10 +131,11 @@ pub struct RunArgs {
     #[arg(long, default_value_t = 1.0, value_parser = super::splat::parse_weight)]
     depth_loss: f32,
     /// SIM-Sync's view graph: partners per frame (0: every pair sharing enough tracks).
-    #[arg(long, default_value_t = 8)]
+    #[arg(long, default_value_t = 16)]
     neighbours: usize,
-    /// GNC's noise bound, the largest residual of an inlier in the depth's units
-    /// (default: 1 cm for sensor depth, 3 % of the median depth otherwise).
+    /// GNC's noise bound, the largest residual of an inlier in the depth's units, fixed
+    /// (default: estimated from the run's own residuals, at most 1 cm for sensor depth and
+    /// 3 % of the median depth otherwise).
     #[arg(long)]
     noise_bound: Option<f64>,
     /// Bundle-adjust SIM-Sync's poses on the tracks' reprojection error: on or off

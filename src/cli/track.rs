@@ -89,9 +89,10 @@ pub struct TrackArgs {
     /// Queries per chunk (results do not depend on it; memory does).
     #[arg(long, default_value_t = 64)]
     chunk: usize,
-    /// tapnet torch port's conventions instead of the JAX model's: correlation patches with x
-    /// normalised by the grid height, and frames resized without antialiasing (both differ
-    /// from JAX on non-square inputs, where the checkpoints were trained).
+    /// tapnet torch port's conventions instead of those of the JAX model the checkpoints were
+    /// trained with: correlation patches with x normalised by the grid height (differs on
+    /// non-square inputs) and frames resized without antialiasing (differs wherever a side
+    /// shrinks to a feature resolution).
     #[arg(long)]
     torch_sampling: bool,
     /// A folder of frames (natural order) or a video (needs ffmpeg).
@@ -186,6 +187,9 @@ fn run_in(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
         "frames": t, "height": size.height, "width": size.width,
         "stride": options.stride, "max_frames": options.max_frames, "temperature": a.temperature,
         "torch_sampling": a.torch_sampling, "variant": format!("{variant:?}"),
+        // 2: frames resized with JAX's antialiasing unless --torch-sampling, BootsTAPIR's
+        // default temperature 10; outputs written before that are recomputed.
+        "conventions": 2,
         "queries_fnv1a": fnv1a_bytes(&encode_queries(&queries)),
     });
     let mut cache = StageCache::open(&a.out, "track", &inputs)?;

@@ -128,8 +128,9 @@ impl Resize {
             return Err(GpuError::shape("resize", format!("{h}x{w} to {oh}x{ow}")));
         }
         let (sh, sw) = match self.scale_factor {
-            Some((fh, fw)) => (1.0 / fh, 1.0 / fw),
-            None => (h as f64 / oh as f64, w as f64 / ow as f64),
+            // JAX's resize maps by the sizes only.
+            Some((fh, fw)) if self.mode != ResizeMode::Antialiased => (1.0 / fh, 1.0 / fw),
+            _ => (h as f64 / oh as f64, w as f64 / ow as f64),
         };
         Ok(ResizeParams {
             planes: planes as u32,

@@ -94,8 +94,9 @@ pub struct RunOptions {
     /// shares enough tracks).
     pub neighbours: Option<usize>,
     /// GNC's noise bound: the largest residual of an inlier, in the depth's
-    /// units (`None`: 1 cm for sensor depth, 3 % of the median lifted depth
-    /// for a model's or a folder's).
+    /// units, fixed. `None`: estimated from the run's own residuals
+    /// ([`GncOptions::estimate_noise`]), at most 1 cm for sensor depth and 3 %
+    /// of the median lifted depth for a model's or a folder's.
     pub noise_bound: Option<f64>,
 }
 
@@ -113,7 +114,7 @@ impl Default for RunOptions {
             eval_every: 8,
             sh_degree: 3,
             depth_loss: 1.0,
-            neighbours: Some(8),
+            neighbours: Some(16),
             noise_bound: None,
         }
     }
@@ -151,6 +152,10 @@ pub struct RunReport {
     pub lift: LiftStats,
     /// SIM-Sync's certificate: smallest eigenvalue, duality gap, certified.
     pub certificate: Option<(f64, f64, bool)>,
+    /// GNC in the global solve (the chain baseline estimates its own): the
+    /// noise bound used, whether it was estimated, inlier and all
+    /// correspondences.
+    pub gnc: Option<(f64, bool, usize, usize)>,
     /// Frames posed.
     pub posed: usize,
     /// The global solve's errors, when the input has ground truth.
@@ -201,6 +206,8 @@ impl RunReport {
             "lift": {"observations": l.observations, "no_depth": l.no_depth, "too_far": l.too_far,
                      "discontinuity": l.discontinuity, "two_view": l.two_view, "kept": l.kept},
             "certificate": self.certificate.map(|(lm, gap, c)| json!({"lambda_min": lm, "gap": gap, "certified": c})),
+            "gnc": self.gnc.map(|(bound, estimated, inliers, all)| json!({"noise_bound": bound,
+                "estimated": estimated, "inliers": inliers, "correspondences": all})),
             "posed_frames": self.posed,
             "poses": errors(&self.errors),
             "chain_baseline": errors(&self.chain),
@@ -357,13 +364,17 @@ fn run_in(
         DepthChoice::Sensor => 0.01,
         _ => 0.03 * median_depth(&observations),
     });
+    let gnc = GncOptions {
+        estimate_noise: options.noise_bound.is_none(),
+        ..GncOptions::new(noise_bound)
+    };
     let config = |window: Option<usize>, neighbours: Option<usize>| SimSyncConfig {
         graph: GraphConfig {
             min_shared_tracks: 12,
             temporal_window: window,
             max_neighbours: neighbours,
         },
-        gnc: Some(GncOptions::new(noise_bound)),
+        gnc: Some(gnc),
         // Frames that share too few tracks with the rest are left unposed
         // (and named) rather than failing the run.
         disconnected: DisconnectedPolicy::PerComponent,
@@ -393,6 +404,10 @@ fn run_in(
         ));
     }
     let rec = &rec;
+    report.gnc = rec
+        .report
+        .gnc
+        .map(|g| (g.noise_bound, g.estimated, g.inliers, g.correspondences));
     let cert = &rec.report.certificate;
     report.certificate = Some((
         cert.lambda_min,
@@ -487,13 +502,23 @@ fn run_in(
         }
     }
     log(&format!(
-        "poses: {} of {t} frames, certificate λ_min {:.2e} ({}), GNC noise bound {noise_bound:.4}{}",
+        "poses: {} of {t} frames, certificate λ_min {:.2e} ({}), GNC noise bound {}{}",
         report.posed,
         cert.lambda_min,
         if cert.certified {
             "certified"
         } else {
             "not certified"
+        },
+        match report.gnc {
+            Some((bound, true, inliers, all)) => format!(
+                "{bound:.4} (estimated from the residuals, at most {noise_bound:.4}; {inliers} of \
+                 {all} correspondences kept)"
+            ),
+            Some((bound, false, inliers, all)) => {
+                format!("{bound:.4} ({inliers} of {all} correspondences kept)")
+            }
+            None => format!("{noise_bound:.4}"),
         },
         report
             .errors

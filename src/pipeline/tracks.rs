@@ -155,7 +155,10 @@ pub fn track_stage(
         TrackerChoice::Klt => serde_json::json!("klt"),
         TrackerChoice::Tapir { weights, variant } => {
             options.tracker.check()?;
-            serde_json::json!({"weights": file_identity(weights), "variant": format!("{variant:?}")})
+            // "conventions" 2: frames resized with JAX's antialiasing and BootsTAPIR at its
+            // training temperature 10; tracks cached before that are not reused.
+            serde_json::json!({"weights": file_identity(weights), "variant": format!("{variant:?}"),
+                               "conventions": 2})
         }
     };
     let mut model: Option<Tapir> = None;

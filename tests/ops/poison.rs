@@ -125,6 +125,14 @@ fn ops() -> Vec<(&'static str, bool, Op)> {
             }),
         ),
         (
+            "resize antialiased",
+            false,
+            Box::new(move |c, x| {
+                let s = x.shape().to_vec();
+                Resize::antialiased((s[0].div_ceil(2), s[1].div_ceil(3))).forward(c, &as4(x)?)
+            }),
+        ),
+        (
             "avg pool 2",
             false,
             Box::new(move |c, x| AvgPool2.forward(c, &as4(x)?)),

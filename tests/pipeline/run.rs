@@ -152,6 +152,9 @@ fn frames_with_given_intrinsics_and_a_depth_folder_track_in_linked_chunks() {
     assert!(stderr.contains("intrinsics: --intrinsics"), "{stderr}");
     assert!(stderr.contains("metric maps from"), "{stderr}");
     let report = read_report(&out);
+    // A bound given is used as it is.
+    assert_eq!(report["gnc"]["noise_bound"], 0.01, "{report}");
+    assert_eq!(report["gnc"]["estimated"], false, "{report}");
     // [0, 6), [4, 10), [8, 14), [12, 16).
     assert_eq!(report["tracks"]["chunks"], 4, "{report}");
     assert!(
@@ -215,6 +218,12 @@ fn the_global_solve_beats_the_chain_and_unreachable_frames_are_named() {
     let global = report["poses"]["ate_rmse_m"].as_f64().unwrap();
     let chain = report["chain_baseline"]["ate_rmse_m"].as_f64().unwrap();
     assert!(global < chain, "global ATE {global} m, chain {chain} m");
+    // No --noise-bound: GNC's bound is estimated, under the sensor's 1 cm.
+    let gnc = &report["gnc"];
+    let bound = gnc["noise_bound"].as_f64().unwrap();
+    assert_eq!(gnc["estimated"], true, "{report}");
+    assert!((0.001..=0.01).contains(&bound), "{report}");
+    assert!(gnc["inliers"].as_u64().unwrap() < gnc["correspondences"].as_u64().unwrap());
     // The last three frames blank: no track reaches them.
     let mut rgb: Vec<_> = std::fs::read_dir(data.join("rgb"))
         .unwrap()

@@ -269,6 +269,83 @@ fn simsync_staircase_matches_clarabel_windowed_with_scale_regularisation() {
 }
 
 #[test]
+fn simsync_gnc_estimates_its_noise_bound() {
+    // 2 mm noise, and 20 % of the second observations off by 2 to 4 cm: within a loose
+    // 5 cm bound, so a fixed bound keeps them, but far outside the estimate. A residual is
+    // the difference of two noisy points (sigma sqrt 2 per axis, median norm 2.2 sigma, more
+    // where a frame's scale is above 1), so the estimate should land near 3 x 2.2 x 2 mm =
+    // 13 mm or a little above (18 mm here).
+    let (n, per_pair, sigma) = (8, 30, 0.002);
+    let pairs: Vec<(usize, usize)> = (0..n)
+        .flat_map(|i| (i + 1..n).map(move |j| (i, j)))
+        .collect();
+    let m = pairs.len() * per_pair;
+    let mut s = scene(n, m, sigma, 11, |f, k| {
+        let (i, j) = pairs[k / per_pair];
+        f == i || f == j
+    });
+    let mut rng = StdRng::seed_from_u64(12);
+    for k in (0..m).filter(|k| k % 5 == 0) {
+        let (_, j) = pairs[k / per_pair];
+        let idx = s.frames[j]
+            .tracks
+            .iter()
+            .position(|&t| t == k as u32)
+            .unwrap();
+        let dir = gauss3(&mut rng).normalize();
+        s.frames[j].points[idx] += dir * rng.random_range(0.02..0.04);
+    }
+    let solve = |frames: &[FrameObservations], estimate_noise: bool| {
+        let config = SimSyncConfig {
+            graph: GraphConfig {
+                min_shared_tracks: 3,
+                ..GraphConfig::default()
+            },
+            gnc: Some(GncOptions {
+                estimate_noise,
+                ..GncOptions::new(0.05)
+            }),
+            ..SimSyncConfig::default()
+        };
+        synchronize(frames, &config).unwrap().remove(0)
+    };
+    let fixed = solve(&s.frames, false);
+    let estimated = solve(&s.frames, true);
+    let (gf, ge) = (fixed.report.gnc.unwrap(), estimated.report.gnc.unwrap());
+    let (ef, ee) = (
+        max_rotation_error_deg(&fixed.poses, &s.poses),
+        max_rotation_error_deg(&estimated.poses, &s.poses),
+    );
+    eprintln!(
+        "fixed 5 cm: {} of {} kept, {ef:.4} deg; estimated {:.4} m: {} kept, {ee:.4} deg",
+        gf.inliers, gf.correspondences, ge.noise_bound, ge.inliers
+    );
+    assert_eq!(gf.noise_bound, 0.05);
+    assert!(
+        (4.0 * sigma..12.0 * sigma).contains(&ge.noise_bound),
+        "estimated bound {} for {sigma} noise",
+        ge.noise_bound
+    );
+    assert!(
+        gf.inliers > m * 95 / 100,
+        "the loose bound keeps the offsets"
+    );
+    assert!(
+        (ge.inliers as f64) < 0.85 * m as f64 && (ge.inliers as f64) > 0.7 * m as f64,
+        "the estimate rejects the offsets and little else: {} of {m}",
+        ge.inliers
+    );
+    assert!(ee < 0.7 * ef, "estimated {ee} deg vs fixed {ef} deg");
+    // Noise-free data: the estimate stops at a tenth of the bound.
+    let exact = scene(n, m, 0.0, 11, |f, k| {
+        let (i, j) = pairs[k / per_pair];
+        f == i || f == j
+    });
+    let bound = solve(&exact.frames, true).report.gnc.unwrap().noise_bound;
+    assert!((bound - 0.005).abs() < 1e-12, "floor {bound}");
+}
+
+#[test]
 fn simsync_gnc_rejects_outliers() {
     // Each track is shared by exactly one frame pair, so one track is one correspondence.
     let n = 8;

@@ -42,8 +42,16 @@ pub enum GncScope {
 pub struct GncOptions {
     /// Per edge, global, or both.
     pub scope: GncScope,
-    /// Largest normalised residual (lifted-point units) of an inlier correspondence, `cbar`.
+    /// Largest normalised residual (lifted-point units) of an inlier correspondence, `cbar`;
+    /// with [`GncOptions::estimate_noise`], the most it may be.
     pub noise_bound: f64,
+    /// Estimate the bound from the data (not in [`GncScope::Global`]): after a first per-edge pass
+    /// with `noise_bound`, the bound becomes [`ESTIMATED_BOUND_PER_MEDIAN`] times the median
+    /// residual of that pass's inliers, between a tenth of `noise_bound` and `noise_bound`,
+    /// and the edges are run again with it. A fixed bound must be loose enough for the
+    /// noisiest input it may meet; on cleaner data it lets through residuals many times the
+    /// actual noise, which then pull the poses.
+    pub estimate_noise: bool,
     /// Growth factor of `mu` per iteration.
     pub mu_factor: f64,
     /// Iteration limit.
@@ -58,6 +66,7 @@ impl GncOptions {
         Self {
             scope: GncScope::Edges,
             noise_bound,
+            estimate_noise: false,
             mu_factor: 1.4,
             max_iterations: 100,
             binary_tolerance: 1e-6,
@@ -66,7 +75,7 @@ impl GncOptions {
 }
 
 /// What the GNC loop did.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct GncReport {
     /// GNC iterations: the most over edges plus the global ones.
     pub iterations: usize,
@@ -74,7 +83,18 @@ pub struct GncReport {
     pub inliers: usize,
     /// All correspondences.
     pub correspondences: usize,
+    /// The noise bound used: the configured one, or the estimate.
+    pub noise_bound: f64,
+    /// Whether `noise_bound` is the estimate ([`GncOptions::estimate_noise`], and the tighter
+    /// bound kept the view graph connected).
+    pub estimated: bool,
 }
+
+/// The estimated bound over the median inlier residual: 3. For isotropic 3D Gaussian noise
+/// (residual norms chi-distributed with 3 degrees of freedom, median 1.54 σ) that is 4.6 σ;
+/// for noise along the viewing ray only (depth error, median 0.67 σ) 2.0 σ, which keeps 96 %
+/// of the inliers. Between the two lies what lifting with a depth sensor produces.
+pub const ESTIMATED_BOUND_PER_MEDIAN: f64 = 3.0;
 
 /// Final state of the GNC loop.
 pub(crate) struct GncOutcome {
@@ -194,6 +214,30 @@ fn schedule(
     Ok((weights, iterations))
 }
 
+/// The bound [`GncOptions::estimate_noise`] picks from per-edge weights: the median residual
+/// of the inliers under each edge's refitted model, scaled and clamped (`cbar` if no edge kept
+/// any inliers).
+fn estimated_bound(graph: &ViewGraph, weights: &[Vec<f64>], cbar: f64) -> f64 {
+    let mut residuals = Vec::new();
+    for (e, w) in graph.edges.iter().zip(weights) {
+        if let Some(model) = align(&e.correspondences, w) {
+            let r2 = edge_residuals(&e.correspondences, model);
+            residuals.extend(
+                r2.iter()
+                    .zip(w)
+                    .filter(|(_, &wk)| wk > 0.0)
+                    .map(|(r, _)| r.sqrt()),
+            );
+        }
+    }
+    if residuals.is_empty() {
+        return cbar;
+    }
+    let mid = residuals.len() / 2;
+    let median = *residuals.select_nth_unstable_by(mid, f64::total_cmp).1;
+    (ESTIMATED_BOUND_PER_MEDIAN * median).clamp(0.1 * cbar, cbar)
+}
+
 /// Per-edge GNC-TLS: binary weights of one edge (all zero if fewer than 3 inliers remain).
 fn edge_gnc(corr: &[Correspondence], options: &GncOptions) -> (Vec<f64>, usize) {
     let ones = vec![1.0; corr.len()];
@@ -239,15 +283,38 @@ pub(crate) fn gnc(
         .iter()
         .map(|e| vec![1.0; e.correspondences.len()])
         .collect();
+    let mut options = *options;
+    let mut estimated = false;
     if options.scope != GncScope::Global {
-        weights.clear();
-        for e in &graph.edges {
-            let (w, it) = edge_gnc(&e.correspondences, options);
-            weights.push(w);
-            iterations = iterations.max(it);
+        let per_edge = |options: &GncOptions, iterations: &mut usize| -> Vec<Vec<f64>> {
+            graph
+                .edges
+                .iter()
+                .map(|e| {
+                    let (w, it) = edge_gnc(&e.correspondences, options);
+                    *iterations = (*iterations).max(it);
+                    w
+                })
+                .collect()
+        };
+        weights = per_edge(&options, &mut iterations);
+        if options.estimate_noise {
+            let tighter = GncOptions {
+                noise_bound: estimated_bound(graph, &weights, options.noise_bound),
+                ..options
+            };
+            let w = per_edge(&tighter, &mut iterations);
+            // The tighter bound can leave an edge with under 3 inliers; if that cuts the view
+            // graph, the first pass (which kept it whole) stands.
+            if graph.ensure_connected(Some(&w)).is_ok() {
+                weights = w;
+                options = tighter;
+                estimated = true;
+            }
         }
         graph.ensure_connected(Some(&weights))?;
     }
+    let options = &options;
     let mut problem = SyncProblem::with_multipliers(graph, scale_regularisation, Some(&weights))?;
     let mut x = local(&problem, None)?;
     if options.scope != GncScope::Edges {
@@ -273,6 +340,8 @@ pub(crate) fn gnc(
             iterations,
             inliers,
             correspondences,
+            noise_bound: options.noise_bound,
+            estimated,
         },
     })
 }

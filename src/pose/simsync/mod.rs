@@ -27,7 +27,7 @@ use glam::DMat3;
 pub use crate::geometry::Sim3;
 pub use certificate::{certify, Certificate};
 pub use clarabel_ref::ClarabelOptions;
-pub use gnc::{GncOptions, GncReport, GncScope};
+pub use gnc::{GncOptions, GncReport, GncScope, ESTIMATED_BOUND_PER_MEDIAN};
 pub use graph::{Correspondence, Edge, FrameObservations, GraphConfig, GraphSummary, ViewGraph};
 pub use newton::NewtonOptions;
 pub use output::FusedPoint;
