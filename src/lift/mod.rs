@@ -7,6 +7,8 @@
 
 pub mod clean;
 
+use std::borrow::Cow;
+
 use glam::DVec2;
 
 use crate::geometry::camera::sample_depth;
@@ -65,6 +67,26 @@ pub fn lift(
     camera: &Camera,
     options: &LiftOptions,
 ) -> (Vec<FrameObservations>, LiftStats) {
+    let lifted = lift_each(
+        tracks,
+        |f| Ok::<_, std::convert::Infallible>(depths.get(f).map(Cow::Borrowed)),
+        camera,
+        options,
+    );
+    match lifted {
+        Ok(l) => l,
+        Err(never) => match never {},
+    }
+}
+
+/// [`lift`] with each frame's map asked for when its turn comes, so only one
+/// is held at a time (`depth_of(f)`: frame `f`'s map, `None` without one).
+pub fn lift_each<'a, E>(
+    tracks: &VisibleTracks,
+    mut depth_of: impl FnMut(usize) -> Result<Option<Cow<'a, DepthMap>>, E>,
+    camera: &Camera,
+    options: &LiftOptions,
+) -> Result<(Vec<FrameObservations>, LiftStats), E> {
     let mut stats = LiftStats::default();
     // Two-view check first, on the image points: it needs no depth.
     let rejected = match &options.two_view {
@@ -78,7 +100,7 @@ pub fn lift(
             tracks: Vec::new(),
             weights: None,
         };
-        let depth = depths.get(f);
+        let depth = if obs.is_empty() { None } else { depth_of(f)? };
         for (k, o) in obs.iter().enumerate() {
             stats.observations += 1;
             if rejected[f].contains(&k) {
@@ -88,7 +110,7 @@ pub fn lift(
             // Tracks are raster pixels; depth maps and the camera put pixel
             // centres at integers.
             let pixel = DVec2::new(o.x as f64 - 0.5, o.y as f64 - 0.5);
-            let Some(map) = depth else {
+            let Some(map) = depth.as_deref() else {
                 stats.no_depth += 1;
                 continue;
             };
@@ -114,5 +136,5 @@ pub fn lift(
         stats.kept += out.points.len();
         frames.push(out);
     }
-    (frames, stats)
+    Ok((frames, stats))
 }

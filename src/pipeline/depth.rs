@@ -2,7 +2,9 @@
 //! from Depth-Anything (metric or relative), or from a folder of maps
 //! (`splatting-tapir depth`'s `.npy`, or 16-bit PNGs in TUM's millimetre
 //! fifths). Model maps are cached per frame (`stages/depth/<stem>.npy`),
-//! so a killed run resumes at the frame it was on.
+//! so a killed run resumes at the frame it was on. Every map is checked
+//! once and read again from its file when a stage needs it
+//! ([`DepthStageOutput::map`]), so host memory holds one, not the video's.
 //!
 //! Relative maps (Depth-Anything's relative models) are affine-invariant
 //! disparity, `d = a / z + b`. They are turned into depth as `1 / d` and each
@@ -83,18 +85,71 @@ impl DepthChoice {
     }
 }
 
-/// What the depth stage hands on.
+/// A frame's depth map on disk.
+#[derive(Clone, Debug)]
+enum MapFile {
+    /// `.npy` float32 (a model's cache, a folder's), in this unit.
+    Npy(PathBuf, DepthUnit),
+    /// 16-bit PNG at TUM's 5000 per metre (a sensor's, a folder's).
+    Png(PathBuf, DepthUnit),
+}
+
+impl MapFile {
+    fn read(&self) -> Result<DepthMap, PipelineError> {
+        match self {
+            MapFile::Npy(path, unit) => {
+                let bytes =
+                    std::fs::read(path).map_err(|e| err(format!("{}: {e}", path.display())))?;
+                decode_map(&bytes, path, *unit)
+            }
+            MapFile::Png(path, unit) => {
+                let mut m =
+                    DepthMap::read_png(path, crate::datasets::tum::DEPTH_SCALE).map_err(err)?;
+                m.unit = *unit;
+                Ok(m)
+            }
+        }
+    }
+
+    fn path(&self) -> &Path {
+        match self {
+            MapFile::Npy(p, _) | MapFile::Png(p, _) => p,
+        }
+    }
+}
+
+/// What the depth stage hands on: where each frame's map is, checked.
 #[derive(Clone, Debug)]
 pub struct DepthStageOutput {
-    /// One map per frame, in metres, or for relative sources in units of
-    /// each frame's median depth.
-    pub maps: Vec<DepthMap>,
+    files: Vec<MapFile>,
     /// Whether the maps are relative (then each frame's scale is free).
     pub relative: bool,
     /// The lifting's default maximum depth for this source.
     pub max_depth: f64,
     /// Whether the maps came from the cache (model) or needed no compute.
     pub reused: bool,
+}
+
+impl DepthStageOutput {
+    /// Frame `i`'s map, read from its file: in metres, or for relative
+    /// sources in units of the frame's median depth (see the module notes).
+    pub fn map(&self, i: usize) -> Result<DepthMap, PipelineError> {
+        let mut m = self.files[i].read()?;
+        if self.relative {
+            to_median_depth(&mut m);
+        }
+        Ok(m)
+    }
+
+    /// Frames.
+    pub fn len(&self) -> usize {
+        self.files.len()
+    }
+
+    /// Never true (an input has at least two frames).
+    pub fn is_empty(&self) -> bool {
+        self.files.is_empty()
+    }
 }
 
 fn err(msg: impl std::fmt::Display) -> PipelineError {
@@ -112,7 +167,7 @@ pub fn depth_stage(
     dir: &Path,
     log: &mut dyn FnMut(&str),
 ) -> Result<DepthStageOutput, PipelineError> {
-    let (w, h) = input.frames[0].dimensions();
+    let (w, h) = input.size();
     let (w, h) = (w as usize, h as usize);
     let check = |map: &DepthMap, what: &Path| {
         if (map.width, map.height) != (w, h) {
@@ -136,18 +191,20 @@ pub fn depth_stage(
                     input.kind.name()
                 )));
             }
-            let mut maps = Vec::with_capacity(input.len());
+            let mut files = Vec::with_capacity(input.len());
             for i in 0..input.len() {
-                let map = input.sensor_depth(i)?.ok_or_else(|| {
+                let path = input.sensor_depth_file(i).ok_or_else(|| {
                     err(format!(
                         "frame {i} ({}) has no associated depth map in depth.txt",
                         input.stems[i]
                     ))
                 })?;
-                maps.push(map);
+                let file = MapFile::Png(path.to_path_buf(), DepthUnit::Metres);
+                check(&file.read()?, file.path())?;
+                files.push(file);
             }
             Ok(DepthStageOutput {
-                maps,
+                files,
                 relative: false,
                 max_depth: 10.0,
                 reused: true,
@@ -157,29 +214,19 @@ pub fn depth_stage(
             dir: folder,
             relative,
         } => {
-            let mut maps = Vec::with_capacity(input.len());
+            let unit = if *relative {
+                DepthUnit::Relative
+            } else {
+                DepthUnit::Metres
+            };
+            let mut files = Vec::with_capacity(input.len());
             for stem in &input.stems {
                 let npy = folder.join(format!("{stem}.npy"));
                 let png = folder.join(format!("{stem}.png"));
-                let map = if npy.is_file() {
-                    let bytes =
-                        std::fs::read(&npy).map_err(|e| err(format!("{}: {e}", npy.display())))?;
-                    decode_map(
-                        &bytes,
-                        &npy,
-                        if *relative {
-                            DepthUnit::Relative
-                        } else {
-                            DepthUnit::Metres
-                        },
-                    )?
+                let file = if npy.is_file() {
+                    MapFile::Npy(npy, unit)
                 } else if png.is_file() {
-                    let mut m =
-                        DepthMap::read_png(&png, crate::datasets::tum::DEPTH_SCALE).map_err(err)?;
-                    if *relative {
-                        m.unit = DepthUnit::Relative;
-                    }
-                    m
+                    MapFile::Png(png, unit)
                 } else {
                     return Err(err(format!(
                         "no depth map for frame {stem} in {}: expected {stem}.npy (as \
@@ -187,10 +234,10 @@ pub fn depth_stage(
                         folder.display()
                     )));
                 };
-                check(&map, if npy.is_file() { &npy } else { &png })?;
-                maps.push(map);
+                check(&file.read()?, file.path())?;
+                files.push(file);
             }
-            Ok(finish(maps, *relative, 20.0, true))
+            Ok(finish(files, *relative, 20.0, true))
         }
         DepthChoice::Model {
             weights,
@@ -207,14 +254,14 @@ pub fn depth_stage(
             });
             let mut cache = StageCache::open(dir, "depth", &key).map_err(err)?;
             let mut model: Option<DepthEstimator> = None;
-            let (mut maps, mut reused) = (Vec::with_capacity(input.len()), true);
+            let (mut files, mut reused) = (Vec::with_capacity(input.len()), true);
             for (i, stem) in input.stems.iter().enumerate() {
                 let name = format!("{stem}.npy");
                 let hit = cache
                     .read(&name)
                     .and_then(|b| decode_map(&b, &cache.path(&name), DepthUnit::Metres).ok());
-                let map = match hit {
-                    Some(m) => m,
+                match hit {
+                    Some(m) => check(&m, &cache.path(&name))?,
                     None => {
                         reused = false;
                         if model.is_none() {
@@ -235,14 +282,13 @@ pub fn depth_stage(
                         let m = model
                             .as_ref()
                             .expect("loaded above")
-                            .predict(ctx, &input.frames[i])
+                            .predict(ctx, &input.frame(i)?)
                             .map_err(err)?;
                         cache.write(&name, &output::encode_npy(&m)).map_err(err)?;
                         log(&format!("depth: frame {}/{} ({stem})", i + 1, input.len()));
-                        m
                     }
-                };
-                maps.push(map);
+                }
+                files.push(MapFile::Npy(cache.path(&name), DepthUnit::Metres));
             }
             // The checkpoint's kind (a config.json decides it when there is
             // one) is recorded beside the maps for runs that load no model.
@@ -275,7 +321,7 @@ pub fn depth_stage(
                 DepthKind::Relative => (true, 0.0),
             };
             // The head's sigmoid saturates at its maximum: those points carry no depth.
-            Ok(finish(maps, relative, 0.95 * max_depth, reused))
+            Ok(finish(files, relative, 0.95 * max_depth, reused))
         }
     }
 }
@@ -301,36 +347,32 @@ fn decode_map(bytes: &[u8], path: &Path, unit: DepthUnit) -> Result<DepthMap, Pi
     }
 }
 
-/// Relative maps become depth with a median of 1 per frame (see the module
-/// notes); metric maps pass as they are.
-fn finish(
-    mut maps: Vec<DepthMap>,
-    relative: bool,
-    max_depth: f64,
-    reused: bool,
-) -> DepthStageOutput {
-    if relative {
-        for m in &mut maps {
-            for v in &mut m.data {
-                *v = if v.is_finite() && *v > 0.0 {
-                    1.0 / *v
-                } else {
-                    0.0
-                };
-            }
-            let mut valid: Vec<f32> = m.data.iter().copied().filter(|&v| v > 0.0).collect();
-            if !valid.is_empty() {
-                let k = valid.len() / 2;
-                let median = *valid.select_nth_unstable_by(k, f32::total_cmp).1;
-                for v in &mut m.data {
-                    *v /= median;
-                }
-            }
-            m.unit = DepthUnit::Metres;
+/// A relative map (disparity) as depth with a median of 1 (see the module
+/// notes).
+fn to_median_depth(m: &mut DepthMap) {
+    for v in &mut m.data {
+        *v = if v.is_finite() && *v > 0.0 {
+            1.0 / *v
+        } else {
+            0.0
+        };
+    }
+    let mut valid: Vec<f32> = m.data.iter().copied().filter(|&v| v > 0.0).collect();
+    if !valid.is_empty() {
+        let k = valid.len() / 2;
+        let median = *valid.select_nth_unstable_by(k, f32::total_cmp).1;
+        for v in &mut m.data {
+            *v /= median;
         }
     }
+    m.unit = DepthUnit::Metres;
+}
+
+/// The stage's output: relative maps are turned into depth as they are
+/// read ([`DepthStageOutput::map`]); metric maps pass as they are.
+fn finish(files: Vec<MapFile>, relative: bool, max_depth: f64, reused: bool) -> DepthStageOutput {
     DepthStageOutput {
-        maps,
+        files,
         relative,
         // Ten times a frame's median depth bounds a relative map.
         max_depth: if relative { 10.0 } else { max_depth },

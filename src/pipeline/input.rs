@@ -2,6 +2,11 @@
 //! of frames or a video, opened into frames with their output stems and
 //! timestamps, the camera, and what the input holds besides the frames
 //! (sensor depth; ground truth, used only for the report).
+//!
+//! Frames stay on disk: each is an image file, read when a stage needs it
+//! (a video's frames are decoded once into the run's `stages/frames/`), so
+//! host memory holds what a stage works on, such as one chunk of frames
+//! being tracked, and not the whole video.
 
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
@@ -11,9 +16,10 @@ use image::RgbImage;
 use super::run::PipelineError;
 use crate::datasets::kitti::{KittiCamera, KittiSequence};
 use crate::datasets::TumDataset;
+use crate::fileio::write_png;
 use crate::frames::{FrameOptions, FrameSource, VideoTools};
 use crate::geometry::camera::Distortion;
-use crate::geometry::{Camera, DepthMap, Trajectory};
+use crate::geometry::{Camera, Trajectory};
 use crate::seeded::fnv1a_bytes;
 
 /// What kind of input a run reads.
@@ -127,14 +133,18 @@ impl Default for InputOptions {
     }
 }
 
-/// An opened input: every frame decoded, in order.
+/// An opened input: every frame checked, in order, and read again from its
+/// file when needed ([`RunInput::frame`]).
 pub struct RunInput {
     /// The path given.
     pub root: PathBuf,
     /// What it is.
     pub kind: InputKind,
-    /// The frames, all of one size.
-    pub frames: Vec<RgbImage>,
+    /// Each frame's image file (for a video, its frame decoded into the
+    /// run's `stages/frames/`).
+    files: Vec<PathBuf>,
+    /// Width and height of every frame.
+    size: (u32, u32),
     /// Each frame's output stem (its file stem; `frame_000012` for video frames).
     pub stems: Vec<String>,
     /// Each frame's timestamp in seconds (the dataset's, or index / fps).
@@ -153,8 +163,14 @@ pub struct RunInput {
 }
 
 impl RunInput {
-    /// Opens `path` (see [`InputKind`] for what it may be).
-    pub fn open(path: &Path, options: &InputOptions) -> Result<Self, PipelineError> {
+    /// Opens `path` (see [`InputKind`] for what it may be), decoding every
+    /// frame once to check it and hash it; a video's frames are written to
+    /// `frames_dir` as PNGs, the other inputs' are read from their own files.
+    pub fn open(
+        path: &Path,
+        options: &InputOptions,
+        frames_dir: &Path,
+    ) -> Result<Self, PipelineError> {
         let e = |msg: String| PipelineError {
             stage: "input",
             msg,
@@ -173,16 +189,14 @@ impl RunInput {
         let mut input = if path.join("rgb.txt").is_file() {
             let data = TumDataset::open(path).map_err(|x| e(x.to_string()))?;
             let n = limit.min(data.frames.len());
-            let mut frames = Vec::with_capacity(n);
-            for i in 0..n {
-                frames.push(data.read_rgb(i).map_err(|x| e(x.to_string()))?);
-            }
+            let files = data.frames[..n].iter().map(|f| f.rgb.clone()).collect();
             let stems = data.frames[..n].iter().map(|f| stem_of(&f.rgb)).collect();
             let has_calibration = path.join("calibration.txt").is_file();
             Self {
                 root: path.to_path_buf(),
                 kind: InputKind::Tum,
-                frames,
+                files,
+                size: (0, 0),
                 stems,
                 timestamps: data.frames[..n].iter().map(|f| f.timestamp).collect(),
                 camera: data.camera,
@@ -217,14 +231,6 @@ impl RunInput {
             };
             let seq = KittiSequence::open(root, sequence, pair).map_err(|x| e(x.to_string()))?;
             let n = limit.min(seq.images.len());
-            let mut frames = Vec::with_capacity(n);
-            for p in &seq.images[..n] {
-                frames.push(
-                    image::open(p)
-                        .map_err(|x| e(format!("{}: cannot decode image: {x}", p.display())))?
-                        .into_rgb8(),
-                );
-            }
             // KITTI's odometry sequences are recorded at 10 Hz.
             let timestamps = match &seq.times {
                 Some(t) => t[..n].to_vec(),
@@ -239,7 +245,8 @@ impl RunInput {
                 root: path.to_path_buf(),
                 kind: InputKind::Kitti,
                 stems: seq.images[..n].iter().map(|p| stem_of(p)).collect(),
-                frames,
+                files: seq.images[..n].to_vec(),
+                size: (0, 0),
                 timestamps,
                 camera: seq.camera,
                 intrinsics_from: "calib.txt",
@@ -258,21 +265,37 @@ impl RunInput {
                 max_frames: options.max_frames,
                 ..FrameOptions::default()
             };
-            let (mut frames, mut stems) = (Vec::new(), Vec::new());
-            for f in source.frames(&selection).map_err(|x| e(x.to_string()))? {
-                let f = f.map_err(|x| e(x.to_string()))?;
-                stems.push(f.id.stem);
-                frames.push(f.image);
+            let (mut files, mut stems, mut size) = (Vec::new(), Vec::new(), None);
+            match &source {
+                FrameSource::Folder { files: all, .. } => {
+                    let n = limit.min(all.len());
+                    files = all[..n].to_vec();
+                    stems = crate::frames::output_stems(&files);
+                }
+                FrameSource::Video { .. } => {
+                    std::fs::create_dir_all(frames_dir)
+                        .map_err(|x| e(format!("{}: {x}", frames_dir.display())))?;
+                    for f in source.frames(&selection).map_err(|x| e(x.to_string()))? {
+                        let f = f.map_err(|x| e(x.to_string()))?;
+                        let file = frames_dir.join(format!("{}.png", f.id.stem));
+                        write_png(&file, &f.image).map_err(|x| e(x.to_string()))?;
+                        size.get_or_insert(f.image.dimensions());
+                        stems.push(f.id.stem);
+                        files.push(file);
+                    }
+                }
             }
-            let first = frames
-                .first()
-                .ok_or_else(|| e(format!("{}: no frames", path.display())))?;
-            let (w, h) = first.dimensions();
+            let (w, h) = match (size, files.first()) {
+                (Some(s), _) => s,
+                (None, Some(first)) => read_frame(first)?.dimensions(),
+                (None, None) => return Err(e(format!("{}: no frames", path.display()))),
+            };
             Self {
                 root: path.to_path_buf(),
                 kind,
-                timestamps: (0..frames.len()).map(|i| i as f64 / fps).collect(),
-                frames,
+                timestamps: (0..files.len()).map(|i| i as f64 / fps).collect(),
+                files,
+                size: (w, h),
                 stems,
                 // Guessed (with a warning) only when no --intrinsics replaces it below.
                 camera: options
@@ -284,47 +307,63 @@ impl RunInput {
                 tum: None,
             }
         };
-        if input.frames.len() < 2 {
+        if input.files.len() < 2 {
             return Err(e(format!(
                 "{}: {} frame(s); poses need at least two",
                 path.display(),
-                input.frames.len()
+                input.files.len()
             )));
         }
-        let (w, h) = input.frames[0].dimensions();
-        if let Some((i, f)) = input
-            .frames
-            .iter()
-            .enumerate()
-            .find(|(_, f)| f.dimensions() != (w, h))
-        {
-            return Err(e(format!(
-                "frame {i} ({}) is {}x{}, frame 0 is {w}x{h}: every frame must have one size",
-                input.stems[i],
-                f.width(),
-                f.height()
-            )));
-        }
-        if let Some(k) = options.intrinsics {
-            input.camera = k.camera(w, h);
-            input.intrinsics_from = "--intrinsics";
-        }
-        let mut hash = Vec::with_capacity(8 * input.frames.len());
-        for f in &input.frames {
+        // One pass over the frames, one at a time: each decodes, has the
+        // first one's size, and goes into the hash the stages are keyed by.
+        let mut hash = Vec::with_capacity(8 * input.files.len());
+        for (i, file) in input.files.iter().enumerate() {
+            let f = read_frame(file)?;
+            if i == 0 {
+                input.size = f.dimensions();
+            }
+            let (w, h) = input.size;
+            if f.dimensions() != (w, h) {
+                return Err(e(format!(
+                    "frame {i} ({}) is {}x{}, frame 0 is {w}x{h}: every frame must have one size",
+                    input.stems[i],
+                    f.width(),
+                    f.height()
+                )));
+            }
             hash.extend(fnv1a_bytes(f.as_raw()).to_le_bytes());
         }
         input.frames_hash = fnv1a_bytes(&hash);
+        if let Some(k) = options.intrinsics {
+            input.camera = k.camera(input.size.0, input.size.1);
+            input.intrinsics_from = "--intrinsics";
+        }
         Ok(input)
     }
 
     /// Frames.
     pub fn len(&self) -> usize {
-        self.frames.len()
+        self.files.len()
     }
 
     /// Never true (an input has at least two frames).
     pub fn is_empty(&self) -> bool {
-        self.frames.is_empty()
+        self.files.is_empty()
+    }
+
+    /// Width and height of the frames.
+    pub fn size(&self) -> (u32, u32) {
+        self.size
+    }
+
+    /// Frame `i`, read from its file.
+    pub fn frame(&self, i: usize) -> Result<RgbImage, PipelineError> {
+        read_frame(&self.files[i])
+    }
+
+    /// Frames `range`, read from their files.
+    pub fn frames(&self, range: std::ops::Range<usize>) -> Result<Vec<RgbImage>, PipelineError> {
+        range.map(|i| self.frame(i)).collect()
     }
 
     /// Whether the input has a depth sensor's maps (a TUM folder with `depth.txt`).
@@ -334,17 +373,31 @@ impl RunInput {
             .is_some_and(|d| d.frames.iter().any(|f| f.depth.is_some()))
     }
 
-    /// The sensor's depth of frame `i` (metres), `None` where the dataset has
-    /// none for it or has no sensor at all.
-    pub fn sensor_depth(&self, i: usize) -> Result<Option<DepthMap>, PipelineError> {
-        match &self.tum {
-            Some(d) => d.read_depth(i).map_err(|x| PipelineError {
-                stage: "depth",
-                msg: x.to_string(),
-            }),
-            None => Ok(None),
-        }
+    /// The sensor's depth map file of frame `i` (a 16-bit PNG at TUM's 5000
+    /// per metre), `None` where the dataset has none for it or has no sensor
+    /// at all.
+    pub fn sensor_depth_file(&self, i: usize) -> Option<&Path> {
+        self.tum
+            .as_ref()
+            .and_then(|d| d.frames[i].depth.as_ref())
+            .map(|(_, p)| p.as_path())
     }
+}
+
+/// A frame's image file as RGB (its format told by its bytes, as the frame
+/// sources read folders).
+fn read_frame(path: &Path) -> Result<RgbImage, PipelineError> {
+    let e = |msg: String| PipelineError {
+        stage: "input",
+        msg: format!("{}: {msg}", path.display()),
+    };
+    Ok(image::ImageReader::open(path)
+        .map_err(|x| e(x.to_string()))?
+        .with_guessed_format()
+        .map_err(|x| e(x.to_string()))?
+        .decode()
+        .map_err(|x| e(format!("cannot decode image: {x}")))?
+        .into_rgb8())
 }
 
 fn stem_of(p: &Path) -> String {

@@ -6,6 +6,8 @@
 //! option re-runs only the stages after it; lifting and SIM-Sync take
 //! seconds and are recomputed.
 
+use std::borrow::Cow;
+use std::collections::HashMap;
 use std::path::Path;
 use std::time::Instant;
 
@@ -21,7 +23,7 @@ use crate::export::{ColmapImage, ColmapModel, ColmapPoint, NerfstudioFrame, Nerf
 use crate::fileio::{write_atomically, write_png, FileError};
 use crate::geometry::{Camera, Trajectory};
 use crate::gpu::GpuContext;
-use crate::lift::{lift, LiftOptions, LiftStats};
+use crate::lift::{lift_each, LiftOptions, LiftStats};
 use crate::pose::refine::{bundle_adjust, RefineOptions, RefineReport};
 use crate::pose::simsync::{
     synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GraphConfig, Reconstruction,
@@ -246,7 +248,7 @@ fn run_in(
 ) -> Result<RunReport, PipelineError> {
     let mut report = RunReport::default();
     let t0 = Instant::now();
-    let inp = RunInput::open(input, &options.input)?;
+    let inp = RunInput::open(input, &options.input, &out.join("stages/frames"))?;
     let camera = inp.camera;
     let t = inp.len();
     report.frames = t;
@@ -320,7 +322,6 @@ fn run_in(
     let depth_choice = depth_choice.ok_or_else(|| err("depth")("no depth source".into()))?;
     let started = Instant::now();
     let depth = depth_stage(ctx, &inp, &depth_choice, &out.join("stages/depth"), log)?;
-    let depths = &depth.maps;
     report.reused.push(("depth", depth.reused));
     report
         .seconds
@@ -334,7 +335,12 @@ fn run_in(
         max_depth: options.max_depth.unwrap_or(depth.max_depth),
         ..options.lift
     };
-    let (observations, stats) = lift(&visible, depths, &camera, &lift_options);
+    let (observations, stats) = lift_each(
+        &visible,
+        |f| depth.map(f).map(|m| Some(Cow::Owned(m))),
+        &camera,
+        &lift_options,
+    )?;
     report.lift = stats;
     log(&format!(
         "lifting: {} observations, {} without depth, {} deeper than {:.1}, {} on discontinuities, \
@@ -452,26 +458,31 @@ fn run_in(
     }
     write_atomically(&out.join("trajectory.txt"), estimate.to_tum().as_bytes())
         .map_err(|x| err("poses")(x.to_string()))?;
-    // The coloured cloud: each fused track's colour where it was first seen.
-    let mut cloud = Vec::new();
-    for (p, position) in rec.points.iter().zip(&fused) {
-        let first = (0..t).find_map(|f| {
-            visible.frames[f]
-                .iter()
-                .find(|o| o.track == p.track)
-                .map(|o| (f, o))
-        });
-        let color = first
-            .map(|(f, o)| {
-                inp.frames[f]
-                    .get_pixel(
-                        (o.x as u32).min(camera.width - 1),
-                        (o.y as u32).min(camera.height - 1),
-                    )
-                    .0
-            })
-            .unwrap_or([128; 3]);
-        cloud.push((*position, color));
+    // The coloured cloud: each fused track's colour where it was first seen,
+    // reading each of those frames once.
+    let mut first_seen: HashMap<u32, (usize, u32, u32)> = HashMap::new();
+    for (f, obs) in visible.frames.iter().enumerate() {
+        for o in obs {
+            first_seen.entry(o.track).or_insert((
+                f,
+                (o.x as u32).min(camera.width - 1),
+                (o.y as u32).min(camera.height - 1),
+            ));
+        }
+    }
+    let mut cloud: Vec<(DVec3, [u8; 3])> = fused.iter().map(|&p| (p, [128; 3])).collect();
+    let mut by_frame: Vec<(usize, usize, u32, u32)> = rec
+        .points
+        .iter()
+        .enumerate()
+        .filter_map(|(i, p)| first_seen.get(&p.track).map(|&(f, x, y)| (f, i, x, y)))
+        .collect();
+    by_frame.sort_unstable();
+    for group in by_frame.chunk_by(|a, b| a.0 == b.0) {
+        let frame = inp.frame(group[0].0)?;
+        for &(_, i, x, y) in group {
+            cloud[i].1 = frame.get_pixel(x, y).0;
+        }
     }
     let points: Vec<ColoredPoint> = cloud
         .iter()
@@ -482,8 +493,7 @@ fn run_in(
         .collect();
     crate::export::ply::write(&out.join("points.ply"), &points)
         .map_err(|x| err("poses")(x.to_string()))?;
-    write_exports(out, &inp, &camera, rec.frames.as_slice(), &estimate, &cloud)
-        .map_err(|x| err("export")(x.to_string()))?;
+    write_exports(out, &inp, &camera, rec.frames.as_slice(), &estimate, &cloud)?;
     report
         .seconds
         .push(("poses", started.elapsed().as_secs_f64()));
@@ -540,19 +550,14 @@ fn run_in(
     for (k, &f) in rec.frames.iter().enumerate() {
         let pose = estimate.poses[k];
         // A frame's depth is in its own units: Sim(3)'s scale maps them to the world's.
-        let mut map = depths[f].clone();
+        let mut map = depth.map(f)?;
         let scale = rec.poses[k].scale as f32;
         map.data.iter_mut().for_each(|z| *z *= scale);
-        let view = make_view(
-            inp.stems[f].clone(),
-            inp.frames[f].clone(),
-            &camera,
-            &pose,
-            1,
-        );
+        let frame = inp.frame(f)?;
         if f % 5 == 0 {
-            seeds.extend(depth_points(&map, &inp.frames[f], &camera, &pose, 4000));
+            seeds.extend(depth_points(&map, &frame, &camera, &pose, 4000));
         }
+        let view = make_view(inp.stems[f].clone(), frame, &camera, &pose, 1);
         views.push(if options.depth_loss > 0.0 {
             view.with_depth(&map, &camera)
         } else {
@@ -722,9 +727,10 @@ fn write_exports(
     frames: &[usize],
     estimate: &Trajectory,
     cloud: &[(DVec3, [u8; 3])],
-) -> Result<(), FileError> {
+) -> Result<(), PipelineError> {
+    let fail = |x: FileError| err("export")(x.to_string());
     let images = out.join("images");
-    std::fs::create_dir_all(&images).map_err(|e| FileError::io(&images, e))?;
+    std::fs::create_dir_all(&images).map_err(|e| fail(FileError::io(&images, e)))?;
     let mut model = ColmapModel {
         cameras: vec![(1, *camera)],
         ..Default::default()
@@ -736,7 +742,7 @@ fn write_exports(
     };
     for (k, &f) in frames.iter().enumerate() {
         let name = format!("{}.png", inp.stems[f]);
-        write_png(&images.join(&name), &inp.frames[f])?;
+        write_png(&images.join(&name), &inp.frame(f)?).map_err(fail)?;
         model.images.push(ColmapImage {
             id: k as u32 + 1,
             camera_id: 1,
@@ -761,9 +767,9 @@ fn write_exports(
         })
         .collect();
     let sparse = out.join("sparse/0");
-    std::fs::create_dir_all(&sparse).map_err(|e| FileError::io(&sparse, e))?;
-    model.write(&sparse)?;
-    transforms.write(&out.join("transforms.json"))
+    std::fs::create_dir_all(&sparse).map_err(|e| fail(FileError::io(&sparse, e)))?;
+    model.write(&sparse).map_err(fail)?;
+    transforms.write(&out.join("transforms.json")).map_err(fail)
 }
 
 fn finish(out: &Path, report: RunReport) -> Result<RunReport, PipelineError> {

@@ -1,6 +1,7 @@
 //! The tracks stage: point tracks through the whole input in chunks of
 //! frames (TAPIR-50's chunk of 50 by default), each chunk tracked on its
-//! own so the GPU's memory is bounded by the chunk, not the video. Chunks
+//! own (its frames read from their files for it) so the GPU's memory and
+//! the frames in host memory are bounded by the chunk, not the video. Chunks
 //! overlap; the points visible on a chunk's first frame in the chunk before
 //! are queried again there under the same track id, which links the tracks
 //! across chunks, and fresh queries top the live tracks up to the budget.
@@ -168,7 +169,7 @@ pub fn track_stage(
     let mut next_id = 0u32;
     let (mut linked, mut reused) = (0, true);
     for (c, range) in ranges.iter().enumerate() {
-        let clip = Clip::new(input.frames[range.clone()].to_vec()).map_err(err)?;
+        let clip = Clip::new(input.frames(range.clone())?).map_err(err)?;
         let carried_bytes: Vec<u8> = carried
             .iter()
             .flat_map(|(id, p)| [*id as f32, p[0], p[1]])

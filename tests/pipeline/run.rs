@@ -413,4 +413,18 @@ fn a_video_is_decoded_tracked_and_posed() {
     assert_eq!(report["posed_frames"], 12, "{stderr}");
     let ate = ate_in_frame_order(&data, &out, 12, 25.0);
     assert!(ate < 2.0, "ATE {ate} % of the path from the video");
+    // The decoded frames wait on disk, one PNG per frame under its stem, and
+    // are what the COLMAP model's images are (the stages read them from there
+    // instead of holding the video in memory).
+    for i in [0, 11] {
+        let spilled = image::open(out.join(format!("stages/frames/frame_{i:06}.png")))
+            .unwrap()
+            .to_rgb8();
+        let exported = image::open(out.join(format!("images/frame_{i:06}.png")))
+            .unwrap()
+            .to_rgb8();
+        assert_eq!(spilled.dimensions(), (160, 120));
+        assert_eq!(spilled, exported, "frame {i}");
+    }
+    assert!(!out.join("stages/frames/frame_000012.png").exists());
 }
