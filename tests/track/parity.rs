@@ -181,23 +181,26 @@ fn tapir_matches_tapnet_off_square_in_chunks_and_slabs() {
             ..torch_resize()
         },
     );
-    // The default raster sampling against the torch model with its x
-    // normalisation corrected.
-    tracker_parity("tapir_192x320_raster", TapirVariant::Tapir, torch_resize());
+    // The default conventions off square are checked against tapnet's JAX
+    // model (tapir_follows_a_pan_as_tapnet_jax_does); the torch model with
+    // its x normalisation corrected (`tapir_192x320_raster`) is left to the
+    // binding-limit test below.
 }
 
 #[test]
 fn bootstapir_matches_tapnet() {
-    for name in ["bootstapir_256x256", "bootstapir_192x320"] {
-        tracker_parity(
-            name,
-            TapirVariant::BootsTapir,
-            TrackOptions {
-                sampling: PatchSampling::TorchHeightOnly,
-                ..torch_resize()
-            },
-        );
-    }
+    // Square, where tapnet's torch port and JAX agree; BootsTAPIR off square
+    // is checked against the JAX model, and the torch conventions off square
+    // by TAPIR above (the feature grids of `bootstapir_192x320` are checked
+    // in feature_grids_and_query_features_match_tapnet).
+    tracker_parity(
+        "bootstapir_256x256",
+        TapirVariant::BootsTapir,
+        TrackOptions {
+            sampling: PatchSampling::TorchHeightOnly,
+            ..torch_resize()
+        },
+    );
 }
 
 #[test]
