@@ -94,13 +94,7 @@ def case(tapir_model, name, variant, frames_dir, n_queries, query_seed):
     for key in ("tracks", "occlusion", "expected_dist"):
         diff = (out[key] - out7[key]).abs().max().item()
         assert diff < 1e-4, f"chunk size changes {key} by {diff}"
-    t_ = {"query_points": q, "tracks": out["tracks"], "occlusion": out["occlusion"],
-          "expected_dist": out["expected_dist"]}
-    for i, (tr, oc, ed) in enumerate(zip(out["unrefined_tracks"], out["unrefined_occlusion"],
-                                         out["unrefined_expected_dist"])):
-        t_[f"unrefined_tracks.{i}"] = tr
-        t_[f"unrefined_occlusion.{i}"] = oc
-        t_[f"unrefined_expected_dist.{i}"] = ed
+    t_ = output_tensors(q, out)
     for r in range(len(qf.lowres)):
         t_[f"query_lowres.{r}"] = qf.lowres[r]
         t_[f"query_hires.{r}"] = qf.hires[r]
@@ -120,6 +114,19 @@ def case(tapir_model, name, variant, frames_dir, n_queries, query_seed):
     with open(os.path.join(OUT, f"{name}.json"), "w") as f:
         json.dump(meta, f, indent=1)
     print(name, meta, {k: tuple(v.shape) for k, v in t_.items() if "." not in k})
+
+
+def output_tensors(q, out):
+    """The saved outputs of a forward pass (torch or JAX): queries, tracks and logits, and
+    every refinement iteration's estimate before the last as `unrefined_*.i`."""
+    t_ = {"query_points": q, "tracks": out["tracks"], "occlusion": out["occlusion"],
+          "expected_dist": out["expected_dist"]}
+    for i, (tr, oc, ed) in enumerate(zip(out["unrefined_tracks"], out["unrefined_occlusion"],
+                                         out["unrefined_expected_dist"])):
+        t_[f"unrefined_tracks.{i}"] = tr
+        t_[f"unrefined_occlusion.{i}"] = oc
+        t_[f"unrefined_expected_dist.{i}"] = ed
+    return t_
 
 
 def cells(h, w):

@@ -178,13 +178,7 @@ def run_case(name, variant, n_queries, args, video_u8):
     print(f"  torch port: max |tracks - JAX| {np.abs(tout['tracks'].numpy() - out['tracks']).max():.3f}"
           " px")
 
-    tensors = {"query_points": q, "tracks": out["tracks"], "occlusion": out["occlusion"],
-               "expected_dist": out["expected_dist"]}
-    for i, (tr, oc, ed) in enumerate(zip(out["unrefined_tracks"], out["unrefined_occlusion"],
-                                         out["unrefined_expected_dist"])):
-        tensors[f"unrefined_tracks.{i}"] = tr
-        tensors[f"unrefined_occlusion.{i}"] = oc
-        tensors[f"unrefined_expected_dist.{i}"] = ed
+    tensors = tapir_fixtures.output_tensors(q, out)
     save_file({k: np.ascontiguousarray(v, dtype=np.float32) for k, v in tensors.items()},
               os.path.join(OUT, f"{name}.safetensors"))
     from tapnet.utils import model_utils

@@ -45,6 +45,12 @@ struct GridParams {
 @group(0) @binding(2) var<storage, read> grid: array<f32>;
 @group(0) @binding(3) var<storage, read_write> sampled: array<f32>;
 
+// Output pixel (column, row, plane) of invocation i of a resize, which
+// writes rows row0 .. row0 + rows of each plane.
+fn band_pixel(i: u32) -> vec3<u32> {
+    return vec3<u32>(i % rp.out_w, rp.row0 + (i / rp.out_w) % rp.rows, i / (rp.out_w * rp.rows));
+}
+
 // area_pixel_compute_source_index in ATen.
 fn source_index(dst_i: u32, out_size: u32, in_size: u32, scale: f32, cubic: bool) -> f32 {
     if rp.align_corners != 0u {
@@ -63,9 +69,10 @@ fn bilinear(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     if i >= rp.planes * rp.rows * rp.out_w {
         return;
     }
-    let ox = i % rp.out_w;
-    let oy = rp.row0 + (i / rp.out_w) % rp.rows;
-    let plane = i / (rp.out_w * rp.rows);
+    let at = band_pixel(i);
+    let ox = at.x;
+    let oy = at.y;
+    let plane = at.z;
     let sy = source_index(oy, rp.out_h, rp.in_h, rp.scale_h, false);
     let sx = source_index(ox, rp.out_w, rp.in_w, rp.scale_w, false);
     let y0 = min(u32(sy), rp.in_h - 1u);
@@ -112,9 +119,10 @@ fn antialiased(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
     if i >= rp.planes * rp.rows * rp.out_w {
         return;
     }
-    let ox = i % rp.out_w;
-    let oy = rp.row0 + (i / rp.out_w) % rp.rows;
-    let plane = i / (rp.out_w * rp.rows);
+    let at = band_pixel(i);
+    let ox = at.x;
+    let oy = at.y;
+    let plane = at.z;
     let ty = triangle_taps(oy, rp.in_h, rp.scale_h);
     let tx = triangle_taps(ox, rp.in_w, rp.scale_w);
     var wx_sum = 0.0;
@@ -157,9 +165,10 @@ fn bicubic(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroup
     if i >= rp.planes * rp.rows * rp.out_w {
         return;
     }
-    let ox = i % rp.out_w;
-    let oy = rp.row0 + (i / rp.out_w) % rp.rows;
-    let plane = i / (rp.out_w * rp.rows);
+    let at = band_pixel(i);
+    let ox = at.x;
+    let oy = at.y;
+    let plane = at.z;
     let sy = source_index(oy, rp.out_h, rp.in_h, rp.scale_h, true);
     let sx = source_index(ox, rp.out_w, rp.in_w, rp.scale_w, true);
     let fy = floor(sy);
