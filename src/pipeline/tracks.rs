@@ -169,7 +169,6 @@ pub fn track_stage(
     let mut next_id = 0u32;
     let (mut linked, mut reused) = (0, true);
     for (c, range) in ranges.iter().enumerate() {
-        let clip = Clip::new(input.frames(range.clone())?).map_err(err)?;
         let carried_bytes: Vec<u8> = carried
             .iter()
             .flat_map(|(id, p)| [*id as f32, p[0], p[1]])
@@ -200,6 +199,8 @@ pub fn track_stage(
             Some(hit) => hit,
             None => {
                 reused = false;
+                // Read only for a chunk that is tracked, not for a cached one.
+                let clip = Clip::new(input.frames(range.clone())?).map_err(err)?;
                 let fresh = fresh_queries(ctx, &clip, options, c, &carried)?;
                 let mut queries: Vec<Query> = carried
                     .iter()
@@ -262,7 +263,12 @@ pub fn track_stage(
             }
         };
         next_id = next_id.max(ids.iter().max().map_or(0, |m| m + 1));
-        let local = VisibleTracks::new(&tracks, clip.size());
+        let (w, h) = input.size();
+        let size = crate::geometry::ImageSize {
+            width: w as usize,
+            height: h as usize,
+        };
+        let local = VisibleTracks::new(&tracks, size);
         for (l, obs) in local.frames.iter().enumerate() {
             let g = range.start + l;
             for o in obs {
