@@ -6,27 +6,9 @@
 // Coordinates here are OpenCV's: (0, 0) is the top-left pixel's centre.
 // Checked against OpenCV itself (tests/track/klt.rs, fixtures from
 // tools/klt_fixtures.py) rather than a CPU twin.
-//#include "common/grid.wgsl"
+//#include "track/klt_common.wgsl"
 
-override WG: u32 = 64u;
 
-struct KltParams {
-    // Size of the level (or image) the entry works on, and of its source.
-    width: u32,
-    height: u32,
-    src_width: u32,
-    src_height: u32,
-    n: u32,
-    level: u32,
-    win: u32,
-    iterations: u32,
-    eps2: f32,
-    min_eig: f32,
-    last_level: u32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: KltParams;
 @group(0) @binding(1) var<storage, read> rgba: array<u32>;
 @group(0) @binding(2) var<storage, read> src: array<f32>;
 @group(0) @binding(3) var<storage, read_write> dst: array<f32>;
@@ -42,21 +24,6 @@ struct KltParams {
 @group(0) @binding(10) var<storage, read_write> next_pts: array<vec2<f32>>;
 @group(0) @binding(11) var<storage, read_write> status: array<u32>;
 
-fn reflect101(i: i32, n: i32) -> i32 {
-    if n == 1 {
-        return 0;
-    }
-    var j = i;
-    if j < 0 {
-        j = -j;
-    }
-    let period = 2 * (n - 1);
-    j = j % period;
-    if j >= n {
-        j = period - j;
-    }
-    return j;
-}
 
 // OpenCV 5's RGB2GRAY: (9798 R + 19235 G + 3735 B + 16384) >> 15 (OpenCV 4
 // used 14 bits, 4899/9617/1868, and differs on 0.3% of colours).
@@ -123,8 +90,6 @@ fn scharr(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
         + 3.0 * (src[u32(yp * w + xp)] - src[u32(ym * w + xp)]);
 }
 
-// OpenCV scales the Gram matrix and the mismatch vector by 2^-20.
-const FLT_SCALE: f32 = 9.5367431640625e-7;
 
 const PREV: u32 = 0u;
 const NEXT: u32 = 1u;
@@ -142,14 +107,6 @@ fn fetch(which: u32, at: u32) -> i32 {
     }
 }
 
-// OpenCV's bilinear weights in 14-bit fixed point, the last one taking the
-// rounding remainder.
-fn weights(f: vec2<f32>) -> vec4<i32> {
-    let w00 = i32(round((1.0 - f.x) * (1.0 - f.y) * 16384.0));
-    let w01 = i32(round(f.x * (1.0 - f.y) * 16384.0));
-    let w10 = i32(round((1.0 - f.x) * f.y * 16384.0));
-    return vec4<i32>(w00, w01, w10, 16384 - w00 - w01 - w10);
-}
 
 // Σ w·I of the four neighbours of (x0, y0): intensities reflect-101 beyond
 // the image (OpenCV pads its pyramid so).

@@ -186,8 +186,9 @@ pub struct EntryBindings {
     pub uniform_size: u32,
     /// Storage bindings in binding order, with `true` for read-only.
     pub storage: Vec<(u32, bool)>,
-    /// Sampled float textures in binding order, with their view dimension.
-    pub textures: Vec<(u32, wgpu::TextureViewDimension)>,
+    /// Sampled 2D textures in binding order: binding, view dimension and
+    /// sample type (unfilterable float, or unsigned integer).
+    pub textures: Vec<(u32, wgpu::TextureViewDimension, wgpu::TextureSampleType)>,
 }
 
 /// Reflects the group-0 bindings used by `entry`.
@@ -245,7 +246,7 @@ pub fn reflect_entry(
                     arrayed,
                     class:
                         naga::ImageClass::Sampled {
-                            kind: naga::ScalarKind::Float,
+                            kind: kind @ (naga::ScalarKind::Float | naga::ScalarKind::Uint),
                             multi: false,
                         },
                 } => out.textures.push((
@@ -254,6 +255,11 @@ pub fn reflect_entry(
                         wgpu::TextureViewDimension::D2Array
                     } else {
                         wgpu::TextureViewDimension::D2
+                    },
+                    if kind == naga::ScalarKind::Uint {
+                        wgpu::TextureSampleType::Uint
+                    } else {
+                        wgpu::TextureSampleType::Float { filterable: false }
                     },
                 )),
                 ref other => {
@@ -272,7 +278,7 @@ pub fn reflect_entry(
         }
     }
     out.storage.sort_by_key(|&(b, _)| b);
-    out.textures.sort_by_key(|&(b, _)| b);
+    out.textures.sort_by_key(|&(b, _, _)| b);
     Ok(out)
 }
 
@@ -447,12 +453,12 @@ impl PipelineCache {
                 count: None,
             });
         }
-        for &(b, view_dimension) in &bindings.textures {
+        for &(b, view_dimension, sample_type) in &bindings.textures {
             entries.push(wgpu::BindGroupLayoutEntry {
                 binding: b,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Texture {
-                    sample_type: wgpu::TextureSampleType::Float { filterable: false },
+                    sample_type,
                     view_dimension,
                     multisampled: false,
                 },
@@ -484,7 +490,7 @@ impl PipelineCache {
             layout,
             uniform_binding: bindings.uniform,
             storage_bindings: bindings.storage.iter().map(|&(b, _)| b).collect(),
-            texture_bindings: bindings.textures.iter().map(|&(b, _)| b).collect(),
+            texture_bindings: bindings.textures.iter().map(|&(b, _, _)| b).collect(),
         });
         self.pipelines
             .lock()

@@ -5,7 +5,9 @@
 //! pixel where both keep a point (OpenCV works in fixed point, this in f32).
 
 use splatting_tapir::geometry::ImageSize;
-use splatting_tapir::track::klt::{self, select_corners, CornerOptions, Klt, KltOptions};
+use splatting_tapir::track::klt::{
+    self, select_corners, CornerOptions, Klt, KltKernel, KltOptions,
+};
 use splatting_tapir::track::{Clip, Query};
 
 use crate::common::{ctx, Fixture};
@@ -184,6 +186,100 @@ fn lucas_kanade_matches_opencv() {
                     "{scene} {set} {pass}: status agrees on {agree}"
                 );
             }
+        }
+    }
+}
+
+/// The subgroup-per-point solve (`lk_lanes`: padded textures, each lane's
+/// band of the window unrolled) and the workgroup-per-point one
+/// (`lk_level`) at every window
+/// size, on OpenCV's grid points (which reach the borders) of two frame
+/// pairs. Only the 21 px window has OpenCV fixtures; the other sizes
+/// exercise the unrolled window's guards (one chunk, a partial last chunk,
+/// the third texel of a row at 29 and 31 px).
+#[test]
+fn both_solves_agree_at_every_window_size() {
+    let fx = Fixture::load_from("klt", "orbit");
+    let frames: Vec<_> = (0..3).map(|f| frame("orbit", f)).collect();
+    let start: Vec<[f32; 2]> = fx
+        .get("grid")
+        .chunks(2)
+        .map(|c| [c[0] as f32, c[1] as f32])
+        .collect();
+    let all = vec![true; start.len()];
+    for window in [3, 7, 13, 21, 29, 31] {
+        let run = |kernel| {
+            let klt = Klt {
+                options: KltOptions {
+                    window,
+                    forward_backward: None,
+                    kernel,
+                    ..KltOptions::default()
+                },
+            };
+            let pyr: Vec<_> = frames
+                .iter()
+                .map(|f| klt.pyramid(ctx(), f).unwrap())
+                .collect();
+            [(0, 1), (2, 1)].map(|(a, b)| klt.flow(ctx(), &pyr[a], &pyr[b], &start, &all).unwrap())
+        };
+        let size = ImageSize::of(&frames[0]);
+        for (kernel, want) in [
+            (KltKernel::Lanes, KltKernel::Lanes),
+            (KltKernel::Workgroups, KltKernel::Workgroups),
+        ] {
+            let klt = Klt {
+                options: KltOptions {
+                    window,
+                    kernel,
+                    ..KltOptions::default()
+                },
+            };
+            assert_eq!(
+                klt.kernel_for(ctx(), size),
+                want,
+                "window {window}: {kernel:?} runs"
+            );
+        }
+        let lanes = run(KltKernel::Lanes);
+        let groups = run(KltKernel::Workgroups);
+        for (pair, ((pl, sl), (pg, sg))) in lanes.iter().zip(&groups).enumerate() {
+            let kept: Vec<usize> = (0..start.len()).filter(|&i| sl[i] && sg[i]).collect();
+            let agree = sl.iter().zip(sg).filter(|(a, b)| a == b).count();
+            let mut d: Vec<f32> = kept
+                .iter()
+                .map(|&i| ((pl[i][0] - pg[i][0]).powi(2) + (pl[i][1] - pg[i][1]).powi(2)).sqrt())
+                .collect();
+            d.sort_by(f32::total_cmp);
+            let close = d.iter().filter(|&&x| x <= 1e-3).count();
+            let worst = d.last().copied().unwrap_or(0.0);
+            eprintln!(
+                "window {window} pair {pair}: {} kept by both, status agrees on {agree}/{}, \
+                 {close} within 1e-3 px, largest difference {worst:.2e} px",
+                kept.len(),
+                start.len()
+            );
+            // The per-workgroup solve sums the mismatch in f32, whose
+            // products round past 2^24; the per-point one sums it in exact
+            // integers. A 3 px window is ill-conditioned enough to carry that
+            // rounding to a few hundredths of a pixel on one point.
+            assert!(
+                kept.len() * 2 > start.len(),
+                "window {window} pair {pair}: {} tracked",
+                kept.len()
+            );
+            assert!(
+                agree * 100 >= start.len() * 99,
+                "window {window} pair {pair}: status agrees on {agree}"
+            );
+            assert!(
+                close * 100 >= kept.len() * 95,
+                "window {window} pair {pair}: {close} within 1e-3 px"
+            );
+            assert!(
+                worst <= 0.05,
+                "window {window} pair {pair}: positions differ by {worst} px"
+            );
         }
     }
 }

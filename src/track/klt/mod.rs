@@ -29,10 +29,24 @@ pub static SHADER: Shader = Shader {
     source: include_str!("../../../shaders/track/klt.wgsl"),
 };
 
+/// `shaders/track/klt_lanes.wgsl`: the solve on CPU adapters.
+pub static LANES_SHADER: Shader = Shader {
+    name: "track/klt_lanes.wgsl",
+    source: include_str!("../../../shaders/track/klt_lanes.wgsl"),
+};
+
 const WG: u32 = 64;
+/// Lanes of a point's workgroup in `lk_lanes`: llvmpipe's SIMD width and
+/// subgroup size on AVX2.
+const LANES_WG: u32 = 8;
 /// Largest window side: the fixed-point sums stay within i32 and the
 /// per-invocation loop within llvmpipe's budget.
 pub const MAX_WINDOW: usize = 31;
+/// Padding, in pixels on every side, of the levels the CPU solve
+/// (`lk_lanes`) reads: the largest window to the left and above; to the
+/// right and below, what it reads past a window at the last pixel (texels
+/// up to 47 bytes on, and the last lanes' bands up to 32 rows on).
+const PAD: usize = 48;
 /// Logit written for visible (negative) and lost (positive) points, so
 /// [`Tracks::visible`]'s rule reads KLT's status.
 const LOGIT: f32 = 20.0;
@@ -51,13 +65,17 @@ struct KltParams {
     eps2: f32,
     min_eig: f32,
     last_level: u32,
-    _pad: u32,
+    /// Texels per row of a padded level (`pad_bytes`, `pad_grads`).
+    stride: u32,
 }
 
 crate::kernel_entry!(static GREY: KltParams = SHADER, "grey";);
 crate::kernel_entry!(static PYR_DOWN: KltParams = SHADER, "pyr_down";);
 crate::kernel_entry!(static SCHARR: KltParams = SHADER, "scharr";);
 crate::kernel_entry!(static LK_LEVEL: KltParams = SHADER, "lk_level";);
+crate::kernel_entry!(static PAD_BYTES: KltParams = LANES_SHADER, "pad_bytes";);
+crate::kernel_entry!(static PAD_GRADS: KltParams = LANES_SHADER, "pad_grads";);
+crate::kernel_entry!(static LK_LANES: () = LANES_SHADER, "lk_lanes";);
 crate::kernel_entry!(static MIN_EIGEN: KltParams = SHADER, "min_eigen";);
 
 /// OpenCV's defaults, and the forward-backward check.
@@ -77,6 +95,26 @@ pub struct KltOptions {
     /// Lost when tracking back lands farther than this from the start,
     /// pixels; `None` skips the check.
     pub forward_backward: Option<f32>,
+    /// Which kernel runs the solve (a kernel choice: both compute the same).
+    pub kernel: KltKernel,
+}
+
+/// The kernel that runs the iterative solve. Both compute the same thing
+/// with the same rounding; they differ in how they use the device
+/// (`shaders/track/klt_lanes.wgsl` says why there are two).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum KltKernel {
+    /// `Lanes` on CPU adapters where a level's padded textures fit the
+    /// device's limits, else `Workgroups`.
+    #[default]
+    Auto,
+    /// One subgroup of 8 lanes per point, reading levels from padded
+    /// textures (falls back to `Workgroups` where they do not fit the
+    /// device's limits or it has no subgroups of 8).
+    Lanes,
+    /// One workgroup per point, its lanes sharing the window in workgroup
+    /// memory.
+    Workgroups,
 }
 
 impl Default for KltOptions {
@@ -88,6 +126,7 @@ impl Default for KltOptions {
             epsilon: 0.01,
             min_eigen: 1e-4,
             forward_backward: Some(1.0),
+            kernel: KltKernel::Auto,
         }
     }
 }
@@ -102,6 +141,90 @@ pub struct Level {
     pub dx: Tensor,
     /// `[H, W]` Scharr y derivative.
     pub dy: Tensor,
+    /// The level as the CPU solve reads it, where that solve runs.
+    padded: Option<PaddedLevel>,
+}
+
+/// A level padded by [`PAD`] pixels in two `Rgba32Uint` textures
+/// (`shaders/track/klt_lanes.wgsl`, `pad_bytes` and `pad_grads`): texel (X, Y)
+/// of `bytes` holds the 16 intensities from padded pixel X on (reflect-101
+/// beyond the image), of `grads` the 4 derivative pairs from X on (zero
+/// beyond it), so a window anywhere a point may be reads whole texels and
+/// no border case.
+struct PaddedLevel {
+    bytes: wgpu::TextureView,
+    grads: wgpu::TextureView,
+}
+
+/// Texels per row and rows of a level's padded textures.
+fn padded_size(size: ImageSize) -> (usize, usize) {
+    (
+        (size.width + 2 * PAD).next_multiple_of(16),
+        size.height + 2 * PAD,
+    )
+}
+
+/// Whether `kernel` runs as `lk_lanes` for a level of `size` (else as
+/// `lk_level`).
+fn runs_lanes(ctx: &GpuContext, kernel: KltKernel, size: ImageSize) -> bool {
+    let (texels, rows) = padded_size(size);
+    let max_side = ctx.limits().max_texture_dimension_2d as usize;
+    let fits = texels <= max_side
+        && rows <= max_side
+        && (texels * rows * 16) as u64 <= ctx.max_binding_bytes();
+    let lanes = match kernel {
+        KltKernel::Auto => ctx.kernel_class() == AdapterClass::Cpu,
+        KltKernel::Lanes => true,
+        KltKernel::Workgroups => false,
+    };
+    // A point's lanes must be one subgroup (they sum by subgroupAdd).
+    let subgroups = ctx.features().subgroups && ctx.adapter_info().subgroup_min_size >= LANES_WG;
+    lanes && fits && subgroups
+}
+
+/// One of a level's padded textures, built by `entry` from `inputs`, each
+/// invocation writing `per_invocation` texels of a row.
+fn padded_texture(
+    ctx: &GpuContext,
+    entry: &'static crate::gpu::Entry<KltParams>,
+    size: ImageSize,
+    inputs: &[&Tensor],
+    per_invocation: usize,
+) -> GpuResult<wgpu::TextureView> {
+    let (texels, rows) = padded_size(size);
+    let words = Tensor::uninit(ctx, &[rows, texels, 4])?;
+    let p = KltParams {
+        width: size.width as u32,
+        height: size.height as u32,
+        stride: texels as u32,
+        ..Default::default()
+    };
+    let mut bufs = inputs.to_vec();
+    bufs.push(&words);
+    let kernel = entry.kernel().with("WG", WG).with("PAD", PAD as u32);
+    let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
+    ctx.dispatch(
+        kernel.spec(),
+        bytemuck::bytes_of(&p),
+        &bindings,
+        grid_1d(ctx, texels * rows / per_invocation, WG),
+    )?;
+    let texture = ctx.device().create_texture(&wgpu::TextureDescriptor {
+        label: Some(entry.info().entry),
+        size: wgpu::Extent3d {
+            width: texels as u32,
+            height: rows as u32,
+            depth_or_array_layers: 1,
+        },
+        mip_level_count: 1,
+        sample_count: 1,
+        dimension: wgpu::TextureDimension::D2,
+        format: wgpu::TextureFormat::Rgba32Uint,
+        usage: wgpu::TextureUsages::TEXTURE_BINDING | wgpu::TextureUsages::COPY_DST,
+        view_formats: &[],
+    });
+    ctx.copy_buffer_to_texture(words.buffer(), &texture, (texels * 16) as u32, rows as u32);
+    Ok(texture.create_view(&wgpu::TextureViewDescriptor::default()))
 }
 
 /// A frame's pyramid.
@@ -197,6 +320,16 @@ impl Klt {
         n
     }
 
+    /// The kernel that runs the solve on levels of `size`: `Lanes` or
+    /// `Workgroups` (what `Auto` and the fallbacks resolve to).
+    pub fn kernel_for(&self, ctx: &GpuContext, size: ImageSize) -> KltKernel {
+        if runs_lanes(ctx, self.options.kernel, size) {
+            KltKernel::Lanes
+        } else {
+            KltKernel::Workgroups
+        }
+    }
+
     /// The pyramid of an RGB frame.
     pub fn pyramid(&self, ctx: &GpuContext, image: &RgbImage) -> GpuResult<Pyramid> {
         self.pyramid_of_grey(ctx, grey(ctx, image)?, ImageSize::of(image))
@@ -239,11 +372,20 @@ impl Klt {
                 ..Default::default()
             };
             dispatch(ctx, &SCHARR, &p, &[&image, &dx, &dy], size.pixels())?;
+            let padded = if runs_lanes(ctx, self.options.kernel, size) {
+                Some(PaddedLevel {
+                    bytes: padded_texture(ctx, &PAD_BYTES, size, &[&image], 16)?,
+                    grads: padded_texture(ctx, &PAD_GRADS, size, &[&dx, &dy], 4)?,
+                })
+            } else {
+                None
+            };
             levels.push(Level {
                 size,
                 image,
                 dx,
                 dy,
+                padded,
             });
         }
         Ok(Pyramid { levels })
@@ -285,18 +427,60 @@ impl Klt {
                 last_level: (l == 0) as u32,
                 ..Default::default()
             };
-            // One workgroup per point (the lanes share its window).
-            let lanes = lk_lanes(ctx);
-            dispatch_lanes(
-                ctx,
-                &LK_LEVEL,
-                &p,
-                &[
-                    &a.image, &a.dx, &a.dy, &b.image, &prev_pts, &next_pts, &status,
-                ],
-                n * lanes as usize,
-                lanes,
-            )?;
+            match (&a.padded, &b.padded) {
+                (Some(pa), Some(pb)) => {
+                    let win = self.options.window;
+                    let kernel = LK_LANES
+                        .kernel()
+                        .with("WG", LANES_WG)
+                        .with("WIN", win as u32)
+                        .with("CHUNKS", win.div_ceil(4) as u32)
+                        .with("ROWS", win.div_ceil(LANES_WG as usize) as u32)
+                        .with("PAD", PAD as u32);
+                    // The shader's `LanesLevel`, in storage (the shader says why).
+                    let level = Tensor::from_u32(
+                        ctx,
+                        &[
+                            p.width,
+                            p.height,
+                            p.level,
+                            p.last_level,
+                            p.n,
+                            p.iterations,
+                            p.eps2.to_bits(),
+                            p.min_eig.to_bits(),
+                        ],
+                        &[8],
+                    )?;
+                    let bufs = [
+                        prev_pts.binding(),
+                        next_pts.binding(),
+                        status.binding(),
+                        level.binding(),
+                    ];
+                    ctx.dispatch_with_textures(
+                        kernel.spec(),
+                        &[],
+                        &bufs,
+                        &[&pa.bytes, &pa.grads, &pb.bytes],
+                        grid_1d(ctx, n * LANES_WG as usize, LANES_WG),
+                    )?;
+                }
+                _ => {
+                    // One workgroup per point (the lanes share its window).
+                    let lanes = lk_lanes(ctx);
+                    dispatch_lanes(
+                        ctx,
+                        &LK_LEVEL,
+                        &p,
+                        &[
+                            &a.image, &a.dx, &a.dy, &b.image, &prev_pts, &next_pts, &status,
+                        ],
+                        n * lanes as usize,
+                        lanes,
+                    )?;
+                }
+            }
         }
         let pos = next_pts.to_vec(ctx)?;
         let st = status.to_u32_vec(ctx)?;
