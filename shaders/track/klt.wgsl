@@ -40,54 +40,96 @@ fn grey(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     dst[i] = f32((9798u * r + 19235u * g + 3735u * b + 16384u) >> 15u);
 }
 
+// Source column c of a pyr_down invocation's 11 (reflect-101).
+fn pyr_column(x0: i32, c: i32) -> u32 {
+    return u32(reflect101(2 * x0 - 2 + c, i32(p.src_width)));
+}
+
 // cv::pyrDown: the 5x5 kernel (1 4 6 4 1)²/256 at even source pixels,
-// reflect-101 borders, rounded to an integer as the uint8 result is.
+// reflect-101 borders, rounded to an integer as the uint8 result is. Four
+// outputs of a row an invocation: they share 11 of the 20 source columns
+// (llvmpipe pays a loop over the lanes for every storage load).
 @compute @workgroup_size(WG)
 fn pyr_down(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg, WG);
-    if i >= p.width * p.height {
+    let quads = (p.width + 3u) / 4u;
+    if i >= quads * p.height {
         return;
     }
-    let x = i32(i % p.width);
-    let y = i32(i / p.width);
+    let x0 = i32((i % quads) * 4u);
+    let y = i32(i / quads);
     let k = array<f32, 5>(1.0, 4.0, 6.0, 4.0, 1.0);
-    let sw = i32(p.src_width);
+    let sw = u32(p.src_width);
     let sh = i32(p.src_height);
-    var sum = 0.0;
-    for (var dy = 0; dy < 5; dy++) {
-        let sy = reflect101(2 * y + dy - 2, sh);
-        var row = 0.0;
-        for (var dx = 0; dx < 5; dx++) {
-            let sx = reflect101(2 * x + dx - 2, sw);
-            row += k[dx] * src[u32(sy * sw + sx)];
-        }
-        sum += k[dy] * row;
+//#unroll C 11
+    let c{C} = pyr_column(x0, {C});
+//#end
+    var sum = vec4<f32>(0.0);
+//#unroll D 5
+    {
+        let row = u32(reflect101(2 * y + {D} - 2, sh)) * sw;
+        let s = array<f32, 11>(
+            src[row + c0], src[row + c1], src[row + c2], src[row + c3], src[row + c4], src[row + c5],
+            src[row + c6], src[row + c7], src[row + c8], src[row + c9], src[row + c10],
+        );
+        let e = vec4<f32>(s[0], s[2], s[4], s[6]);
+        let o = vec4<f32>(s[1], s[3], s[5], s[7]);
+        let e1 = vec4<f32>(s[2], s[4], s[6], s[8]);
+        let o1 = vec4<f32>(s[3], s[5], s[7], s[9]);
+        let e2 = vec4<f32>(s[4], s[6], s[8], s[10]);
+        sum += k[{D}] * (e + 4.0 * o + 6.0 * e1 + 4.0 * o1 + e2);
     }
-    dst[i] = floor((sum + 128.0) / 256.0);
+//#end
+    let out = floor((sum + vec4<f32>(128.0)) / 256.0);
+    let at = u32(y) * p.width + u32(x0);
+    for (var j = 0u; j < 4u; j++) {
+        if u32(x0) + j < p.width {
+            dst[at + j] = out[j];
+        }
+    }
 }
 
 // 3x3 Scharr derivatives (3 10 3), reflect-101 inside the image, in
-// OpenCV's units (about 32 x the intensity gradient).
+// OpenCV's units (about 32 x the intensity gradient). Four outputs of a
+// row an invocation (they share 6 of the 12 columns they read).
 @compute @workgroup_size(WG)
 fn scharr(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg, WG);
-    if i >= p.width * p.height {
+    let quads = (p.width + 3u) / 4u;
+    if i >= quads * p.height {
         return;
     }
     let w = i32(p.width);
     let h = i32(p.height);
-    let x = i32(i % p.width);
-    let y = i32(i / p.width);
-    let xm = reflect101(x - 1, w);
-    let xp = reflect101(x + 1, w);
-    let ym = reflect101(y - 1, h);
-    let yp = reflect101(y + 1, h);
-    dst[i] = 3.0 * (src[u32(ym * w + xp)] - src[u32(ym * w + xm)])
-        + 10.0 * (src[u32(y * w + xp)] - src[u32(y * w + xm)])
-        + 3.0 * (src[u32(yp * w + xp)] - src[u32(yp * w + xm)]);
-    dst2[i] = 3.0 * (src[u32(yp * w + xm)] - src[u32(ym * w + xm)])
-        + 10.0 * (src[u32(yp * w + x)] - src[u32(ym * w + x)])
-        + 3.0 * (src[u32(yp * w + xp)] - src[u32(ym * w + xp)]);
+    let x0 = i32((i % quads) * 4u);
+    let y = i32(i / quads);
+    let up = u32(reflect101(y - 1, h) * w);
+    let mid = u32(y * w);
+    let down = u32(reflect101(y + 1, h) * w);
+//#unroll C 6
+    let c{C} = u32(reflect101(x0 - 1 + {C}, w));
+    let a{C} = src[up + c{C}];
+    let b{C} = src[mid + c{C}];
+    let d{C} = src[down + c{C}];
+//#end
+    // Columns x - 1, x, x + 1 of the four outputs.
+    let al = vec4<f32>(a0, a1, a2, a3);
+    let am = vec4<f32>(a1, a2, a3, a4);
+    let ar = vec4<f32>(a2, a3, a4, a5);
+    let bl = vec4<f32>(b0, b1, b2, b3);
+    let br = vec4<f32>(b2, b3, b4, b5);
+    let dl = vec4<f32>(d0, d1, d2, d3);
+    let dm = vec4<f32>(d1, d2, d3, d4);
+    let dr = vec4<f32>(d2, d3, d4, d5);
+    let gx = 3.0 * (ar - al) + 10.0 * (br - bl) + 3.0 * (dr - dl);
+    let gy = 3.0 * (dl - al) + 10.0 * (dm - am) + 3.0 * (dr - ar);
+    let at = mid + u32(x0);
+    for (var j = 0u; j < 4u; j++) {
+        if u32(x0) + j < p.width {
+            dst[at + j] = gx[j];
+            dst2[at + j] = gy[j];
+        }
+    }
 }
 
 

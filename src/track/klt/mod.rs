@@ -281,6 +281,12 @@ fn dispatch_lanes(
     )
 }
 
+/// Invocations of `pyr_down` and `scharr` for a level of `size`: four
+/// outputs of a row each.
+fn quads(size: ImageSize) -> usize {
+    size.width.div_ceil(4) * size.height
+}
+
 /// Packs RGB pixels into RGBA8 words.
 fn rgba_words(image: &RgbImage) -> Vec<u32> {
     image
@@ -359,7 +365,7 @@ impl Klt {
                         src_height: prev.size.height as u32,
                         ..Default::default()
                     };
-                    dispatch(ctx, &PYR_DOWN, &p, &[&prev.image, &out], next.pixels())?;
+                    dispatch(ctx, &PYR_DOWN, &p, &[&prev.image, &out], quads(next))?;
                     (out, next)
                 }
                 (None, None) => unreachable!("level {l} without level 0"),
@@ -371,7 +377,7 @@ impl Klt {
                 height: size.height as u32,
                 ..Default::default()
             };
-            dispatch(ctx, &SCHARR, &p, &[&image, &dx, &dy], size.pixels())?;
+            dispatch(ctx, &SCHARR, &p, &[&image, &dx, &dy], quads(size))?;
             let padded = if runs_lanes(ctx, self.options.kernel, size) {
                 Some(PaddedLevel {
                     bytes: padded_texture(ctx, &PAD_BYTES, size, &[&image], 16)?,
