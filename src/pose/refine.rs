@@ -15,6 +15,7 @@
 use std::collections::HashMap;
 
 use faer::linalg::solvers::Solve;
+use faer::sparse::{SparseColMat, Triplet};
 use faer::{Mat, Side};
 use glam::{DMat3, DQuat, DVec2, DVec3};
 
@@ -324,18 +325,21 @@ fn solve(
         d
     };
     let vinv: Vec<DMat3> = s.v.iter().map(|v| damp3(*v).inverse()).collect();
+    // The reduced camera system S = U - W V⁻¹ Wᵀ, its lower triangle by 6x6
+    // blocks of camera pairs (cameras 1.., camera 0 is fixed): a pair has a
+    // block only where the two frames see a common point, so S is sparse
+    // (banded for a video: tracks live within a chunk of frames) and a
+    // sparse Cholesky keeps long videos linear rather than cubic in frames.
     let dim = 6 * (nc - 1);
-    let mut a = Mat::<f64>::zeros(dim, dim);
+    let mut blocks: HashMap<(usize, usize), M6> = HashMap::new();
     let mut rhs = Mat::<f64>::zeros(dim, 1);
     for k in 1..nc {
-        for i in 0..6 {
-            for j in 0..6 {
-                a[(6 * (k - 1) + i, 6 * (k - 1) + j)] = s.u[k][i][j];
-            }
-            a[(6 * (k - 1) + i, 6 * (k - 1) + i)] *= 1.0 + lambda;
-            a[(6 * (k - 1) + i, 6 * (k - 1) + i)] += 1e-12;
+        let mut b = s.u[k];
+        for (i, row) in b.iter_mut().enumerate() {
+            row[i] = row[i] * (1.0 + lambda) + 1e-12;
             rhs[(6 * (k - 1) + i, 0)] = s.gc[k][i];
         }
+        blocks.insert((k - 1, k - 1), b);
     }
     let mul63 = |w: &M63, m: DMat3| -> M63 {
         std::array::from_fn(|r| {
@@ -358,20 +362,32 @@ fn solve(
             }
             for &j in members {
                 let l = list[j].frame;
-                if l == 0 {
+                if l == 0 || l > k {
                     continue;
                 }
                 let wl = &s.w[j];
-                for r in 0..6 {
-                    for c in 0..6 {
-                        let t: f64 = (0..3).map(|m| wv[ai][r][m] * wl[c][m]).sum();
-                        a[(6 * (k - 1) + r, 6 * (l - 1) + c)] -= t;
+                let block = blocks.entry((k - 1, l - 1)).or_insert([[0.0; 6]; 6]);
+                for (r, row) in block.iter_mut().enumerate() {
+                    for (c, v) in row.iter_mut().enumerate() {
+                        *v -= (0..3).map(|m| wv[ai][r][m] * wl[c][m]).sum::<f64>();
                     }
                 }
             }
         }
     }
-    let llt = a.llt(Side::Lower).ok()?;
+    let mut triplets = Vec::with_capacity(36 * blocks.len());
+    for (&(k, l), block) in &blocks {
+        for (r, row) in block.iter().enumerate() {
+            for (c, &v) in row.iter().enumerate() {
+                // The lower triangle only: diagonal blocks above their diagonal are skipped.
+                if k > l || r >= c {
+                    triplets.push(Triplet::new(6 * k + r, 6 * l + c, v));
+                }
+            }
+        }
+    }
+    let a = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &triplets).ok()?;
+    let llt = a.sp_cholesky(Side::Lower).ok()?;
     let d = llt.solve(&rhs);
     if d.col(0).iter().any(|v| !v.is_finite()) {
         return None;

@@ -1,3 +1,4 @@
-//! Poses: SIM-Sync.
+//! Poses: SIM-Sync and the bundle adjustment after it.
 
+mod refine;
 mod simsync;
