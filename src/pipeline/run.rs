@@ -379,6 +379,10 @@ fn run_in(
             min_shared_tracks: 12,
             temporal_window: window,
             max_neighbours: neighbours,
+            // Track noise moves a lifted point in proportion to its depth;
+            // weighting by that variance took orbit's 10-frame rotation
+            // error from 0.053° to 0.035° (BENCHMARKS.md).
+            depth_weighted: true,
         },
         gnc: Some(gnc),
         // Frames that share too few tracks with the rest are left unposed

@@ -264,6 +264,7 @@ fn simsync_staircase_matches_clarabel_windowed_with_scale_regularisation() {
         min_shared_tracks: 5,
         temporal_window: Some(4),
         max_neighbours: None,
+        depth_weighted: false,
     };
     compare_with_clarabel(&s, &graph, 0.5);
 }
@@ -482,6 +483,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 2,
             temporal_window: None,
             max_neighbours: None,
+            depth_weighted: false,
         },
     )
     .unwrap();
@@ -507,6 +509,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 3,
             temporal_window: None,
             max_neighbours: None,
+            depth_weighted: false,
         },
     )
     .unwrap();
@@ -517,6 +520,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 2,
             temporal_window: Some(1),
             max_neighbours: None,
+            depth_weighted: false,
         },
     )
     .unwrap();
@@ -529,6 +533,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 2,
             temporal_window: None,
             max_neighbours: Some(1),
+            depth_weighted: false,
         },
     )
     .unwrap();

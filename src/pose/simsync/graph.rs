@@ -36,6 +36,14 @@ pub struct GraphConfig {
     pub temporal_window: Option<usize>,
     /// When set, each frame nominates at most this many partners.
     pub max_neighbours: Option<usize>,
+    /// Weight each correspondence by the inverse of its expected variance
+    /// under track noise: a pixel error δ at depth z moves a lifted point
+    /// by z·δ/f across the ray, so the difference of the two lifted points
+    /// varies as z_p² + z_q². (A depth error proportional to depth, as a
+    /// learned model's, varies the same way.) The weights are then scaled so
+    /// that this factor's median is 1: the solution does not depend on a
+    /// common factor, and the costs keep their size.
+    pub depth_weighted: bool,
 }
 
 impl Default for GraphConfig {
@@ -44,6 +52,7 @@ impl Default for GraphConfig {
             min_shared_tracks: 6,
             temporal_window: None,
             max_neighbours: None,
+            depth_weighted: false,
         }
     }
 }
@@ -57,7 +66,8 @@ pub struct Correspondence {
     pub p: DVec3,
     /// Point in frame `j`.
     pub q: DVec3,
-    /// Product of the two observation weights.
+    /// Product of the two observation weights (with
+    /// [`GraphConfig::depth_weighted`], over the depth variance factor).
     pub weight: f64,
 }
 
@@ -138,6 +148,28 @@ fn for_each_pair(entries: &[(u32, u32, u32)], mut f: impl FnMut(u32, usize, usiz
             }
         }
         start = end;
+    }
+}
+
+/// [`GraphConfig::depth_weighted`]: divides every correspondence's weight by
+/// z_p² + z_q², times the median of that over the graph.
+fn depth_weigh(edges: &mut [Edge]) {
+    let variance = |c: &Correspondence| c.p.z * c.p.z + c.q.z * c.q.z;
+    let mut all: Vec<f64> = edges
+        .iter()
+        .flat_map(|e| e.correspondences.iter().map(variance))
+        .filter(|v| *v > 0.0)
+        .collect();
+    if all.is_empty() {
+        return;
+    }
+    let mid = all.len() / 2;
+    let median = *all.select_nth_unstable_by(mid, f64::total_cmp).1;
+    for c in edges.iter_mut().flat_map(|e| e.correspondences.iter_mut()) {
+        let v = variance(c);
+        if v > 0.0 {
+            c.weight *= median / v;
+        }
     }
 }
 
@@ -227,6 +259,9 @@ impl ViewGraph {
                 });
             }
         });
+        if config.depth_weighted {
+            depth_weigh(&mut edges);
+        }
         Ok(Self {
             frames: (0..n).collect(),
             edges,
