@@ -836,3 +836,52 @@ fn simsync_underdetermined_pose_is_an_error_not_a_certified_answer() {
         .certificate;
     assert!(c.unique && c.certified, "{c:?}");
 }
+
+/// `GraphConfig::depth_weighted`: where the noise of a lifted point grows
+/// with its depth (as track noise does, z·δ/f), weighting correspondences by
+/// the inverse of z_p² + z_q² lowers the pose error on every seed, and
+/// leaves noise-free data exact.
+#[test]
+fn simsync_depth_weighting_helps_where_noise_grows_with_depth() {
+    let solve = |frames: &[FrameObservations], weighted: bool| {
+        let mut config = complete_config();
+        config.graph.depth_weighted = weighted;
+        let rec = synchronize(frames, &config).unwrap().remove(0);
+        assert!(
+            rec.report.certificate.certified,
+            "{:?}",
+            rec.report.certificate
+        );
+        rec.poses
+    };
+    let exact = scene(10, 60, 0.0, 30, |_, _| true);
+    let rot = max_rotation_error_deg(&solve(&exact.frames, true), &exact.poses);
+    assert!(rot < 1e-4, "noise-free, weighted: {rot} deg");
+    for seed in 30..34 {
+        let s = scene(12, 100, 0.0, seed, |_, _| true);
+        let mut rng = StdRng::seed_from_u64(seed + 100);
+        // Noise 0.4 % of |z| per axis (z spans about 0 to 5 here).
+        let noisy: Vec<FrameObservations> = s
+            .frames
+            .iter()
+            .map(|f| FrameObservations {
+                points: f
+                    .points
+                    .iter()
+                    .map(|p| *p + gauss3(&mut rng) * (0.004 * p.z.abs()))
+                    .collect(),
+                tracks: f.tracks.clone(),
+                weights: None,
+            })
+            .collect();
+        let plain = max_rotation_error_deg(&solve(&noisy, false), &s.poses);
+        let weighted = max_rotation_error_deg(&solve(&noisy, true), &s.poses);
+        eprintln!(
+            "seed {seed}: rotation error {plain:.4} deg unweighted, {weighted:.4} deg weighted"
+        );
+        assert!(
+            weighted < plain,
+            "seed {seed}: {weighted} deg weighted against {plain} unweighted"
+        );
+    }
+}
