@@ -145,6 +145,16 @@ fn grads_y(g: vec4<u32>) -> vec4<i32> {
     return vec4<i32>(g) >> vec4<u32>(16u);
 }
 
+// The 48 intensities of a byte texture's row y from padded pixel x on, as
+// 12 words (three texels; the third is fetched only where CHUNKS needs it,
+// since unused results are dropped by the compiler).
+fn row_words(t: texture_2d<u32>, x: i32, y: i32) -> array<u32, 12> {
+    let b0 = textureLoad(t, vec2<i32>(x, y), 0);
+    let b1 = textureLoad(t, vec2<i32>(x + 16, y), 0);
+    let b2 = textureLoad(t, vec2<i32>(x + 32, y), 0);
+    return array<u32, 12>(b0.x, b0.y, b0.z, b0.w, b1.x, b1.y, b1.z, b1.w, b2.x, b2.y, b2.z, b2.w);
+}
+
 // Which of a chunk's four pixels lie inside the window.
 fn in_window(chunk: u32) -> vec4<bool> {
     return vec4<u32>(4u * chunk) + vec4<u32>(0u, 1u, 2u, 3u) < vec4<u32>(WIN);
@@ -211,10 +221,7 @@ fn lk_lanes(
     if {K/8} <= ROWS && {K%8} < CHUNKS {
         if {K%8} == 0 {
             let y = py + {K/8};
-            let b0 = textureLoad(prev_bytes_t, vec2<i32>(px, y), 0);
-            let b1 = textureLoad(prev_bytes_t, vec2<i32>(px + 16, y), 0);
-            let b2 = textureLoad(prev_bytes_t, vec2<i32>(px + 32, y), 0);
-            words = array<u32, 12>(b0.x, b0.y, b0.z, b0.w, b1.x, b1.y, b1.z, b1.w, b2.x, b2.y, b2.z, b2.w);
+            words = row_words(prev_bytes_t, px, y);
             pairs = textureLoad(prev_grads_t, vec2<i32>(px, y), 0);
         }
         let t = bytes4(words[{K%8}]);
@@ -283,10 +290,7 @@ fn lk_lanes(
         if {K/8} <= ROWS && {K%8} < CHUNKS {
             if {K%8} == 0 {
                 let y = ny + {K/8};
-                let b0 = textureLoad(next_bytes_t, vec2<i32>(nx, y), 0);
-                let b1 = textureLoad(next_bytes_t, vec2<i32>(nx + 16, y), 0);
-                let b2 = textureLoad(next_bytes_t, vec2<i32>(nx + 32, y), 0);
-                words = array<u32, 12>(b0.x, b0.y, b0.z, b0.w, b1.x, b1.y, b1.z, b1.w, b2.x, b2.y, b2.z, b2.w);
+                words = row_words(next_bytes_t, nx, y);
             }
             let t = bytes4(words[{K%8}]);
             let tn = shifted(t, i32(words[{K%8} + 1] & 0xffu));
