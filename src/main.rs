@@ -6,6 +6,7 @@ use clap::{Parser, Subcommand};
 
 use splatting_tapir::gpu::{ContextOptions, GpuContext};
 
+#[macro_use]
 mod cli;
 
 /// Video to camera poses, point cloud and 3D Gaussian Splatting on the GPU.
@@ -47,15 +48,7 @@ enum Command {
 }
 
 fn main() -> anyhow::Result<()> {
-    // Rust ignores SIGPIPE, so `println!` into a closed pipe (`| head`)
-    // panics; the default action ends the process quietly, as other Unix
-    // tools end. Commands write their files before they print.
-    #[cfg(unix)]
-    // SAFETY: setting a signal's disposition to its default before any
-    // thread starts has no preconditions.
-    unsafe {
-        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
-    }
+    private_runtime_dir();
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     let gpu = || GpuContext::new(&ContextOptions::default()).context("creating the GPU context");
@@ -73,5 +66,26 @@ fn main() -> anyhow::Result<()> {
         Command::Render(args) => cli::render::run(&gpu()?, args),
         #[cfg(feature = "viewer")]
         Command::View(args) => cli::view::run(args),
+    }
+}
+
+/// Mesa's Vulkan loader prints "XDG_RUNTIME_DIR is invalid or not set" twice
+/// on every start without one (a headless machine, a container, CI): harmless,
+/// but it reads as a failure. Without one, the process gets its own (mode
+/// 0700 under the temporary folder), set before any thread starts.
+fn private_runtime_dir() {
+    if std::env::var_os("XDG_RUNTIME_DIR").is_some_and(|d| std::path::Path::new(&d).is_dir()) {
+        return;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::{MetadataExt, PermissionsExt};
+        let uid = std::fs::metadata("/proc/self").map_or(0, |m| m.uid());
+        let dir = std::env::temp_dir().join(format!("splatting-tapir-runtime-{uid}"));
+        let ok = std::fs::create_dir_all(&dir).is_ok()
+            && std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o700)).is_ok();
+        if ok {
+            std::env::set_var("XDG_RUNTIME_DIR", dir);
+        }
     }
 }

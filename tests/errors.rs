@@ -374,3 +374,198 @@ fn every_bad_input_gets_a_clear_error_and_exit_code_1() {
     lock(false);
     assert!(failures.is_empty(), "{failures:#?}");
 }
+
+/// Options that cannot be right are refused when they are parsed (clap's
+/// exit code 2), naming the option, instead of being clamped, reinterpreted,
+/// or failing later with a message about something else (issue 27).
+#[test]
+fn impossible_options_are_refused_by_name_when_parsed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let good = frames(tmp.path(), "frames", false);
+    let out = tmp.path().join("out");
+    let run = |extra: &[&str]| {
+        let mut c = bin();
+        c.arg("run").arg(&good).arg("--out").arg(&out).args(extra);
+        c
+    };
+    let mut render = bin();
+    render.args(["render", "x.ply", "--cameras", "t.txt", "--out"]);
+    render.arg(&out);
+    let mut rows: Vec<(&str, Command, &[&str])> = vec![
+        ("--fps 0", run(&["--fps", "0"]), &["--fps", "above 0"]),
+        (
+            "--fps negative",
+            run(&["--fps", "-30"]),
+            &["--fps", "above 0"],
+        ),
+        ("--points 0", run(&["--points", "0"]), &["--points", "0"]),
+        (
+            "--noise-bound 0",
+            run(&["--noise-bound", "0"]),
+            &["--noise-bound", "above 0"],
+        ),
+        (
+            "--noise-bound NaN",
+            run(&["--noise-bound", "NaN"]),
+            &["--noise-bound"],
+        ),
+        ("--chunk 1", run(&["--chunk", "1"]), &["--chunk", "1"]),
+        (
+            "--iterations 0",
+            run(&["--iterations", "0"]),
+            &["--iterations", "0"],
+        ),
+        (
+            "--max-depth 0",
+            run(&["--max-depth", "0"]),
+            &["--max-depth"],
+        ),
+    ];
+    render.args(["--size", "0x0"]);
+    rows.push(("render --size 0x0", render, &["--size", "at least 1"]));
+    let mut frames_arg = bin();
+    frames_arg.args([
+        "render",
+        "x.ply",
+        "--cameras",
+        "t.txt",
+        "--video-frames",
+        "1",
+        "--out",
+    ]);
+    frames_arg.arg(&out);
+    rows.push((
+        "render --video-frames 1",
+        frames_arg,
+        &["--video-frames", "1"],
+    ));
+    let mut failures = Vec::new();
+    for (what, mut c, says) in rows {
+        let o = c.output().unwrap();
+        let stderr = String::from_utf8_lossy(&o.stderr);
+        let missing: Vec<&&str> = says.iter().filter(|s| !stderr.contains(**s)).collect();
+        if o.status.code() != Some(2) || !missing.is_empty() {
+            failures.push(format!(
+                "{what}: exit {:?}, missing {missing:?} in {stderr}",
+                o.status.code()
+            ));
+        }
+    }
+    // Checked against each other, after parsing: an error (exit 1) naming both.
+    let o = run(&["--chunk", "10", "--chunk-overlap", "10"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    if o.status.code() != Some(1) || !stderr.contains("--chunk-overlap 10 must be below --chunk 10")
+    {
+        failures.push(format!("--chunk-overlap >= --chunk: {stderr}"));
+    }
+    // A negative focal is a value, not a flag, and is refused as a focal.
+    let o = run(&["--intrinsics", "-78.75,78.75,32,24"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    if o.status.code() != Some(1) || !stderr.contains("--intrinsics -78.75") {
+        failures.push(format!("negative focal: {stderr}"));
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+    assert!(!out.exists(), "a refused command made its output folder");
+}
+
+/// ffmpeg stopping early is ffmpeg's error, never a SIGPIPE death; a video
+/// folder that does not exist fails before any rendering; a closed stdout
+/// ends only the printing (issue 27).
+#[test]
+fn a_stopped_ffmpeg_or_a_closed_stdout_is_reported_not_a_silent_death() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (host, _) = crate::splat::project::random_scene(50, 1);
+    let ply = dir.join("splats.ply");
+    splatting_tapir::splat::ply::write_ply(&ply, &host).unwrap();
+    std::fs::write(dir.join("two.tum"), "0 0 0 0 0 0 0 1\n1 0.1 0 0 0 0 0 1\n").unwrap();
+    let render = |out: &str, video: &Path| {
+        let mut c = bin();
+        c.arg("render")
+            .arg(&ply)
+            .arg("--cameras")
+            .arg(dir.join("two.tum"));
+        c.args([
+            "--intrinsics",
+            "40,40,32,24",
+            "--size",
+            "64x48",
+            "--video-frames",
+            "60",
+        ]);
+        c.arg("--out").arg(dir.join(out)).arg("--video").arg(video);
+        c
+    };
+    // Into a folder that does not exist: refused before rendering.
+    let o = render("a", &dir.join("no/such/folder/v.mp4"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("no/such/folder") && stderr.contains("does not exist"),
+        "{stderr}"
+    );
+    assert!(
+        !dir.join("a").exists(),
+        "made its output folder before refusing"
+    );
+    // An ffmpeg that stops reading at once (as one without libx264 does).
+    let tools = dir.join("tools");
+    std::fs::create_dir(&tools).unwrap();
+    let fake = tools.join("ffmpeg");
+    std::fs::write(
+        &fake,
+        "#!/bin/sh\necho \"Unknown encoder 'libx264'\" >&2\nexit 1\n",
+    )
+    .unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&fake, std::fs::Permissions::from_mode(0o755)).unwrap();
+    let video = dir.join("v.mp4");
+    let mut c = render("b", &video);
+    c.env("PATH", format!("{}:/usr/bin:/bin", tools.display()));
+    let o = c.output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "killed? {:?} {stderr}", o.status);
+    assert!(stderr.contains("Unknown encoder 'libx264'"), "{stderr}");
+    let left: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.file_name().to_string_lossy().starts_with("v.mp4"))
+        .collect();
+    assert!(left.is_empty(), "a partial video was left: {left:?}");
+    // A closed stdout: the command still writes every file. render prints
+    // a line after the views and before the video.
+    let mut c = render("c", &video);
+    c.stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped());
+    let mut child = c.spawn().unwrap();
+    drop(child.stdout.take()); // the reader is gone, as after `| head -c0`
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        o.status.success(),
+        "{:?} {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(video.is_file(), "the video after a closed stdout");
+    assert_eq!(
+        names_in(&dir.join("c")),
+        vec!["frame_000000.png", "frame_000001.png"]
+    );
+}
+
+fn names_in(dir: &Path) -> Vec<String> {
+    let mut v: Vec<String> = std::fs::read_dir(dir)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| !n.starts_with('.'))
+        .collect();
+    v.sort();
+    v
+}

@@ -8,7 +8,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use splatting_tapir::depth::{
     output, ConfigSource, DepthEstimator, DepthKind, DepthMap, Preprocess, SizeRule, Version,
 };
-use splatting_tapir::fileio::prepare_output_folder;
+use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::frames::{is_image, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::pipeline::{file_identity, StageCache};
@@ -61,7 +61,9 @@ pub struct DepthArgs {
     /// Output folder: <stem>.npy, <stem>.png (16-bit), <stem>.preview.png per frame.
     #[arg(long)]
     out: PathBuf,
-    /// Recompute frames whose outputs already exist.
+    /// Recompute frames whose outputs already exist, and write into a
+    /// non-empty folder that `depth` did not make (files of the same name are
+    /// replaced; nothing else is deleted).
     #[arg(long)]
     overwrite: bool,
 }
@@ -105,9 +107,9 @@ impl Iterator for Frames {
 /// Runs the command: the output folder is checked first, and removed
 /// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
-    let folder = prepare_output_folder(&a.out, Some(&a.input))?;
+    let folder = OutputFolder::open(&a.out, Some(&a.input), "depth", a.overwrite)?;
     run_in(ctx, a)?;
-    folder.keep();
+    folder.finish()?;
     Ok(())
 }
 
@@ -211,11 +213,11 @@ fn run_in(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
     })?;
     bar.finish_and_clear();
     if skipped > 0 {
-        println!(
+        say!(
             "{skipped} frames already done in {} (--overwrite recomputes them)",
             a.out.display()
         );
     }
-    println!("{done} depth maps written to {}", a.out.display());
+    say!("{done} depth maps written to {}", a.out.display());
     Ok(())
 }

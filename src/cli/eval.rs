@@ -121,15 +121,20 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         ape.translation_stats.rmse
     );
     write_plot(&figure, &reference, &aligned, &ape.translation, &title)?;
-    println!(
+    say!(
         "{} poses associated ({} in ground truth, {} estimated, max difference {max_diff} s), alignment {alignment:?}\n",
         reference.len(),
         full_reference.len(),
         full_estimate.len()
     );
-    println!(
+    say!(
         "{:<24} {:>10} {:>10} {:>10} {:>10} {:>8}",
-        "metric", "rmse", "mean", "median", "max", "over"
+        "metric",
+        "rmse",
+        "mean",
+        "median",
+        "max",
+        "over"
     );
     let (poses, pairs) = (ape.translation.len(), rpe.translation.len());
     for (name, s, n, unit) in [
@@ -148,12 +153,15 @@ pub fn run(a: EvalArgs) -> anyhow::Result<()> {
         ),
         ("RPE rotation (deg)", &rpe.rotation_stats, pairs, "pairs"),
     ] {
-        println!(
+        say!(
             "{name:<24} {:>10.5} {:>10.5} {:>10.5} {:>10.5} {n:>3} {unit}",
-            s.rmse, s.mean, s.median, s.max
+            s.rmse,
+            s.mean,
+            s.median,
+            s.max
         );
     }
-    println!("\nreport: {}", out.display());
-    println!("figure: {}", figure.display());
+    say!("\nreport: {}", out.display());
+    say!("figure: {}", figure.display());
     Ok(())
 }

@@ -107,26 +107,7 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
     } else {
         "pixels of TAP-Vid's 256x256 frame".to_string()
     };
-    println!(
-        "{n} tracks over {t} frames: {} pairs scored ({} visible in the ground truth), query mode {}; thresholds in {unit}\n",
-        m.pairs,
-        m.visible_pairs,
-        mode_name
-    );
-    println!("{:<28} {:>8}", "metric", "value");
-    println!("{:<28} {:>8.4}", "occlusion accuracy", m.occlusion_accuracy);
-    for (k, thr) in THRESHOLDS.iter().enumerate() {
-        println!(
-            "{:<28} {:>8.4}",
-            format!("position accuracy < {thr} px"),
-            m.position_accuracy[k]
-        );
-    }
-    println!(
-        "{:<28} {:>8.4}",
-        "average position accuracy", m.average_position_accuracy
-    );
-    println!("{:<28} {:>8.4}", "average Jaccard", m.average_jaccard);
+    // The file first: a closed stdout (`| head -1`) ends only the printing.
     let json = serde_json::json!({
         "dataset": a.dataset, "tracks": a.tracks, "points": n, "frames": t, "pairs": m.pairs,
         "visible_pairs": m.visible_pairs, "occlusion_accuracy": m.occlusion_accuracy,
@@ -135,6 +116,27 @@ pub fn run(a: EvalTracksArgs) -> anyhow::Result<()> {
     });
     let out = a.tracks.join("tapvid.json");
     write_atomically(&out, serde_json::to_string_pretty(&json)?.as_bytes())?;
-    println!("\nreport: {}", out.display());
+    say!(
+        "{n} tracks over {t} frames: {} pairs scored ({} visible in the ground truth), query mode {}; thresholds in {unit}\n",
+        m.pairs,
+        m.visible_pairs,
+        mode_name
+    );
+    say!("{:<28} {:>8}", "metric", "value");
+    say!("{:<28} {:>8.4}", "occlusion accuracy", m.occlusion_accuracy);
+    for (k, thr) in THRESHOLDS.iter().enumerate() {
+        say!(
+            "{:<28} {:>8.4}",
+            format!("position accuracy < {thr} px"),
+            m.position_accuracy[k]
+        );
+    }
+    say!(
+        "{:<28} {:>8.4}",
+        "average position accuracy",
+        m.average_position_accuracy
+    );
+    say!("{:<28} {:>8.4}", "average Jaccard", m.average_jaccard);
+    say!("\nreport: {}", out.display());
     Ok(())
 }

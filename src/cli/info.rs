@@ -4,6 +4,6 @@ use splatting_tapir::gpu::GpuContext;
 
 /// Runs the command.
 pub fn run(ctx: &GpuContext) -> anyhow::Result<()> {
-    println!("{}", ctx.describe());
+    say!("{}", ctx.describe());
     Ok(())
 }

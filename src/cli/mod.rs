@@ -1,10 +1,35 @@
 //! One file per subcommand: thin shells that parse options and call the
 //! library's stage functions (the same ones the pipeline calls).
 
+use std::io::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+
+/// `println!` that a closed stdout (`| head -1`) does not end: the first
+/// failed write stops the printing, never the command, so its later files
+/// are still written. (Rust ignores SIGPIPE, so the write fails with EPIPE
+/// instead of killing the process, and a pipe to ffmpeg fails the same way.)
+macro_rules! say {
+    ($($t:tt)*) => { $crate::cli::print_line(format_args!($($t)*)) };
+}
+
+static STDOUT_CLOSED: AtomicBool = AtomicBool::new(false);
+
+/// Writes one line to stdout; after a failed write, nothing more.
+pub fn print_line(args: std::fmt::Arguments) {
+    if STDOUT_CLOSED.load(Ordering::Relaxed) {
+        return;
+    }
+    let mut out = std::io::stdout().lock();
+    if writeln!(out, "{args}").and_then(|_| out.flush()).is_err() {
+        STDOUT_CLOSED.store(true, Ordering::Relaxed);
+    }
+}
+
 pub mod depth;
 pub mod eval;
 pub mod eval_tracks;
 pub mod info;
+pub mod progress;
 pub mod render;
 pub mod run;
 pub mod selftest;

@@ -3,19 +3,17 @@
 //! written as `<out>/<the camera's image name>`, and optionally a smooth
 //! fly-through video through them (ffmpeg).
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 
 use anyhow::{bail, Context};
 
 use splatting_tapir::datasets::tum::read_calibration;
 use splatting_tapir::export::{ColmapModel, NerfstudioTransforms};
-use splatting_tapir::fileio::prepare_output_folder;
-use splatting_tapir::fileio::write_png;
+use splatting_tapir::fileio::{write_png, OutputFolder};
 use splatting_tapir::geometry::{Camera, Distortion, Pose, Trajectory};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::splat::path::fly_through;
+use splatting_tapir::splat::video::write_video;
 use splatting_tapir::splat::{ply, Rasterizer, RenderOptions, SplatCamera, Splats};
 
 /// Options of the `render` command.
@@ -43,17 +41,25 @@ pub struct RenderArgs {
     /// Also render a fly-through through the cameras into this video (ffmpeg).
     #[arg(long)]
     video: Option<PathBuf>,
-    /// Frames of the fly-through.
-    #[arg(long, default_value_t = 240)]
-    video_frames: usize,
+    /// Frames of the fly-through (at least 2).
+    #[arg(long, default_value_t = 240, value_parser = clap::value_parser!(u32).range(2..))]
+    video_frames: u32,
+    /// Write into a non-empty folder that `render` did not make (files of
+    /// the same name are replaced; nothing else is deleted).
+    #[arg(long)]
+    overwrite: bool,
 }
 
+/// Parses an image size `WxH`, each side at least 1.
 pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
-    let (w, h) = s.split_once('x').ok_or("expected WxH")?;
-    Ok((
-        w.parse().map_err(|_| format!("width '{w}'"))?,
-        h.parse().map_err(|_| format!("height '{h}'"))?,
-    ))
+    let (w, h) = s.split_once('x').ok_or("expected WxH, e.g. 640x480")?;
+    let side = |v: &str, what: &str| match v.trim().parse::<u32>() {
+        Ok(n) if n > 0 => Ok(n),
+        _ => Err(format!(
+            "{what} '{v}': expected a whole number of pixels, at least 1"
+        )),
+    };
+    Ok((side(w, "width")?, side(h, "height")?))
 }
 
 /// A named view: image name, intrinsics (OpenCV convention), camera-to-world pose.
@@ -160,19 +166,28 @@ pub fn load_cameras(
 /// Runs the command: the output folder is checked first, and removed
 /// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
-    let folder = prepare_output_folder(&a.out, None)?;
-    run_in(ctx, a)?;
-    folder.keep();
+    if let Some(video) = &a.video {
+        // Before any rendering: a video that cannot be written fails now.
+        let parent = video.parent().filter(|p| !p.as_os_str().is_empty());
+        if parent.is_some_and(|p| !p.is_dir()) {
+            bail!(
+                "--video {}: its folder does not exist: create it or name another file",
+                video.display()
+            );
+        }
+    }
+    let mut folder = OutputFolder::open(&a.out, None, "render", a.overwrite)?;
+    run_in(ctx, &a, &mut folder)?;
+    folder.finish()?;
     Ok(())
 }
 
-fn run_in(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
+fn run_in(ctx: &GpuContext, a: &RenderArgs, folder: &mut OutputFolder) -> anyhow::Result<()> {
     let host = ply::read_ply(&a.splats)?;
     let views = load_cameras(&a.cameras, a.intrinsics.as_deref(), a.size)?;
     if views.is_empty() {
         bail!("{}: no cameras", a.cameras.display());
     }
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let splats = Splats::upload(ctx, &host)?;
     let rast = Rasterizer::new(
         ctx,
@@ -203,9 +218,10 @@ fn run_in(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
             .file_name()
             .map(PathBuf::from)
             .unwrap_or_else(|| PathBuf::from(name));
-        write_png(&a.out.join(file).with_extension("png"), &img)?;
+        let file = file.with_extension("png");
+        write_png(&folder.claim(&file.to_string_lossy())?, &img)?;
     }
-    println!(
+    say!(
         "{} views of {} splats rendered to {}",
         views.len(),
         host.len(),
@@ -214,58 +230,9 @@ fn run_in(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
     if let Some(video) = &a.video {
         let camera = views[0].1.pinhole();
         let keys: Vec<Pose> = views.iter().map(|v| v.2).collect();
-        let path = fly_through(&keys, a.video_frames.max(2));
-        write_video(ctx, &rast, &splats, &camera, &path, video)?;
-        println!("fly-through of {} frames: {}", path.len(), video.display());
+        let path = fly_through(&keys, a.video_frames as usize);
+        write_video(ctx, &rast, &splats, &camera, &path, video, &mut |_| {})?;
+        say!("fly-through of {} frames: {}", path.len(), video.display());
     }
-    Ok(())
-}
-
-/// Renders `path` through `camera` and encodes it with ffmpeg (H.264, 30 fps)
-/// into `video`, written under a temporary name and renamed when complete.
-pub fn write_video(
-    ctx: &GpuContext,
-    rast: &Rasterizer,
-    splats: &Splats,
-    camera: &Camera,
-    path: &[Pose],
-    video: &Path,
-) -> anyhow::Result<()> {
-    // H.264 in yuv420p needs even sizes.
-    let (w, h) = (camera.width & !1, camera.height & !1);
-    let tmp = video.with_extension("partial.mp4");
-    let mut child = Command::new("ffmpeg")
-        .args([
-            "-y",
-            "-loglevel",
-            "error",
-            "-f",
-            "rawvideo",
-            "-pix_fmt",
-            "rgb24",
-            "-s",
-        ])
-        .arg(format!("{w}x{h}"))
-        .args([
-            "-r", "30", "-i", "-", "-c:v", "libx264", "-pix_fmt", "yuv420p",
-        ])
-        .arg(&tmp)
-        .stdin(Stdio::piped())
-        .spawn()
-        .context("the fly-through needs ffmpeg on the PATH (install it, or leave out --video)")?;
-    let mut stdin = child.stdin.take().context("ffmpeg's stdin")?;
-    for pose in path {
-        let (_, img) = rast.render_image(ctx, splats, &SplatCamera::from_camera(camera, pose))?;
-        let cropped = image::imageops::crop_imm(&img, 0, 0, w, h).to_image();
-        stdin
-            .write_all(cropped.as_raw())
-            .context("writing frames to ffmpeg")?;
-    }
-    drop(stdin);
-    let status = child.wait()?;
-    if !status.success() {
-        bail!("ffmpeg failed ({status}) writing {}", video.display());
-    }
-    std::fs::rename(&tmp, video).with_context(|| format!("renaming to {}", video.display()))?;
     Ok(())
 }

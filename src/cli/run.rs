@@ -7,15 +7,16 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 
-use splatting_tapir::geometry::{Camera, Trajectory};
+use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::pipeline::depth::DepthChoice;
 use splatting_tapir::pipeline::input::{InputOptions, Intrinsics};
-use splatting_tapir::pipeline::run::{run as run_pipeline, RunOptions, RunReport, Until};
+use splatting_tapir::pipeline::poses::PoseOptions;
+use splatting_tapir::pipeline::report::{PoseAccuracy, RunReport};
+use splatting_tapir::pipeline::run::{run as run_pipeline, RunOptions, Until};
+use splatting_tapir::pipeline::splats::SplatOptions;
 use splatting_tapir::pipeline::tracks::{TrackStageOptions, TrackerChoice};
-use splatting_tapir::splat::path::fly_through;
-use splatting_tapir::splat::{ply, Rasterizer, RenderOptions, Splats};
-use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
+use splatting_tapir::synth::{write_sequence_in, SceneKind, SynthOptions};
 use splatting_tapir::track::TapirVariant;
 
 /// Where a run stops, as the command line names it.
@@ -93,17 +94,17 @@ pub struct RunArgs {
     depth_relative: bool,
     /// Intrinsics fx,fy,cx,cy[,k1,k2,p1,p2[,k3]] in pixels of the frames (default: the
     /// dataset's; for a video or frames, guessed with a warning).
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     intrinsics: Option<String>,
     /// Frame rate of a folder of frames, for the trajectory's timestamps.
-    #[arg(long, default_value_t = 30.0)]
+    #[arg(long, default_value_t = 30.0, value_parser = positive, allow_hyphen_values = true)]
     fps: f64,
     /// Query points per chunk of frames (5,000 as the paper).
-    #[arg(long, default_value_t = 5000)]
-    points: usize,
-    /// Frames per tracking chunk (50 as the paper's TAPIR-50).
-    #[arg(long, default_value_t = 50)]
-    chunk: usize,
+    #[arg(long, default_value_t = 5000, value_parser = clap::value_parser!(u32).range(1..))]
+    points: u32,
+    /// Frames per tracking chunk (50 as the paper's TAPIR-50; at least 2).
+    #[arg(long, default_value_t = 50, value_parser = clap::value_parser!(u32).range(2..))]
+    chunk: u32,
     /// Frames a chunk shares with the next; tracks visible on the next chunk's first
     /// frame are queried again there, which links them.
     #[arg(long, default_value_t = 5)]
@@ -118,14 +119,17 @@ pub struct RunArgs {
     #[arg(long, value_enum, default_value_t = UntilArg::Splats)]
     until: UntilArg,
     /// Splat training steps.
-    #[arg(long, default_value_t = 7000)]
-    iterations: usize,
+    #[arg(long, default_value_t = 7000, value_parser = clap::value_parser!(u32).range(1..))]
+    iterations: u32,
     /// At most this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
     /// Skip the fly-through video.
     #[arg(long)]
     no_video: bool,
+    /// Splat training steps between checkpoints (a killed run resumes from the last).
+    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u32).range(1..))]
+    checkpoint_every: u32,
     /// Weight of the splat trainer's depth term on the frames' depth maps, decaying
     /// log-linearly to a hundredth of it (INRIA's depth regularisation); 0 turns it off.
     #[arg(long, default_value_t = 1.0, value_parser = super::splat::parse_weight)]
@@ -136,7 +140,7 @@ pub struct RunArgs {
     /// GNC's noise bound, the largest residual of an inlier in the depth's units, fixed
     /// (default: estimated from the run's own residuals, at most 1 cm for sensor depth and
     /// 3 % of the median depth otherwise).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     noise_bound: Option<f64>,
     /// Bundle-adjust SIM-Sync's poses on the tracks' reprojection error: on or off
     /// (default: on unless the depth is a sensor's).
@@ -144,12 +148,31 @@ pub struct RunArgs {
     refine: Option<bool>,
     /// Lifting drops points deeper than this (default: 10 m for sensor depth, 95 % of a
     /// metric model's range, 10 median depths for relative depth, 20 for a folder).
-    #[arg(long)]
+    #[arg(long, value_parser = positive, allow_hyphen_values = true)]
     max_depth: Option<f64>,
+    /// Write into a non-empty folder that `run` did not make (files of the same name are
+    /// replaced; nothing else is deleted).
+    #[arg(long)]
+    overwrite: bool,
+}
+
+/// Parses a finite number above 0.
+pub fn positive(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err(format!("'{s}': expected a finite number above 0")),
+    }
 }
 
 impl RunArgs {
     fn options(&self) -> anyhow::Result<RunOptions> {
+        if self.chunk_overlap >= self.chunk as usize {
+            anyhow::bail!(
+                "--chunk-overlap {} must be below --chunk {}: chunks would not advance",
+                self.chunk_overlap,
+                self.chunk
+            );
+        }
         let tracker = match (self.tracker, &self.track_weights) {
             (Some(TrackerArg::Klt), _) | (None, None) => TrackerChoice::Klt,
             (Some(t), Some(w)) => TrackerChoice::Tapir {
@@ -219,30 +242,39 @@ impl RunArgs {
             },
             tracks: TrackStageOptions {
                 tracker,
-                points: self.points,
+                points: self.points as usize,
                 query_every: self.query_every,
-                chunk: self.chunk,
+                chunk: self.chunk as usize,
                 overlap: self.chunk_overlap,
                 seed: self.seed,
             },
             depth,
-            max_depth: self.max_depth,
-            refine: self.refine,
+            poses: PoseOptions {
+                max_depth: self.max_depth,
+                refine: self.refine,
+                neighbours: (self.neighbours > 0).then_some(self.neighbours),
+                noise_bound: self.noise_bound,
+                ..PoseOptions::default()
+            },
+            splats: SplatOptions {
+                iterations: self.iterations as usize,
+                depth_loss: self.depth_loss,
+                seed: self.seed,
+                checkpoint_every: self.checkpoint_every as usize,
+                ..SplatOptions::default()
+            },
             until: self.until.into(),
-            splat_iterations: self.iterations,
-            depth_loss: self.depth_loss,
-            neighbours: (self.neighbours > 0).then_some(self.neighbours),
-            noise_bound: self.noise_bound,
-            ..RunOptions::default()
+            video: !self.no_video,
+            overwrite: self.overwrite,
         })
     }
 }
 
 fn print_report(report: &RunReport, out: &Path) {
-    println!("\n{} frames, {} posed", report.frames, report.posed);
-    let errors = |name: &str, e: &Option<splatting_tapir::pipeline::run::PoseErrors>| {
+    say!("\n{} frames, {} posed", report.frames, report.posed);
+    let errors = |name: &str, e: &Option<PoseAccuracy>| {
         if let Some(e) = e {
-            println!(
+            say!(
                 "{name}: ATE (Sim(3)-aligned) {:.4} m = {:.3} % of the {:.2} m path{}",
                 e.ate,
                 100.0 * e.ate / e.path,
@@ -258,7 +290,7 @@ fn print_report(report: &RunReport, out: &Path) {
     errors("poses", &report.errors);
     errors("chain of pairwise alignments (baseline)", &report.chain);
     if let Some((lm, _, c)) = report.certificate {
-        println!(
+        say!(
             "SIM-Sync certificate: λ_min {lm:.3e}, {}",
             if c {
                 "certified optimal"
@@ -268,31 +300,26 @@ fn print_report(report: &RunReport, out: &Path) {
         );
     }
     if let Some((p, s)) = report.splat_quality {
-        println!(
+        say!(
             "splats: {}, held-out PSNR {p:.2} dB, SSIM {s:.4}",
             report.splats
         );
     }
     for (stage, s) in &report.seconds {
-        println!("  {stage:<8} {s:8.1} s");
+        say!("  {stage:<10} {s:8.1} s");
     }
-    println!("outputs in {} (report.json, trajectory.txt, sparse/0, transforms.json, points.ply, splats.ply, renders/)", out.display());
-}
-
-fn fly(ctx: &GpuContext, camera: &Camera, out: &Path) -> anyhow::Result<()> {
-    let trajectory = Trajectory::read_tum(out.join("trajectory.txt"))?;
-    let host = ply::read_ply(&out.join("splats.ply"))?;
-    let splats = Splats::upload(ctx, &host)?;
-    let rast = Rasterizer::new(ctx, RenderOptions::default());
-    let path = fly_through(&trajectory.poses, 120);
-    super::render::write_video(
-        ctx,
-        &rast,
-        &splats,
-        &camera.pinhole(),
-        &path,
-        &out.join("flythrough.mp4"),
-    )
+    // The top-level outputs this run wrote (a folder's files counted once).
+    let mut shown: Vec<String> = Vec::new();
+    for rel in &report.outputs {
+        let top = match rel.split_once('/') {
+            Some((dir, _)) => format!("{dir}/"),
+            None => rel.clone(),
+        };
+        if !shown.contains(&top) {
+            shown.push(top);
+        }
+    }
+    say!("outputs in {}: {}", out.display(), shown.join(", "));
 }
 
 /// Runs the `run` command.
@@ -301,13 +328,6 @@ pub fn run(ctx: &GpuContext, a: RunArgs) -> anyhow::Result<()> {
     let report = run_pipeline(ctx, &a.input, &a.out, &options, &mut |line| {
         eprintln!("{line}")
     })?;
-    if options.until == Until::Splats && !a.no_video {
-        if let Some(camera) = &report.camera {
-            if let Err(e) = fly(ctx, camera, &a.out) {
-                eprintln!("no fly-through: {e:#}");
-            }
-        }
-    }
     print_report(&report, &a.out);
     Ok(())
 }
@@ -318,11 +338,17 @@ pub struct DemoArgs {
     /// Output folder.
     #[arg(long, default_value = "demo")]
     out: PathBuf,
+    /// Write into a non-empty folder that `demo` did not make (files of the
+    /// same name are replaced; nothing else is deleted).
+    #[arg(long)]
+    overwrite: bool,
 }
 
 /// Runs the `demo` command: a synthetic textured room with known poses and
 /// exact depth, through the whole weight-free pipeline.
 pub fn demo(ctx: &GpuContext, a: DemoArgs) -> anyhow::Result<()> {
+    // The demo's folder holds its two own: the rendered input and the results.
+    let top = OutputFolder::open(&a.out, None, "demo", a.overwrite)?;
     let data = a.out.join("input");
     let synth = SynthOptions {
         scene: SceneKind::TexturedRoom,
@@ -332,32 +358,34 @@ pub fn demo(ctx: &GpuContext, a: DemoArgs) -> anyhow::Result<()> {
         distortion: false,
         corrupt_depth: false,
     };
-    println!(
+    say!(
         "rendering a synthetic room ({} frames, {}x{}) into {}",
         synth.frames,
         synth.width,
         synth.height,
         data.display()
     );
-    write_sequence(&data, &synth).context("rendering the demo scene")?;
+    let mut input = OutputFolder::open(&data, None, "synth", a.overwrite)?;
+    write_sequence_in(&mut input, &synth).context("rendering the demo scene")?;
+    input.finish()?;
     let options = RunOptions {
         tracks: TrackStageOptions {
             points: 600,
             ..TrackStageOptions::default()
         },
-        splat_iterations: 300,
-        sh_degree: 1,
+        splats: SplatOptions {
+            iterations: 300,
+            sh_degree: 1,
+            ..SplatOptions::default()
+        },
+        overwrite: a.overwrite,
         ..RunOptions::default()
     };
     let results = a.out.join("results");
     let report = run_pipeline(ctx, &data, &results, &options, &mut |line| {
         eprintln!("{line}")
     })?;
-    if let Some(camera) = &report.camera {
-        if let Err(e) = fly(ctx, camera, &results) {
-            eprintln!("no fly-through: {e:#}");
-        }
-    }
     print_report(&report, &results);
+    top.finish()?;
     Ok(())
 }

@@ -6,17 +6,21 @@ use splatting_tapir::gpu::GpuContext;
 
 /// Runs the command.
 pub fn run(ctx: &GpuContext) -> anyhow::Result<()> {
-    println!("{}\n", ctx.describe());
+    say!("{}\n", ctx.describe());
     let checks = splatting_tapir::selftest::run(ctx)?;
-    println!(
+    say!(
         "{:<40} {:>12} {:>10}  result",
-        "kernel", "rel. error", "GPU ms"
+        "kernel",
+        "rel. error",
+        "GPU ms"
     );
     for c in &checks {
         let verdict = if c.passed() { "ok" } else { "FAILED" };
-        println!(
+        say!(
             "{:<40} {:>12.2e} {:>10.1}  {verdict}",
-            c.name, c.rel_error, c.gpu_ms
+            c.name,
+            c.rel_error,
+            c.gpu_ms
         );
     }
     let failed = checks.iter().filter(|c| !c.passed()).count();
@@ -26,6 +30,6 @@ pub fn run(ctx: &GpuContext) -> anyhow::Result<()> {
             checks.len()
         );
     }
-    println!("\nall {} kernel checks passed", checks.len());
+    say!("\nall {} kernel checks passed", checks.len());
     Ok(())
 }

@@ -4,22 +4,18 @@
 //! renders, `metrics.json` and a checkpoint that `--resume` continues.
 
 use std::path::PathBuf;
-use std::time::Instant;
 
-use anyhow::{bail, Context};
-use indicatif::{ProgressBar, ProgressStyle};
+use anyhow::bail;
 
-use splatting_tapir::fileio::prepare_output_folder;
-use splatting_tapir::fileio::{write_atomically, write_png};
+use super::progress::StepProgress;
+use splatting_tapir::fileio::{write_atomically, write_png, OutputFolder};
 use splatting_tapir::gpu::GpuContext;
-use splatting_tapir::splat::loss::Target;
-use splatting_tapir::splat::metrics::{depth_abs_rel, psnr, ssim, to_unit};
+use splatting_tapir::splat::fit::{evaluate, fit, run_key, Checkpoints, FitOptions, Resume};
 use splatting_tapir::splat::scene::{Scene, SceneSource};
 use splatting_tapir::splat::train::{
-    random_in_frusta, view_for_step, DefaultStrategy, DepthWeight, McmcStrategy, Strategy,
-    TrainConfig, Trainer,
+    random_in_frusta, DefaultStrategy, DepthWeight, McmcStrategy, Strategy, TrainConfig,
 };
-use splatting_tapir::splat::{checkpoint, ply, HostSplats, RenderOptions, SplatCamera};
+use splatting_tapir::splat::{ply, HostSplats, RenderOptions, SplatCamera};
 
 /// Densification strategies, as the command line names them.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -76,9 +72,14 @@ pub struct SplatArgs {
     /// regularisation); 0 turns it off.
     #[arg(long, default_value_t = 1.0, value_parser = parse_weight)]
     depth_loss: f32,
-    /// Continue from <out>/checkpoint.safetensors.
+    /// Continue from <out>/checkpoint.safetensors (refused when it was
+    /// written for other views or options).
     #[arg(long)]
     resume: bool,
+    /// Write into a non-empty folder that `splat` did not make (files of the
+    /// same name are replaced; nothing else is deleted).
+    #[arg(long)]
+    overwrite: bool,
     /// Steps between checkpoints.
     #[arg(long, default_value_t = 1000)]
     checkpoint_every: usize,
@@ -111,13 +112,13 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
 /// Runs the command: the output folder is checked first, and removed
 /// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
-    let folder = prepare_output_folder(&a.out, Some(&a.input))?;
-    run_in(ctx, a)?;
-    folder.keep();
+    let mut folder = OutputFolder::open(&a.out, Some(&a.input), "splat", a.overwrite)?;
+    run_in(ctx, &a, &mut folder)?;
+    folder.finish()?;
     Ok(())
 }
 
-fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
+fn run_in(ctx: &GpuContext, a: &SplatArgs, folder: &mut OutputFolder) -> anyhow::Result<()> {
     if a.sh_degree > 3 {
         bail!("--sh-degree {}: SH degrees go up to 3", a.sh_degree);
     }
@@ -149,7 +150,6 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
             (n, false) => format!("{n} depth maps, depth term off"),
         }
     );
-    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let config = TrainConfig {
         iterations: a.iterations,
         sh_degree: a.sh_degree,
@@ -169,123 +169,78 @@ fn run_in(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
         depth_weight: DepthWeight::starting_at(a.depth_loss),
         ..TrainConfig::default()
     };
-    let ckpt = a.out.join("checkpoint.safetensors");
-    let mut trainer = if a.resume && ckpt.exists() {
-        let state = checkpoint::load(&ckpt)?;
-        eprintln!(
-            "resuming at step {} with {} splats",
-            state.step,
-            state.splats.len()
-        );
-        Trainer::resume(ctx, &state, scene.extent, config)?
-    } else {
-        let init = if scene.points.is_empty() {
+    let checkpoints = Checkpoints {
+        path: folder.claim("checkpoint.safetensors")?,
+        every: a.checkpoint_every.max(1),
+        key: run_key(&scene, &train, &config),
+        on_other: Resume::Refuse,
+    };
+    // Without --resume a checkpoint is not read: the run starts over.
+    if !a.resume && checkpoints.path.exists() {
+        std::fs::remove_file(&checkpoints.path)?;
+    }
+    let init = || {
+        if scene.points.is_empty() {
             let cams: Vec<SplatCamera> = train.iter().map(|&i| scene.views[i].camera).collect();
             random_in_frusta(&cams, 100_000.min(a.max_splats), scene.extent, a.seed)
         } else {
             HostSplats::from_points(&scene.points, 0)
-        };
-        Trainer::new(ctx, &init, scene.extent, config)?
+        }
     };
-    let targets: Vec<Target> = train
-        .iter()
-        .map(|&i| {
-            let v = &scene.views[i];
-            Target::upload_with_depth(
-                ctx,
-                &v.image,
-                v.depth.as_deref().filter(|_| a.depth_loss > 0.0),
-            )
-        })
-        .collect::<Result<_, _>>()?;
-    let bar = ProgressBar::new(a.iterations as u64).with_style(
-        ProgressStyle::with_template("{bar:40} {pos}/{len} steps, {elapsed} (eta {eta}) {msg}")
-            .expect("valid template"),
-    );
-    bar.set_position(trainer.steps() as u64);
-    let started = Instant::now();
-    let first_step = trainer.steps();
-    while trainer.steps() < a.iterations {
-        let t = trainer.steps();
-        let k = view_for_step(a.seed, t, train.len());
-        let view = &scene.views[train[k]];
-        let report = (t + 1) % 100 == 0;
-        let stats = trainer.step(ctx, &view.camera, &targets[k], report)?;
-        if let Some(loss) = stats.loss {
-            bar.set_message(format!("loss {loss:.4}, {} splats", stats.splats));
-        }
-        bar.set_position(stats.step as u64);
-        if stats.step % a.checkpoint_every.max(1) == 0 || stats.step == a.iterations {
-            checkpoint::save(&ckpt, &trainer.state(ctx)?)?;
-        }
-    }
-    bar.finish_and_clear();
-    let seconds = started.elapsed().as_secs_f64();
-    let per_step = seconds / (a.iterations - first_step).max(1) as f64;
+    let mut bar = StepProgress::new(a.iterations);
+    let fitted = fit(
+        ctx,
+        &scene,
+        &train,
+        &init,
+        &FitOptions {
+            config,
+            checkpoints: Some(checkpoints),
+            report_every: 100,
+        },
+        &mut |e| bar.event(e),
+    )?;
+    bar.finish();
+    let per_step = fitted.seconds_per_step();
+    let trainer = &fitted.trainer;
     // Outputs.
     let host = trainer.splats().download(ctx)?;
-    ply::write_ply(&a.out.join("splats.ply"), &host)?;
+    ply::write_ply(&folder.claim("splats.ply")?, &host)?;
     let rasterizer = trainer.rasterizer(ctx);
-    let renders = a.out.join("renders/test");
-    std::fs::create_dir_all(&renders)?;
-    let mut frames = Vec::new();
-    for &i in &test {
-        let v = &scene.views[i];
-        let render = rasterizer.render(ctx, trainer.splats(), &v.camera)?;
-        let (rgb, img) = render.image(ctx)?;
-        let truth = to_unit(&v.image);
-        let (p, s) = (
-            psnr(&rgb, &truth),
-            ssim(&rgb, &truth, img.width() as usize, img.height() as usize),
-        );
-        write_png(&renders.join(format!("{}.png", v.name)), &img)?;
-        let mut frame = serde_json::json!({"frame": v.name, "psnr": p, "ssim": s});
-        if let Some(known) = &v.depth {
-            frame["depth_abs_rel"] =
-                serde_json::json!(depth_abs_rel(&render.depth.to_vec(ctx)?, known));
-        }
-        frames.push(frame);
-    }
-    let mean = |key: &str| -> Option<f64> {
-        (!frames.is_empty()).then(|| {
-            frames
-                .iter()
-                .map(|f| f[key].as_f64().unwrap_or(0.0))
-                .sum::<f64>()
-                / frames.len() as f64
-        })
-    };
-    let depth_errors: Vec<f64> = frames
-        .iter()
-        .filter_map(|f| f["depth_abs_rel"].as_f64())
-        .collect();
-    let depth_error = (!depth_errors.is_empty())
-        .then(|| depth_errors.iter().sum::<f64>() / depth_errors.len() as f64);
+    let evaluation = evaluate(
+        ctx,
+        &rasterizer,
+        trainer.splats(),
+        &scene,
+        &test,
+        &mut |v, img| write_png(&folder.claim(&format!("renders/test/{}.png", v.name))?, img),
+    )?;
     let report = serde_json::json!({
         "input": a.input, "views": scene.views.len(), "train_views": train.len(),
         "test_views": test.len(), "eval_every": a.eval_every, "width": size.width, "height": size.height,
         "iterations": a.iterations, "splats": host.len(), "sh_degree": a.sh_degree,
-        "strategy": format!("{:?}", a.strategy), "seconds": seconds, "seconds_per_iteration": per_step,
-        "psnr": mean("psnr"), "ssim": mean("ssim"), "depth_abs_rel": depth_error,
-        "depth_loss": a.depth_loss, "test": frames, "adapter": ctx.adapter_info().name,
+        "strategy": format!("{:?}", a.strategy), "seconds": fitted.seconds, "seconds_per_iteration": per_step,
+        "psnr": evaluation.psnr(), "ssim": evaluation.ssim(), "depth_abs_rel": evaluation.depth_abs_rel(),
+        "depth_loss": a.depth_loss, "test": evaluation.to_json(), "adapter": ctx.adapter_info().name,
     });
     write_atomically(
-        &a.out.join("metrics.json"),
+        &folder.claim("metrics.json")?,
         serde_json::to_string_pretty(&report)?.as_bytes(),
     )?;
-    match mean("psnr") {
-        Some(p) => println!(
+    let depth_error = evaluation.depth_abs_rel();
+    match evaluation.psnr() {
+        Some(p) => say!(
             "{} splats after {} steps ({per_step:.3} s/step); held-out PSNR {p:.2} dB, SSIM {:.4}{} over {} views",
             host.len(),
             a.iterations,
-            mean("ssim").unwrap_or(0.0),
+            evaluation.ssim().unwrap_or(0.0),
             depth_error
                 .map(|e| format!(", depth AbsRel {e:.4}"))
                 .unwrap_or_default(),
             test.len()
         ),
-        None => println!("{} splats after {} steps ({per_step:.3} s/step)", host.len(), a.iterations),
+        None => say!("{} splats after {} steps ({per_step:.3} s/step)", host.len(), a.iterations),
     }
-    println!("outputs in {}", a.out.display());
+    say!("outputs in {}", a.out.display());
     Ok(())
 }

@@ -2,7 +2,8 @@
 
 use std::path::PathBuf;
 
-use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
+use splatting_tapir::fileio::OutputFolder;
+use splatting_tapir::synth::{write_sequence_in, SceneKind, SynthOptions};
 
 /// The scenes, as the command line names them.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -52,6 +53,10 @@ pub struct SynthArgs {
     /// Also write depth_corrupted/ (scale error, smooth bias, noise).
     #[arg(long)]
     corrupt_depth: bool,
+    /// Write into a non-empty folder that `synth` did not make (files of the
+    /// same name are replaced; nothing else is deleted).
+    #[arg(long)]
+    overwrite: bool,
 }
 
 /// Runs the command.
@@ -65,8 +70,16 @@ pub fn run(a: SynthArgs) -> anyhow::Result<()> {
         corrupt_depth: a.corrupt_depth,
     };
     let start = std::time::Instant::now();
-    let summary = write_sequence(&a.out, &options)?;
-    println!(
+    let mut folder = OutputFolder::open(&a.out, None, "synth", a.overwrite)?;
+    let summary = write_sequence_in(&mut folder, &options)?;
+    let removed = folder.finish()?;
+    if !removed.is_empty() {
+        eprintln!(
+            "removed {} file(s) an earlier synth run wrote there and this one did not",
+            removed.len()
+        );
+    }
+    say!(
         "{} frames {}x{} of {:?} written to {} in {:.1} s",
         a.frames,
         a.width,

@@ -6,8 +6,8 @@ use std::path::PathBuf;
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 
-use splatting_tapir::fileio::prepare_output_folder;
 use splatting_tapir::fileio::write_png;
+use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::frames::{FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::pipeline::{file_identity, StageCache};
@@ -102,7 +102,9 @@ pub struct TrackArgs {
     /// Output folder.
     #[arg(long)]
     out: PathBuf,
-    /// Recompute even if the outputs of the same run exist.
+    /// Recompute even if the outputs of the same run exist, and write into a
+    /// non-empty folder that `track` did not make (files of the same name are
+    /// replaced; nothing else is deleted).
     #[arg(long)]
     overwrite: bool,
 }
@@ -110,13 +112,13 @@ pub struct TrackArgs {
 /// Runs the command: the output folder is checked first, and removed
 /// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
-    let folder = prepare_output_folder(&a.out, Some(&a.input))?;
-    run_in(ctx, a)?;
-    folder.keep();
+    let mut folder = OutputFolder::open(&a.out, Some(&a.input), "track", a.overwrite)?;
+    run_in(ctx, a, &mut folder)?;
+    folder.finish()?;
     Ok(())
 }
 
-fn run_in(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
+fn run_in(ctx: &GpuContext, a: TrackArgs, folder: &mut OutputFolder) -> anyhow::Result<()> {
     let source = FrameSource::open(&a.input, &VideoTools::default())?;
     let options = a.frames.options();
     let mut frames = Vec::new();
@@ -232,26 +234,27 @@ fn run_in(ctx: &GpuContext, a: TrackArgs) -> anyhow::Result<()> {
     // Every file before the first line of output (a closed pipe ends the
     // process at its first print).
     let drawn = overlay::draw(clip.frames(), &tracks, &queries, &OverlayStyle::default());
-    let dir = a.out.join("overlay");
-    std::fs::create_dir_all(&dir)?;
     for (i, f) in drawn.iter().enumerate() {
-        write_png(&dir.join(format!("frame_{i:06}.png")), f)?;
+        write_png(&folder.claim(&format!("overlay/frame_{i:06}.png"))?, f)?;
     }
-    write_png(&a.out.join("overlay_strip.png"), &overlay::strip(&drawn, 6))?;
+    write_png(
+        &folder.claim("overlay_strip.png")?,
+        &overlay::strip(&drawn, 6),
+    )?;
     if was_reused {
-        println!(
+        say!(
             "reusing the tracks in {} (same weights, frames and queries)",
             a.out.display()
         );
     }
     let cleaned = VisibleTracks::new(&tracks, size);
-    println!(
+    say!(
         "{} tracks over {t} frames: {} visible observations ({:.1} per frame)",
         tracks.points,
         cleaned.len(),
         cleaned.len() as f64 / t as f64
     );
-    println!(
+    say!(
         "outputs in {} (overlay/ and overlay_strip.png)",
         a.out.display()
     );

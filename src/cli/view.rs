@@ -289,9 +289,11 @@ impl App {
             .context("no GPU adapter can present to this window (is a Vulkan driver installed?)")?;
         let ctx = GpuContext::from_adapter(&adapter)?;
         let info = ctx.adapter_info();
-        println!(
+        say!(
             "adapter: {} ({:?}, {:?})",
-            info.name, info.device_type, info.backend
+            info.name,
+            info.device_type,
+            info.backend
         );
         let size = window.inner_size();
         let mut config = surface
@@ -456,7 +458,7 @@ impl App {
         });
         std::fs::write(file.with_extension("json"), format!("{json:#}\n"))
             .with_context(|| format!("writing {}", file.with_extension("json").display()))?;
-        println!("screenshot: {}", file.display());
+        say!("screenshot: {}", file.display());
         Ok(())
     }
 

@@ -17,7 +17,7 @@
 use std::path::{Path, PathBuf};
 
 use super::input::RunInput;
-use super::run::PipelineError;
+use super::PipelineError;
 use super::{file_identity, StageCache};
 use crate::depth::{output, ConfigSource, DepthEstimator, DepthKind, Version};
 use crate::geometry::depth::DepthUnit;

@@ -13,7 +13,7 @@ use std::str::FromStr;
 
 use image::RgbImage;
 
-use super::run::PipelineError;
+use super::PipelineError;
 use crate::datasets::kitti::{KittiCamera, KittiSequence};
 use crate::datasets::TumDataset;
 use crate::fileio::write_png;
@@ -261,6 +261,16 @@ impl RunInput {
                 FrameSource::Video { info, .. } => (InputKind::Video, info.fps),
                 FrameSource::Folder { .. } => (InputKind::Frames, options.fps),
             };
+            if !(fps.is_finite() && fps > 0.0) {
+                return Err(e(match kind {
+                    InputKind::Video => format!(
+                        "{}: the video reports a frame rate of {fps}: re-encode it, or extract \
+                         its frames into a folder and give --fps",
+                        path.display()
+                    ),
+                    _ => format!("--fps {fps}: the frame rate must be a finite number above 0"),
+                }));
+            }
             let selection = FrameOptions {
                 max_frames: options.max_frames,
                 ..FrameOptions::default()

@@ -1,11 +1,32 @@
 //! What joins the stages: the stage cache every stage resumes through, the
 //! run's input ([`input`]), the tracks and depth stages over a whole video
-//! ([`tracks`], [`depth`]), and the method end to end ([`run`]).
+//! ([`tracks`], [`depth`]), lifting and SIM-Sync ([`poses`]), the splats
+//! ([`splats`]), the files a run writes ([`outputs`]) and what it reports
+//! ([`report`]); [`run`] calls them in order.
 
 pub mod cache;
 pub mod depth;
 pub mod input;
+pub mod outputs;
+pub mod poses;
+pub mod report;
 pub mod run;
+pub mod splats;
 pub mod tracks;
 
 pub use cache::{file_identity, StageCache};
+
+/// A stage failed; the message names the stage and what to do.
+#[derive(Debug, thiserror::Error)]
+#[error("{stage}: {msg}")]
+pub struct PipelineError {
+    /// The stage.
+    pub stage: &'static str,
+    /// What went wrong.
+    pub msg: String,
+}
+
+/// A [`PipelineError`] of `stage` from a message.
+pub(crate) fn err(stage: &'static str) -> impl Fn(String) -> PipelineError {
+    move |msg| PipelineError { stage, msg }
+}

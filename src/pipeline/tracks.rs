@@ -13,7 +13,7 @@ use std::ops::Range;
 use std::path::{Path, PathBuf};
 
 use super::input::RunInput;
-use super::run::PipelineError;
+use super::PipelineError;
 use super::{file_identity, StageCache};
 use crate::gpu::GpuContext;
 use crate::npy;

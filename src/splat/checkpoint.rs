@@ -23,6 +23,13 @@ fn flat(s: &HostSplats) -> [Vec<f32>; 5] {
 
 /// The checkpoint's bytes.
 pub fn encode(state: &TrainState) -> Result<Vec<u8>, String> {
+    encode_keyed(state, None)
+}
+
+/// The checkpoint's bytes, with `key` (what the run trains on and with:
+/// [`crate::splat::fit::Checkpoints::key`]) in its metadata, so that a
+/// resume can tell its own checkpoint from another scene's.
+pub fn encode_keyed(state: &TrainState, key: Option<&str>) -> Result<Vec<u8>, String> {
     let n = state.splats.len();
     let widths = super::gpu::param_widths(state.splats.sh_degree);
     let params = flat(&state.splats);
@@ -52,7 +59,7 @@ pub fn encode(state: &TrainState) -> Result<Vec<u8>, String> {
             .map_err(|e| format!("tensor {name}: {e}"))
         })
         .collect::<Result<Vec<_>, _>>()?;
-    let meta = HashMap::from([
+    let mut meta = HashMap::from([
         ("step".to_string(), state.step.to_string()),
         ("sh_degree".to_string(), state.splats.sh_degree.to_string()),
         (
@@ -60,13 +67,39 @@ pub fn encode(state: &TrainState) -> Result<Vec<u8>, String> {
             "splatting-tapir checkpoint 1".to_string(),
         ),
     ]);
+    if let Some(key) = key {
+        meta.insert("key".to_string(), key.to_string());
+    }
     safetensors::serialize(views, Some(meta)).map_err(|e| e.to_string())
 }
 
 /// Writes a checkpoint atomically.
 pub fn save(path: &Path, state: &TrainState) -> Result<(), FileError> {
-    let bytes = encode(state).map_err(|e| FileError::invalid(path, e))?;
+    save_keyed(path, state, None)
+}
+
+/// Writes a checkpoint with its run's key atomically.
+pub fn save_keyed(path: &Path, state: &TrainState, key: Option<&str>) -> Result<(), FileError> {
+    let bytes = encode_keyed(state, key).map_err(|e| FileError::invalid(path, e))?;
     write_atomically(path, &bytes)
+}
+
+/// A checkpoint's step and key (`None`: written without one), from its
+/// header alone.
+pub fn peek(path: &Path) -> Result<(usize, Option<String>), FileError> {
+    let bytes = std::fs::read(path).map_err(|e| FileError::io(path, e))?;
+    let (_, header) = safetensors::SafeTensors::read_metadata(&bytes).map_err(|e| {
+        FileError::invalid(
+            path,
+            format!("{e} (not a splat checkpoint, or damaged: delete it to start over)"),
+        )
+    })?;
+    let meta = header.metadata().clone().unwrap_or_default();
+    let step = meta
+        .get("step")
+        .and_then(|v| v.parse().ok())
+        .ok_or_else(|| FileError::invalid(path, "no 'step' in the metadata (not a checkpoint)"))?;
+    Ok((step, meta.get("key").cloned()))
 }
 
 /// Reads a checkpoint; errors name the file and the tensor.

@@ -5,6 +5,7 @@
 pub mod adam;
 pub mod camera;
 pub mod checkpoint;
+pub mod fit;
 pub mod gpu;
 pub mod loss;
 pub mod metrics;
@@ -17,6 +18,7 @@ pub mod scene;
 pub mod sh;
 pub mod splats;
 pub mod train;
+pub mod video;
 
 pub use camera::SplatCamera;
 pub use gpu::Splats;

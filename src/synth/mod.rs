@@ -13,7 +13,7 @@ use glam::{DVec2, DVec3, Vec3};
 use image::RgbImage;
 
 use crate::datasets::tum::{write_calibration, CALIBRATION_FILE, DEPTH_SCALE};
-use crate::fileio::{write_atomically, write_png, FileError};
+use crate::fileio::{write_atomically, write_png, FileError, OutputFolder};
 use crate::geometry::camera::{Camera, Distortion};
 use crate::geometry::{DepthMap, DepthUnit};
 use crate::geometry::{Pose, Trajectory};
@@ -358,27 +358,57 @@ pub struct SynthSummary {
     pub trajectory: Trajectory,
 }
 
-/// Renders and writes a whole sequence into `out` (created if missing),
-/// frames split over the machine's cores. Every file is written atomically.
+/// Renders and writes a whole sequence into `out` (created if missing; a
+/// folder `synth` did not make is refused, [`OutputFolder`]), frames split
+/// over the machine's cores. Every file is written atomically.
 pub fn write_sequence(out: &Path, options: &SynthOptions) -> Result<SynthSummary, FileError> {
+    let mut folder = OutputFolder::open(out, None, "synth", false)?;
+    let summary = write_sequence_in(&mut folder, options)?;
+    folder.finish()?;
+    Ok(summary)
+}
+
+/// [`write_sequence`] into an opened output folder: every file is claimed
+/// there before it is written, so that the folder's [`OutputFolder::finish`]
+/// removes the frames of an earlier, longer run (a frames-folder reader
+/// would take them) and nothing else.
+pub fn write_sequence_in(
+    folder: &mut OutputFolder,
+    options: &SynthOptions,
+) -> Result<SynthSummary, FileError> {
+    let out = &folder.path().to_path_buf();
     if options.frames == 0 || options.width < 8 || options.height < 8 {
         return Err(FileError::invalid(
             out,
             "need at least one frame of at least 8x8 pixels",
         ));
     }
-    let mut dirs = vec![out.join("rgb"), out.join("depth")];
-    if options.corrupt_depth {
-        dirs.push(out.join("depth_corrupted"));
-    }
-    for d in &dirs {
-        std::fs::create_dir_all(d).map_err(|e| FileError::io(d, e))?;
-    }
     let cam = camera(options);
     let rays = RayTable::new(&cam);
     let world = scene(options.scene);
     let traj = trajectory(options.scene, options.frames);
     let names: Vec<String> = traj.timestamps.iter().map(|t| format!("{t:.6}")).collect();
+    let mut folders = vec!["rgb", "depth"];
+    if options.corrupt_depth {
+        folders.push("depth_corrupted");
+    }
+    for n in &names {
+        for f in &folders {
+            folder.claim(&format!("{f}/{n}.png"))?;
+        }
+    }
+    let lists: Vec<&str> = folders
+        .iter()
+        .map(|f| match *f {
+            "rgb" => "rgb.txt",
+            "depth" => "depth.txt",
+            _ => "depth_corrupted.txt",
+        })
+        .chain(["groundtruth.txt", CALIBRATION_FILE])
+        .collect();
+    for l in lists {
+        folder.claim(l)?;
+    }
     let threads = std::thread::available_parallelism()
         .map_or(1, |n| n.get())
         .min(options.frames);
@@ -409,36 +439,6 @@ pub fn write_sequence(out: &Path, options: &SynthOptions) -> Result<SynthSummary
             .collect()
     });
     results.into_iter().collect::<Result<(), _>>()?;
-    // Frames of an earlier, longer or other-sized run would stay in the
-    // folders (a frames-folder reader would take them): synth's own files
-    // (a timestamp stem) that this run did not write are removed, and a
-    // depth_corrupted/ this run does not make goes with its list.
-    let current: std::collections::HashSet<String> =
-        names.iter().map(|n| format!("{n}.png")).collect();
-    for folder in ["rgb", "depth", "depth_corrupted"] {
-        let dir = out.join(folder);
-        let Ok(entries) = std::fs::read_dir(&dir) else {
-            continue;
-        };
-        for e in entries.flatten() {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let ours = name
-                .strip_suffix(".png")
-                .is_some_and(|stem| stem.parse::<f64>().is_ok());
-            let wanted =
-                current.contains(&name) && (folder != "depth_corrupted" || options.corrupt_depth);
-            if ours && !wanted {
-                std::fs::remove_file(e.path()).map_err(|x| FileError::io(&e.path(), x))?;
-            }
-        }
-    }
-    if !options.corrupt_depth {
-        let list = out.join("depth_corrupted.txt");
-        if list.exists() {
-            std::fs::remove_file(&list).map_err(|x| FileError::io(&list, x))?;
-        }
-        let _ = std::fs::remove_dir(out.join("depth_corrupted"));
-    }
     let list = |folder: &str, what: &str| {
         let mut s = format!(
             "# {what} (synthetic {:?})\n# timestamp filename\n",

@@ -3,4 +3,5 @@
 mod cache;
 mod crash;
 mod learned;
+mod outputs;
 mod run;

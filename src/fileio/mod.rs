@@ -6,6 +6,9 @@ use std::path::{Path, PathBuf};
 
 use thiserror::Error;
 
+mod folder;
+pub use folder::{OutputFolder, JOURNAL};
+
 /// A problem with one file.
 #[derive(Debug, Error)]
 pub enum FileError {
@@ -64,92 +67,9 @@ impl FileError {
     }
 }
 
-/// A command's output folder, checked before any work is done so that a bad
-/// location fails at once and never after a long stage. If this command
-/// created it and fails before writing anything, the empty folder is
-/// removed again (dropped without [`OutputFolder::keep`]).
-#[derive(Debug)]
-pub struct OutputFolder {
-    path: PathBuf,
-    created: bool,
-    kept: bool,
-}
-
-impl OutputFolder {
-    /// The folder's path.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
-    /// The command succeeded: the folder stays whatever it holds.
-    pub fn keep(mut self) {
-        self.kept = true;
-    }
-}
-
-impl Drop for OutputFolder {
-    fn drop(&mut self) {
-        if self.created && !self.kept {
-            // Fails, as it should, when the folder holds anything.
-            let _ = std::fs::remove_dir(&self.path);
-        }
-    }
-}
-
-/// Makes `out` ready to receive a command's outputs: refuses an `out` that
-/// is a file, that is the folder of frames being read or lies inside it or
-/// contains it (outputs would overwrite the frames, or a later run would
-/// read them as frames), or that is the folder of a single input image;
-/// creates it; and checks that a file can be written in it.
-pub fn prepare_output_folder(out: &Path, input: Option<&Path>) -> Result<OutputFolder, FileError> {
-    if out.exists() && !out.is_dir() {
-        return Err(FileError::invalid(
-            out,
-            "the output location is a file: name a folder (it is created if missing)",
-        ));
-    }
-    if let Some(input) = input {
-        let absolute = |p: &Path| resolved(p);
-        let (out_c, in_c) = (absolute(out), absolute(input));
-        if input.is_dir() {
-            if out_c.starts_with(&in_c) || in_c.starts_with(&out_c) {
-                return Err(FileError::invalid(
-                    out,
-                    format!(
-                        "the output folder overlaps the input {}: outputs would overwrite or mix with its files; choose a folder outside it (e.g. beside it)",
-                        input.display()
-                    ),
-                ));
-            }
-        } else if input.is_file() && crate::frames::is_image(input) {
-            if let Some(parent) = input.parent() {
-                if out_c == absolute(parent) {
-                    return Err(FileError::invalid(
-                        out,
-                        format!(
-                            "the output folder is the input image's folder: its outputs (<stem>.png, ...) could overwrite {}; choose another folder",
-                            input.display()
-                        ),
-                    ));
-                }
-            }
-        }
-    }
-    let folder = OutputFolder {
-        path: out.to_path_buf(),
-        created: !out.exists(),
-        kept: false,
-    };
-    std::fs::create_dir_all(out).map_err(|e| FileError::io(out, e))?;
-    let probe = out.join(format!(".write-test-{}", std::process::id()));
-    std::fs::write(&probe, b"")
-        .map_err(|e| FileError::invalid(out, format!("the output folder is not writable ({e})")))?;
-    std::fs::remove_file(&probe).map_err(|e| FileError::io(&probe, e))?;
-    Ok(folder)
-}
 /// `p` made absolute with its symbolic links resolved as far as it exists
 /// (the rest appended as written), so two spellings of one folder compare equal.
-fn resolved(p: &Path) -> PathBuf {
+pub(crate) fn resolved(p: &Path) -> PathBuf {
     let absolute = if p.is_absolute() {
         p.to_path_buf()
     } else {

@@ -1,0 +1,204 @@
+//! The files a run writes: one [`OutputLayout`] names every path (the
+//! stage caches and each final output), and the writers of the exports
+//! (the COLMAP model with its images, `transforms.json`, the coloured cloud,
+//! the fly-through) claim each file in the run's [`OutputFolder`] before
+//! writing it, so a re-run removes what an earlier one left and this one did
+//! not write, and never touches a file of the user's.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use glam::DVec3;
+
+use super::input::RunInput;
+use super::{err, PipelineError};
+use crate::export::ply::ColoredPoint;
+use crate::export::{ColmapImage, ColmapModel, ColmapPoint, NerfstudioFrame, NerfstudioTransforms};
+use crate::fileio::{write_png, FileError, OutputFolder};
+use crate::geometry::{Camera, Trajectory};
+use crate::gpu::GpuContext;
+use crate::splat::path::fly_through;
+use crate::splat::video::write_video;
+use crate::splat::{Rasterizer, RenderOptions, Splats};
+use crate::track::points::VisibleTracks;
+
+/// Every path of a run's folder, relative to it.
+pub struct OutputLayout;
+
+impl OutputLayout {
+    /// The stage caches' parent.
+    pub const STAGES: &'static str = "stages";
+    /// The estimated trajectory (TUM, camera to world).
+    pub const TRAJECTORY: &'static str = "trajectory.txt";
+    /// The trajectory beside the ground truth.
+    pub const EVAL_PLOT: &'static str = "trajectory.eval.png";
+    /// The coloured SIM-Sync cloud.
+    pub const POINTS: &'static str = "points.ply";
+    /// The COLMAP model's folder.
+    pub const SPARSE: &'static str = "sparse/0";
+    /// The COLMAP model's files.
+    pub const SPARSE_FILES: [&'static str; 3] = [
+        "sparse/0/cameras.txt",
+        "sparse/0/images.txt",
+        "sparse/0/points3D.txt",
+    ];
+    /// nerfstudio's cameras.
+    pub const TRANSFORMS: &'static str = "transforms.json";
+    /// The trained splats (INRIA's PLY).
+    pub const SPLATS: &'static str = "splats.ply";
+    /// The fly-through video.
+    pub const FLYTHROUGH: &'static str = "flythrough.mp4";
+    /// What the run measured.
+    pub const REPORT: &'static str = "report.json";
+
+    /// The cache folder of stage `name` (`frames`, `tracks`, `depth`, `splats`).
+    pub fn stage(root: &Path, name: &str) -> PathBuf {
+        root.join(Self::STAGES).join(name)
+    }
+
+    /// A posed frame's image beside the COLMAP model.
+    pub fn image(stem: &str) -> String {
+        format!("images/{stem}.png")
+    }
+
+    /// A held-out view's render.
+    pub fn render(name: &str) -> String {
+        format!("renders/test/{name}.png")
+    }
+}
+
+/// Writes the coloured cloud (`points.ply`): each fused track's colour
+/// where it was first seen, reading each of those frames once; returns the
+/// cloud for the exports.
+pub fn write_points(
+    folder: &mut OutputFolder,
+    inp: &RunInput,
+    visible: &VisibleTracks,
+    tracks: &[u32],
+    fused: &[DVec3],
+) -> Result<Vec<(DVec3, [u8; 3])>, PipelineError> {
+    let camera = inp.camera;
+    let mut first_seen: HashMap<u32, (usize, u32, u32)> = HashMap::new();
+    for (f, obs) in visible.frames.iter().enumerate() {
+        for o in obs {
+            first_seen.entry(o.track).or_insert((
+                f,
+                (o.x as u32).min(camera.width - 1),
+                (o.y as u32).min(camera.height - 1),
+            ));
+        }
+    }
+    let mut cloud: Vec<(DVec3, [u8; 3])> = fused.iter().map(|&p| (p, [128; 3])).collect();
+    let mut by_frame: Vec<(usize, usize, u32, u32)> = tracks
+        .iter()
+        .enumerate()
+        .filter_map(|(i, t)| first_seen.get(t).map(|&(f, x, y)| (f, i, x, y)))
+        .collect();
+    by_frame.sort_unstable();
+    for group in by_frame.chunk_by(|a, b| a.0 == b.0) {
+        let frame = inp.frame(group[0].0)?;
+        for &(_, i, x, y) in group {
+            cloud[i].1 = frame.get_pixel(x, y).0;
+        }
+    }
+    let points: Vec<ColoredPoint> = cloud
+        .iter()
+        .map(|(p, c)| ColoredPoint {
+            position: p.as_vec3(),
+            color: *c,
+        })
+        .collect();
+    let fail = |x: FileError| err("poses")(x.to_string());
+    crate::export::ply::write(&folder.claim(OutputLayout::POINTS).map_err(fail)?, &points)
+        .map_err(fail)?;
+    Ok(cloud)
+}
+
+/// The COLMAP model (`sparse/0/`, `images/`) and `transforms.json` of the
+/// estimate: posed frame `k` is input frame `frames[k]`.
+pub fn write_exports(
+    folder: &mut OutputFolder,
+    inp: &RunInput,
+    frames: &[usize],
+    estimate: &Trajectory,
+    cloud: &[(DVec3, [u8; 3])],
+) -> Result<(), PipelineError> {
+    let fail = |x: FileError| err("export")(x.to_string());
+    let camera: Camera = inp.camera;
+    let mut model = ColmapModel {
+        cameras: vec![(1, camera)],
+        ..Default::default()
+    };
+    let mut transforms = NerfstudioTransforms {
+        camera,
+        frames: Vec::new(),
+        ply_file_path: Some(OutputLayout::POINTS.into()),
+    };
+    for (k, &f) in frames.iter().enumerate() {
+        let rel = OutputLayout::image(&inp.stems[f]);
+        write_png(&folder.claim(&rel).map_err(fail)?, &inp.frame(f)?).map_err(fail)?;
+        let name = format!("{}.png", inp.stems[f]);
+        model.images.push(ColmapImage {
+            id: k as u32 + 1,
+            camera_id: 1,
+            name,
+            pose: estimate.poses[k],
+            points2d: Vec::new(),
+        });
+        transforms.frames.push(NerfstudioFrame {
+            file_path: rel,
+            pose: estimate.poses[k],
+        });
+    }
+    model.points = cloud
+        .iter()
+        .enumerate()
+        .map(|(i, (p, c))| ColmapPoint {
+            id: i as u64 + 1,
+            position: *p,
+            color: *c,
+            error: 0.0,
+            track: Vec::new(),
+        })
+        .collect();
+    for rel in OutputLayout::SPARSE_FILES {
+        folder.claim(rel).map_err(fail)?;
+    }
+    model
+        .write(&folder.path().join(OutputLayout::SPARSE))
+        .map_err(fail)?;
+    transforms
+        .write(&folder.claim(OutputLayout::TRANSFORMS).map_err(fail)?)
+        .map_err(fail)
+}
+
+/// Frames of the fly-through: 120 between the trajectory's ends.
+const FLYTHROUGH_FRAMES: usize = 120;
+
+/// Renders the fly-through (`flythrough.mp4`) along a smooth path through
+/// the estimated poses, through the pinhole of the input's camera.
+pub fn write_flythrough(
+    ctx: &GpuContext,
+    folder: &mut OutputFolder,
+    camera: &Camera,
+    poses: &Trajectory,
+    splats: &Splats,
+    progress: &mut dyn FnMut(usize),
+) -> Result<(), PipelineError> {
+    let fail = |x: String| err("fly-through")(x);
+    let video = folder
+        .claim(OutputLayout::FLYTHROUGH)
+        .map_err(|x| fail(x.to_string()))?;
+    let rast = Rasterizer::new(ctx, RenderOptions::default());
+    let path = fly_through(&poses.poses, FLYTHROUGH_FRAMES);
+    write_video(
+        ctx,
+        &rast,
+        splats,
+        &camera.pinhole(),
+        &path,
+        &video,
+        progress,
+    )
+    .map_err(|x| fail(x.to_string()))
+}
