@@ -23,7 +23,7 @@ fn main() {
     let config = DepthConfig::preset(EncoderSize::Small, Version::V2, DepthKind::Relative);
     let dir = tempfile::tempdir().expect("temp dir");
     let path = dir.path().join("v2-small.safetensors");
-    synthetic::write_checkpoint(&path, &Naming::HuggingFace.tensors(&config, 1370), 1)
+    synthetic::write_checkpoint(&path, &config.tensors(Naming::HuggingFace, 1370), 1)
         .expect("checkpoint");
     let t = Instant::now();
     let weights = Weights::open(&path).expect("open");

@@ -13,6 +13,7 @@ use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime};
 use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
 use splatting_tapir::track::klt::{corner_queries, CornerOptions, Klt};
 use splatting_tapir::track::Clip;
+use splatting_tapir::track::PointTracker;
 
 fn env(name: &str, default: usize) -> usize {
     std::env::var(name)

@@ -16,6 +16,7 @@ use std::time::Instant;
 use image::RgbImage;
 use splatting_tapir::geometry::ImageSize;
 use splatting_tapir::gpu::{synthetic, ContextOptions, GpuContext, KernelTime, Weights};
+use splatting_tapir::track::PointTracker;
 use splatting_tapir::track::{
     Clip, QuerySpec, Tapir, TapirConfig, TapirVariant, Temporal, TrackOptions, Tracker,
 };

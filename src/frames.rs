@@ -41,6 +41,18 @@ pub enum FrameError {
         /// The first frame.
         first: PathBuf,
     },
+    /// A video ends (is damaged) before the frames its container lists.
+    #[error("{video}: the video is damaged after frame {decoded} of the {listed} its container lists (ffmpeg: {why}); give --truncated-ok to use the {decoded} frames before the damage")]
+    Truncated {
+        /// The video.
+        video: PathBuf,
+        /// Frames decoded before the damage.
+        decoded: usize,
+        /// Frames (packets) the container lists.
+        listed: usize,
+        /// What ffmpeg said.
+        why: String,
+    },
     /// The folder holds no png/jpg/jpeg image, or the selection is empty.
     #[error("{path}: no frames ({why})")]
     NoFrames {
@@ -115,6 +127,9 @@ pub struct FrameOptions {
     pub max_frames: Option<usize>,
     /// Resize after decoding.
     pub resize: Option<Resize>,
+    /// A video damaged part way ends at its last decodable frame (with a
+    /// warning) instead of failing.
+    pub truncated_ok: bool,
 }
 
 impl Default for FrameOptions {
@@ -125,6 +140,7 @@ impl Default for FrameOptions {
             end: None,
             max_frames: None,
             resize: None,
+            truncated_ok: false,
         }
     }
 }
@@ -177,10 +193,14 @@ impl Default for VideoTools {
 /// What `ffprobe` reports about a video's first stream.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct VideoInfo {
-    /// Width in pixels.
+    /// Width in pixels, as the frames are shown (and decoded: ffmpeg applies
+    /// the stream's rotation).
     pub width: u32,
-    /// Height in pixels.
+    /// Height in pixels, as shown.
     pub height: u32,
+    /// The stream's display rotation in degrees (phones store portrait video
+    /// as landscape with a 90° tag); `width` and `height` already include it.
+    pub rotation: i32,
     /// Frames per second.
     pub fps: f64,
     /// Number of frames.
@@ -256,6 +276,36 @@ pub fn output_stems(files: &[PathBuf]) -> Vec<String> {
             return stems;
         }
     }
+}
+
+/// Decodes an image file (its format told by its bytes) as RGB, turned
+/// upright as its EXIF orientation says: phones store a portrait photo as
+/// landscape pixels with an orientation tag, which every viewer applies, so
+/// a frame read as stored would be sideways (or mirrored) against the
+/// user's other frames and intrinsics.
+pub fn decode_upright(path: &Path) -> Result<RgbImage, FrameError> {
+    use image::ImageDecoder;
+    let io = |error| FrameError::Io {
+        path: path.to_path_buf(),
+        error,
+    };
+    let bad = |e: image::ImageError| FrameError::Decode {
+        path: path.to_path_buf(),
+        msg: e.to_string(),
+    };
+    let mut decoder = image::ImageReader::open(path)
+        .map_err(io)?
+        .with_guessed_format()
+        .map_err(io)?
+        .into_decoder()
+        .map_err(bad)?;
+    // A damaged EXIF block is not a damaged image: read it as stored.
+    let orientation = decoder
+        .orientation()
+        .unwrap_or(image::metadata::Orientation::NoTransforms);
+    let mut image = image::DynamicImage::from_decoder(decoder).map_err(bad)?;
+    image.apply_orientation(orientation);
+    Ok(image.into_rgb8())
 }
 
 /// Whether a path names an image the frame sources read (png, jpg, jpeg; any case).
@@ -406,6 +456,7 @@ impl FrameSource {
         Ok(Frames {
             selected: selected.into_iter(),
             resize: options.resize,
+            truncated_ok: options.truncated_ok,
             decoder,
         })
     }
@@ -415,6 +466,7 @@ impl FrameSource {
 pub struct Frames {
     selected: std::vec::IntoIter<usize>,
     resize: Option<Resize>,
+    truncated_ok: bool,
     decoder: Decoder,
 }
 
@@ -442,22 +494,7 @@ impl Decoder {
                 first,
             } => {
                 let path = &files[index];
-                let image = image::ImageReader::open(path)
-                    .map_err(|error| FrameError::Io {
-                        path: path.clone(),
-                        error,
-                    })?
-                    .with_guessed_format()
-                    .map_err(|error| FrameError::Io {
-                        path: path.clone(),
-                        error,
-                    })?
-                    .decode()
-                    .map_err(|e| FrameError::Decode {
-                        path: path.clone(),
-                        msg: e.to_string(),
-                    })?
-                    .into_rgb8();
+                let image = decode_upright(path)?;
                 let size = image.dimensions();
                 match first {
                     None => *first = Some((path.clone(), size)),
@@ -493,13 +530,21 @@ impl Decoder {
                         if let Some(mut s) = child.stderr.take() {
                             let _ = s.read_to_string(&mut stderr);
                         }
-                        return Err(FrameError::Video {
+                        let why = match stderr.trim() {
+                            "" => e.to_string(),
+                            said => said.replace('\n', "; "),
+                        };
+                        if *next == 0 {
+                            return Err(FrameError::Video {
+                                video: path.clone(),
+                                msg: format!("ffmpeg decoded no frame of it ({why})"),
+                            });
+                        }
+                        return Err(FrameError::Truncated {
                             video: path.clone(),
-                            msg: format!(
-                                "ffmpeg stopped before frame {next} of {} ({e}) {}",
-                                info.frames,
-                                stderr.trim()
-                            ),
+                            decoded: *next,
+                            listed: info.frames,
+                            why,
                         });
                     }
                     *next += 1;
@@ -537,7 +582,22 @@ impl Iterator for Frames {
             // No frame after a failed one: the caller sees the error and the end.
             self.selected = Vec::new().into_iter();
         }
-        Some(frame)
+        match frame {
+            Err(FrameError::Truncated {
+                video,
+                decoded,
+                listed,
+                why,
+            }) if self.truncated_ok && decoded > 0 => {
+                log::warn!(
+                    "{}: damaged after frame {decoded} of {listed} ({why}): using the {decoded} \
+                     frames before it",
+                    video.display()
+                );
+                None
+            }
+            other => Some(other),
+        }
     }
 }
 
@@ -551,7 +611,11 @@ impl Drop for Frames {
     }
 }
 
-/// Asks `ffprobe` for the first video stream's size, frame rate and frame count.
+/// Asks `ffprobe` for the first video stream's size, rotation, frame rate
+/// and frame count. ffprobe's `width` and `height` are the coded size, but
+/// ffmpeg decodes a rotated stream rotated, so a quarter turn swaps them:
+/// the size returned is the decoded frames' (reading a portrait phone video
+/// with the coded size would mis-stride every row).
 pub fn probe(video: &Path, tools: &VideoTools) -> Result<VideoInfo, FrameError> {
     let out = Command::new(&tools.ffprobe)
         .args([
@@ -561,7 +625,7 @@ pub fn probe(video: &Path, tools: &VideoTools) -> Result<VideoInfo, FrameError> 
             "v:0",
             "-count_packets",
             "-show_entries",
-            "stream=width,height,r_frame_rate,nb_read_packets",
+            "stream=width,height,r_frame_rate,nb_read_packets:stream_side_data=rotation:stream_tags=rotate",
             "-of",
             "default=noprint_wrappers=1",
         ])
@@ -614,9 +678,28 @@ pub fn probe(video: &Path, tools: &VideoTools) -> Result<VideoInfo, FrameError> 
     if width == 0 || height == 0 || width > 1 << 15 || height > 1 << 15 {
         return Err(err(format!("unusable frame size {width}x{height}")));
     }
+    // The display matrix's rotation (side data, ffmpeg 5 and later), else
+    // the older `rotate` tag.
+    let rotation = ["rotation", "TAG:rotate"]
+        .iter()
+        .find_map(|k| field(k).ok())
+        .map(|v| {
+            v.trim()
+                .parse::<f64>()
+                .map_err(|_| err(format!("ffprobe rotation='{v}' is not a number of degrees")))
+        })
+        .transpose()?
+        .map_or(0, |r| r.round() as i32);
+    let quarter = rotation.rem_euclid(180) == 90;
+    let (width, height) = if quarter {
+        (height, width)
+    } else {
+        (width, height)
+    };
     Ok(VideoInfo {
         width: width as u32,
         height: height as u32,
+        rotation,
         fps,
         frames: int("nb_read_packets")? as usize,
     })

@@ -47,8 +47,28 @@ enum Command {
     View(cli::view::ViewArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+fn main() {
     private_runtime_dir();
+    if let Err(e) = run() {
+        // A user's error is its message and causes; the backtrace anyhow
+        // captures when RUST_BACKTRACE is set (common on developer machines)
+        // is for panics, or for RUST_LIB_BACKTRACE=1.
+        eprintln!("Error: {e}");
+        let causes: Vec<String> = e.chain().skip(1).map(|c| c.to_string()).collect();
+        if !causes.is_empty() {
+            eprintln!("\nCaused by:");
+            for (i, c) in causes.iter().enumerate() {
+                eprintln!("    {i}: {c}");
+            }
+        }
+        if std::env::var_os("RUST_LIB_BACKTRACE").is_some_and(|v| v != "0") {
+            eprintln!("\n{}", e.backtrace());
+        }
+        std::process::exit(1);
+    }
+}
+
+fn run() -> anyhow::Result<()> {
     env_logger::Builder::from_env(env_logger::Env::default().default_filter_or("warn")).init();
     let cli = Cli::parse();
     let gpu = || GpuContext::new(&ContextOptions::default()).context("creating the GPU context");

@@ -132,3 +132,156 @@ fn module_graph_has_no_loops_and_arrows_point_down() {
         );
     }
 }
+
+/// A file's module path inside its room (`src/<room>/`): `a.rs` is `[a]`,
+/// `sub/mod.rs` is `[sub]`, `sub/x.rs` is `[sub, x]`, the room's `mod.rs` `[]`.
+fn module_path(rel: &Path) -> Vec<String> {
+    let mut parts: Vec<String> = rel
+        .components()
+        .map(|c| c.as_os_str().to_string_lossy().into_owned())
+        .collect();
+    let last = parts.pop().unwrap_or_default();
+    let stem = last.trim_end_matches(".rs");
+    if stem != "mod" {
+        parts.push(stem.to_string());
+    }
+    parts
+}
+
+/// The room's submodules each file of `room` reaches through `super::` and
+/// `crate::<room>::` (submodule -> submodules it names).
+fn room_graph(room: &str) -> BTreeMap<String, BTreeSet<String>> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("src").join(room);
+    let mut files = Vec::new();
+    rust_files(&dir, &mut files);
+    let mut graph: BTreeMap<String, BTreeSet<String>> = BTreeMap::new();
+    let ident = |s: &str| -> String {
+        s.chars()
+            .take_while(|c| c.is_alphanumeric() || *c == '_')
+            .collect()
+    };
+    for path in files {
+        let module = module_path(path.strip_prefix(&dir).unwrap());
+        let Some(own) = module.first().cloned() else {
+            continue; // the room's mod.rs
+        };
+        let text = std::fs::read_to_string(&path).unwrap();
+        let deps = graph.entry(own.clone()).or_default();
+        let mut add = |resolved: Vec<String>, tail: &str| {
+            // `super::{a, b}` names several.
+            let names: Vec<String> = match tail.strip_prefix('{') {
+                Some(group) => group[..group.find('}').unwrap_or(0)]
+                    .split(',')
+                    .map(|p| ident(p.trim()))
+                    .collect(),
+                None => vec![ident(tail)],
+            };
+            for n in names.into_iter().filter(|n| !n.is_empty()) {
+                let mut full = resolved.clone();
+                full.push(n);
+                if let Some(first) = full.first() {
+                    if *first != own && first != "self" {
+                        deps.insert(first.clone());
+                    }
+                }
+            }
+        };
+        let mut rest = text.as_str();
+        while let Some(at) = rest.find("super::") {
+            // Count the chain: super::super:: climbs once per word.
+            let mut level = 1;
+            let mut tail = &rest[at + "super::".len()..];
+            while let Some(t) = tail.strip_prefix("super::") {
+                level += 1;
+                tail = t;
+            }
+            let is_word_start = at == 0
+                || !rest[..at]
+                    .chars()
+                    .last()
+                    .is_some_and(|c| c.is_alphanumeric() || c == '_' || c == ':');
+            if is_word_start && level <= module.len() {
+                let base = module[..module.len() - level].to_vec();
+                add(base, tail);
+            }
+            rest = tail;
+        }
+        let prefix = format!("crate::{room}::");
+        let mut rest = text.as_str();
+        while let Some(at) = rest.find(&prefix) {
+            let tail = &rest[at + prefix.len()..];
+            add(Vec::new(), tail);
+            rest = tail;
+        }
+    }
+    graph
+}
+
+/// Issue 26: no import circle inside a room (a stage's files layered, no
+/// arrow back up), `cli/` reaches only the library's stage functions (never
+/// the trainer, nor a raw dispatch), and kernels are launched through the
+/// typed `Kernel::launch`: `GpuContext::dispatch` is not called outside the
+/// engine.
+#[test]
+fn rooms_have_no_circles_and_only_the_engine_dispatches() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let rooms: Vec<String> = std::fs::read_dir(&src)
+        .unwrap()
+        .flatten()
+        // The engine's context, tensors, pipelines and kernels are one
+        // unit by design (a context makes tensors and pipelines and
+        // launches kernels that bind tensors); the rule is for the stages.
+        .filter(|e| e.path().is_dir() && e.file_name() != "cli" && e.file_name() != "gpu")
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    assert!(rooms.len() >= 9, "{rooms:?}");
+    let mut circles = Vec::new();
+    for room in &rooms {
+        let graph = room_graph(room);
+        let mut left = graph.clone();
+        while !left.is_empty() {
+            let leaves: Vec<String> = left
+                .iter()
+                .filter(|(_, d)| d.iter().all(|x| !left.contains_key(x)))
+                .map(|(m, _)| m.clone())
+                .collect();
+            if leaves.is_empty() {
+                circles.push(format!("src/{room}/ among {left:?}"));
+                break;
+            }
+            for m in leaves {
+                left.remove(&m);
+            }
+        }
+    }
+    assert!(
+        circles.is_empty(),
+        "import circles inside rooms: {circles:#?}"
+    );
+    // The rule holds for something: the pipeline's stages sit under its run.
+    let pipeline = room_graph("pipeline");
+    assert!(pipeline["run"].contains("poses") && pipeline["run"].contains("splats"));
+    assert!(!pipeline["poses"].contains("run"), "{pipeline:?}");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    for path in files {
+        let rel = path.strip_prefix(&src).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        if !rel.starts_with("gpu") {
+            assert!(
+                !text.contains(".dispatch(") && !text.contains(".dispatch_with_textures("),
+                "{}: a raw dispatch; launch the typed Kernel instead",
+                rel.display()
+            );
+        }
+        if rel.starts_with("cli") {
+            for word in ["Trainer::", "Trainer {", ".spec()"] {
+                assert!(
+                    !text.contains(word),
+                    "{}: the command line reaches '{word}' (call the library's stage functions)",
+                    rel.display()
+                );
+            }
+        }
+    }
+}

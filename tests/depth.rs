@@ -99,7 +99,7 @@ fn tensor_names_and_shapes_are_the_official_ones() {
             .unwrap()
             .1[1];
         assert_eq!(
-            sorted(Naming::HuggingFace.tensors(&config, pos)),
+            sorted(config.tensors(Naming::HuggingFace, pos)),
             sorted(list),
             "{name}"
         );
@@ -111,8 +111,8 @@ fn tensor_names_and_shapes_are_the_official_ones() {
         splatting_tapir::depth::DepthKind::Relative,
     );
     assert_eq!(config, preset, "config.json of V2-Small equals the preset");
-    let total: usize = Naming::HuggingFace
-        .tensors(&preset, 1370)
+    let total: usize = preset
+        .tensors(Naming::HuggingFace, 1370)
         .iter()
         .map(|(_, s)| s.iter().product::<usize>())
         .sum();

@@ -148,14 +148,11 @@ fn colmap_reader_names_file_and_line() {
     let dir = tempfile::tempdir().unwrap();
     std::fs::write(
         dir.path().join("cameras.txt"),
-        "# c\n1 SIMPLE_RADIAL 640 480 500 320 240 0.1\n",
+        "# c\n1 FOV 640 480 500 500 320 240 0.9\n",
     )
     .unwrap();
     let e = ColmapModel::read(dir.path()).unwrap_err().to_string();
-    assert!(
-        e.contains("cameras.txt:2") && e.contains("SIMPLE_RADIAL"),
-        "{e}"
-    );
+    assert!(e.contains("cameras.txt:2") && e.contains("FOV"), "{e}");
 }
 
 #[test]
@@ -201,6 +198,7 @@ fn nerfstudio_transforms_round_trip() {
             .map(|(i, pose)| NerfstudioFrame {
                 file_path: format!("images/frame_{i:05}.png"),
                 pose,
+                camera: None,
             })
             .collect(),
         ply_file_path: Some("points.ply".into()),
@@ -250,7 +248,7 @@ fn ply_round_trip_and_layout() {
     std::fs::write(&path, &bytes[..bytes.len() - 1]).unwrap();
     let e = ply::read(&path).unwrap_err().to_string();
     assert!(
-        e.contains("points.ply") && e.contains("749 data bytes"),
+        e.contains("points.ply") && e.contains("749 bytes of data after the header, 750 expected"),
         "{e}"
     );
 }
@@ -295,4 +293,155 @@ fn colmap_images_line_is_hand_computed_world_to_camera() {
             i + 1
         );
     }
+}
+
+/// Issue 27: the `transforms.json` layouts users bring (instant-ngp and the
+/// NeRF-synthetic Blender sets: `camera_angle_x`, no `w`/`h`, extension-less
+/// `file_path`, per-frame intrinsics) are read, and cameras that cannot be
+/// right (a fisheye model, a negative focal, a scaled rotation) refused by
+/// name; one validation for every camera source.
+#[test]
+fn transforms_layouts_are_read_and_impossible_cameras_refused() {
+    use splatting_tapir::export::NerfstudioTransforms;
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::create_dir(dir.path().join("train")).unwrap();
+    for i in 0..2 {
+        image::RgbImage::new(40, 30)
+            .save(dir.path().join(format!("train/r_{i}.png")))
+            .unwrap();
+    }
+    let identity = "[[1,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]";
+    let write = |body: &str| {
+        let p = dir.path().join("transforms.json");
+        std::fs::write(&p, body).unwrap();
+        NerfstudioTransforms::read(&p)
+    };
+    let angle = 0.6911112070083618_f64; // NeRF-synthetic's camera_angle_x
+    let t = write(&format!(
+        r#"{{"camera_angle_x": {angle}, "frames": [
+            {{"file_path": "./train/r_0", "transform_matrix": {identity}}},
+            {{"file_path": "./train/r_1", "transform_matrix": {identity}, "fl_x": 50, "fl_y": 52}}]}}"#
+    ))
+    .unwrap();
+    let c = t.camera;
+    assert_eq!(
+        (c.width, c.height),
+        (40, 30),
+        "the size from the first image"
+    );
+    let fx = 0.5 * 40.0 / (0.5 * angle).tan();
+    assert!(
+        (c.fx - fx).abs() < 1e-9 && (c.fy - fx).abs() < 1e-9,
+        "{c:?}"
+    );
+    assert!(
+        (c.cx - 19.5).abs() < 1e-12 && (c.cy - 14.5).abs() < 1e-12,
+        "{c:?}"
+    );
+    assert_eq!(t.frames[0].file_path, "./train/r_0.png");
+    assert_eq!(t.frames[0].camera, None);
+    let own = t.frames[1].camera.expect("frame 1 has its own intrinsics");
+    assert_eq!((own.fx, own.fy, own.width), (50.0, 52.0, 40));
+    // Written back and read again: the per-frame camera survives.
+    let path = dir.path().join("again.json");
+    t.write(&path).unwrap();
+    assert_eq!(NerfstudioTransforms::read(&path).unwrap(), t);
+    let refused = [
+        (
+            r#"{"camera_model": "OPENCV_FISHEYE", "fl_x": 30, "w": 40, "h": 30, "frames": []}"#
+                .to_string(),
+            "OPENCV_FISHEYE",
+        ),
+        (
+            format!(
+                r#"{{"fl_x": -30, "w": 40, "h": 30, "frames": [{{"file_path": "a.png", "transform_matrix": {identity}}}]}}"#
+            ),
+            "fx = -30",
+        ),
+        (
+            r#"{"fl_x": 30, "w": 40, "h": 30, "frames": [{"file_path": "a.png", "transform_matrix": [[2,0,0,0],[0,2,0,0],[0,0,2,0],[0,0,0,1]]}]}"#
+                .to_string(),
+            "not orthonormal",
+        ),
+        (
+            format!(
+                r#"{{"frames": [{{"file_path": "missing.png", "transform_matrix": {identity}}}]}}"#
+            ),
+            "no intrinsics",
+        ),
+    ];
+    for (body, says) in refused {
+        let e = write(&body).unwrap_err().to_string();
+        assert!(
+            e.contains(says) && e.contains("transforms.json"),
+            "{says}: {e}"
+        );
+    }
+}
+
+/// Issue 29's COLMAP camera models: SIMPLE_PINHOLE, SIMPLE_RADIAL and RADIAL
+/// read with COLMAP's parameter order; others refused by name; a negative
+/// focal refused naming the line.
+#[test]
+fn colmap_camera_models_are_read_in_colmaps_order_and_others_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let read = |cameras: &str| {
+        std::fs::write(dir.path().join("cameras.txt"), cameras).unwrap();
+        std::fs::write(dir.path().join("images.txt"), "").unwrap();
+        std::fs::write(dir.path().join("points3D.txt"), "").unwrap();
+        ColmapModel::read(dir.path())
+    };
+    let m = read(
+        "1 SIMPLE_PINHOLE 640 480 500 320 240\n2 SIMPLE_RADIAL 640 480 500 320.5 240.5 -0.1\n\
+         3 RADIAL 640 480 510 320 240 -0.1 0.02\n",
+    )
+    .unwrap();
+    let c = |id: u32| m.cameras.iter().find(|(i, _)| *i == id).unwrap().1;
+    assert_eq!(
+        (c(1).fx, c(1).fy, c(1).cx, c(1).cy),
+        (500.0, 500.0, 319.5, 239.5)
+    );
+    assert_eq!(
+        (c(2).cx, c(2).distortion.k1, c(2).distortion.k2),
+        (320.0, -0.1, 0.0)
+    );
+    assert_eq!(
+        (c(3).fx, c(3).distortion.k1, c(3).distortion.k2),
+        (510.0, -0.1, 0.02)
+    );
+    let e = read("1 FOV 640 480 500 500 320 240 0.9\n")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("FOV") && e.contains("not supported"), "{e}");
+    let e = read("7 PINHOLE 640 480 -500 500 320 240\n")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("cameras.txt:1") && e.contains("camera 7") && e.contains("fx = -500"),
+        "{e}"
+    );
+}
+
+/// Issue 27 item 10: intrinsics that cannot be right are said.
+#[test]
+fn implausible_intrinsics_are_warned_about() {
+    let good = Camera {
+        width: 640,
+        height: 480,
+        fx: 525.0,
+        fy: 525.0,
+        cx: 319.5,
+        cy: 239.5,
+        distortion: Distortion::from_coefficients(&[0.26, -0.95, 0.0, 0.0, 1.16]),
+    };
+    // Freiburg 1's calibration: plausible.
+    assert!(good.warnings().is_empty(), "{:?}", good.warnings());
+    let folding = Camera {
+        distortion: Distortion::from_coefficients(&[-1.5]),
+        ..good
+    };
+    let w = folding.warnings();
+    assert!(w.iter().any(|m| m.contains("stops growing")), "{w:?}");
+    let off = Camera { cx: 2000.0, ..good };
+    assert!(off.warnings().iter().any(|m| m.contains("far outside")));
 }

@@ -204,7 +204,7 @@ fn video_frames_come_through_the_rawvideo_pipe() {
     let r: Vec<_> = src.frames(&FrameOptions::default()).unwrap().collect();
     let e = r.last().unwrap().as_ref().unwrap_err().to_string();
     assert!(
-        e.contains("clip.mp4") && e.contains("stopped before frame 1"),
+        e.contains("clip.mp4") && e.contains("damaged after frame 1 of the 5"),
         "{e}"
     );
 }
@@ -286,4 +286,197 @@ fn real_ffmpeg_decodes_a_generated_video() {
         frames[0].image, frames[1].image,
         "testsrc changes over time"
     );
+}
+
+/// ffmpeg on a generated clip: `args` after the lavfi input, written to `out`.
+fn generate(out: &Path, source: &str, args: &[&str]) {
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-f", "lavfi", "-i", source])
+        .args(args)
+        .arg(out)
+        .status()
+        .expect("ffmpeg (CI installs it)");
+    assert!(status.success(), "ffmpeg writing {}", out.display());
+}
+
+/// Issue 28: a phone's portrait video is landscape pixels with a rotation
+/// tag; ffmpeg decodes it rotated, so the frames must be read at the
+/// rotated size (they were mis-strided before), and each frame must equal
+/// the plain video's frame turned a quarter.
+#[test]
+fn a_rotated_video_is_read_upright_at_its_displayed_size() {
+    let dir = tempfile::tempdir().unwrap();
+    let plain = dir.path().join("plain.mp4");
+    // Lossless, so the rotated frames can be compared exactly.
+    generate(
+        &plain,
+        "testsrc=size=64x48:rate=10:duration=0.5",
+        &["-c:v", "libx264rgb", "-qp", "0"],
+    );
+    let rotated = dir.path().join("rotated.mp4");
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-i"])
+        .arg(&plain)
+        .args(["-c", "copy", "-metadata:s:v:0", "rotate=90"])
+        .arg(&rotated)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let tools = VideoTools::default();
+    let src = FrameSource::open(&rotated, &tools).unwrap();
+    let FrameSource::Video { info, .. } = &src else {
+        panic!("not a video")
+    };
+    assert_eq!(
+        (info.width, info.height),
+        (48, 64),
+        "rotation {}",
+        info.rotation
+    );
+    assert_eq!(info.rotation.rem_euclid(180), 90);
+    let first = |s: &FrameSource| {
+        s.frames(&FrameOptions::default())
+            .unwrap()
+            .next()
+            .unwrap()
+            .unwrap()
+            .image
+    };
+    let upright = first(&src);
+    let flat = first(&FrameSource::open(&plain, &tools).unwrap());
+    assert_eq!(upright.dimensions(), (48, 64));
+    let turned = if info.rotation.rem_euclid(360) == 90 {
+        image::imageops::rotate270(&flat)
+    } else {
+        image::imageops::rotate90(&flat)
+    };
+    assert_eq!(
+        upright, turned,
+        "the decoded frame is not the plain frame turned"
+    );
+}
+
+/// Issue 27: a video damaged part way says where, and `truncated_ok` uses
+/// the frames before the damage.
+#[test]
+fn a_truncated_video_says_where_and_gives_its_decodable_frames_when_asked() {
+    let dir = tempfile::tempdir().unwrap();
+    let whole = dir.path().join("whole.mp4");
+    generate(
+        &whole,
+        "testsrc=size=64x48:rate=10",
+        &[
+            "-frames:v",
+            "20",
+            "-c:v",
+            "libx264",
+            "-pix_fmt",
+            "yuv420p",
+            "-g",
+            "5",
+        ],
+    );
+    // The index first (faststart), so the container still lists every
+    // packet after the cut.
+    let fast = dir.path().join("fast.mp4");
+    let status = std::process::Command::new("ffmpeg")
+        .args(["-v", "error", "-y", "-i"])
+        .arg(&whole)
+        .args(["-c", "copy", "-movflags", "+faststart"])
+        .arg(&fast)
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let bytes = std::fs::read(&fast).unwrap();
+    let cut = dir.path().join("cut.mp4");
+    std::fs::write(&cut, &bytes[..bytes.len() * 4 / 5]).unwrap();
+    let src = FrameSource::open(&cut, &VideoTools::default()).unwrap();
+    let all: Vec<_> = src.frames(&FrameOptions::default()).unwrap().collect();
+    let err = all
+        .iter()
+        .find_map(|f| f.as_ref().err())
+        .unwrap_or_else(|| panic!("{} frames and no error", all.len()));
+    let FrameError::Truncated {
+        decoded, listed, ..
+    } = err
+    else {
+        panic!("{err}")
+    };
+    assert!(*decoded > 0 && decoded < listed, "{err}");
+    let msg = err.to_string();
+    assert!(
+        msg.contains("cut.mp4") && msg.contains("--truncated-ok"),
+        "{msg}"
+    );
+    let kept: Vec<_> = src
+        .frames(&FrameOptions {
+            truncated_ok: true,
+            ..FrameOptions::default()
+        })
+        .unwrap()
+        .collect::<Result<_, _>>()
+        .unwrap();
+    assert_eq!(kept.len(), *decoded);
+}
+
+/// A JPEG with an EXIF orientation (as phones write portrait photos) is
+/// read turned upright.
+#[test]
+fn exif_orientation_turns_a_jpeg_upright() {
+    let dir = tempfile::tempdir().unwrap();
+    // A left half dark, a right half bright: a quarter turn puts them on top
+    // and bottom.
+    let img = RgbImage::from_fn(32, 16, |x, _| {
+        if x < 16 {
+            Rgb([20, 20, 20])
+        } else {
+            Rgb([230, 230, 230])
+        }
+    });
+    let mut jpeg = Vec::new();
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut jpeg, 95)
+        .encode_image(&img)
+        .unwrap();
+    // An APP1 Exif segment right after SOI: big-endian TIFF, one IFD entry,
+    // Orientation (0x0112) = 6 (rotate 90° clockwise to view).
+    let tiff: Vec<u8> = [
+        &b"MM\x00\x2a\x00\x00\x00\x08"[..],
+        &[0x00, 0x01],
+        &[
+            0x01, 0x12, 0x00, 0x03, 0x00, 0x00, 0x00, 0x01, 0x00, 0x06, 0x00, 0x00,
+        ],
+        &[0x00, 0x00, 0x00, 0x00],
+    ]
+    .concat();
+    let mut app1 = b"Exif\x00\x00".to_vec();
+    app1.extend_from_slice(&tiff);
+    let len = (app1.len() + 2) as u16;
+    let mut file = vec![0xFF, 0xD8, 0xFF, 0xE1];
+    file.extend_from_slice(&len.to_be_bytes());
+    file.extend_from_slice(&app1);
+    file.extend_from_slice(&jpeg[2..]);
+    let path = dir.path().join("portrait.jpg");
+    std::fs::write(&path, &file).unwrap();
+    let upright = splatting_tapir::frames::decode_upright(&path).unwrap();
+    assert_eq!(upright.dimensions(), (16, 32));
+    // Turned clockwise: the left (dark) half is now on top.
+    assert!(
+        upright.get_pixel(8, 4)[0] < 60,
+        "{:?}",
+        upright.get_pixel(8, 4)
+    );
+    assert!(
+        upright.get_pixel(8, 28)[0] > 180,
+        "{:?}",
+        upright.get_pixel(8, 28)
+    );
+    // A folder of such frames is read upright too.
+    let src = FrameSource::open(dir.path(), &VideoTools::default()).unwrap();
+    let f = src
+        .frames(&FrameOptions::default())
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
+    assert_eq!(f.image.dimensions(), (16, 32));
 }

@@ -6,11 +6,12 @@ use anyhow::Context;
 use indicatif::{ProgressBar, ProgressStyle};
 
 use splatting_tapir::depth::{
-    output, ConfigSource, DepthEstimator, DepthKind, DepthMap, Preprocess, SizeRule, Version,
+    output, ConfigSource, DepthEstimator, DepthKind, Preprocess, SizeRule, Version,
 };
 use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::frames::{is_image, FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
+use splatting_tapir::pipeline::depth::estimate_into;
 use splatting_tapir::pipeline::{file_identity, StageCache};
 
 /// The input size rules, as the command line names them.
@@ -71,9 +72,8 @@ pub struct DepthArgs {
 /// How many frames will come, and the frames with the output stem of each.
 fn frames(input: &Path, a: &DepthArgs) -> anyhow::Result<(usize, Frames)> {
     if input.is_file() && is_image(input) {
-        let image = image::open(input)
-            .with_context(|| format!("cannot read frame {}", input.display()))?
-            .to_rgb8();
+        let image = splatting_tapir::frames::decode_upright(input)
+            .with_context(|| format!("cannot read frame {}", input.display()))?;
         let stem = input.file_stem().unwrap_or_default().to_string_lossy();
         return Ok((1, Frames::One(Some((stem.into_owned(), image)))));
     }
@@ -90,7 +90,7 @@ enum Frames {
 }
 
 impl Iterator for Frames {
-    type Item = anyhow::Result<(String, image::RgbImage)>;
+    type Item = Result<(String, image::RgbImage), splatting_tapir::frames::FrameError>;
 
     fn next(&mut self) -> Option<Self::Item> {
         match self {
@@ -146,71 +146,34 @@ fn run_in(ctx: &GpuContext, a: DepthArgs) -> anyhow::Result<()> {
     if a.overwrite {
         cache.invalidate(&key)?;
     }
-    let cache = std::sync::Mutex::new(cache);
     let bar = ProgressBar::new(count as u64).with_style(
         ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {elapsed} (eta {eta}) {msg}")
             .expect("valid template"),
     );
-    // Three stages so the GPU is not idle while frames are decoded and
-    // prepared, or while results are encoded and written: a reader thread, the
-    // GPU on this thread, a writer thread, joined by short queues.
-    let outputs = |stem: &str| ["npy", "png", "preview.png"].map(|ext| format!("{stem}.{ext}"));
-    let cache = &cache;
-    let lock = || cache.lock().unwrap_or_else(|p| p.into_inner());
-    let preprocess = estimator.preprocess;
-    let (mut done, mut skipped) = (0, 0);
-    std::thread::scope(|scope| -> anyhow::Result<()> {
-        let (to_gpu, from_reader) = std::sync::mpsc::sync_channel(2);
-        let (to_writer, from_gpu) = std::sync::mpsc::sync_channel::<(String, DepthMap)>(2);
-        scope.spawn(move || {
-            for frame in inputs {
-                let job = frame.map(|(stem, image)| {
-                    let done = outputs(&stem).iter().all(|o| lock().reusable(o));
-                    let prepared = (!done).then(|| preprocess.prepare(&image));
-                    (stem, prepared)
-                });
-                let failed = job.is_err();
-                if to_gpu.send(job).is_err() || failed {
-                    break;
-                }
-            }
-        });
-        let writer = scope.spawn(move || -> anyhow::Result<()> {
-            for (stem, map) in from_gpu {
-                let [npy, png, preview] = outputs(&stem);
-                let encoded = [
-                    output::encode_npy(&map),
-                    output::encode_png16(&map)?,
-                    output::encode_preview(&map)?,
-                ];
-                let mut cache = lock();
-                for (name, bytes) in [npy, png, preview].iter().zip(encoded) {
-                    cache.write(name, &bytes)?;
-                }
-            }
-            Ok(())
-        });
-        let gpu = (|| -> anyhow::Result<()> {
-            for job in from_reader {
-                let (stem, prepared) = job?;
-                bar.inc(1);
-                let Some(prepared) = prepared else {
-                    skipped += 1;
-                    continue;
-                };
-                bar.set_message(stem.clone());
-                let map = estimator.infer(ctx, &prepared)?;
-                done += 1;
-                if to_writer.send((stem, map)).is_err() {
-                    break; // the writer failed; its error is reported below
-                }
-            }
-            Ok(())
-        })();
-        drop(to_writer);
-        let written = writer.join().expect("writer thread panicked");
-        gpu.and(written)
-    })?;
+    let names = |stem: &str| {
+        ["npy", "png", "preview.png"]
+            .map(|ext| format!("{stem}.{ext}"))
+            .to_vec()
+    };
+    let (done, skipped) = estimate_into(
+        ctx,
+        &estimator,
+        inputs,
+        &mut cache,
+        &names,
+        &|stem, map| {
+            let bytes = [
+                output::encode_npy(map),
+                output::encode_png16(map).map_err(|e| e.to_string())?,
+                output::encode_preview(map).map_err(|e| e.to_string())?,
+            ];
+            Ok(names(stem).into_iter().zip(bytes).collect())
+        },
+        &mut |stem, _| {
+            bar.inc(1);
+            bar.set_message(stem.to_string());
+        },
+    )?;
     bar.finish_and_clear();
     if skipped > 0 {
         say!(

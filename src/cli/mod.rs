@@ -48,6 +48,9 @@ pub struct FrameSelection {
     /// At most this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
+    /// Use a damaged video's frames up to the damage instead of refusing it.
+    #[arg(long)]
+    truncated_ok: bool,
 }
 
 impl FrameSelection {
@@ -56,6 +59,7 @@ impl FrameSelection {
         splatting_tapir::frames::FrameOptions {
             stride: self.stride,
             max_frames: self.max_frames,
+            truncated_ok: self.truncated_ok,
             ..Default::default()
         }
     }

@@ -7,11 +7,10 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{bail, Context};
 
-use splatting_tapir::datasets::tum::read_calibration;
-use splatting_tapir::export::{ColmapModel, NerfstudioTransforms};
 use splatting_tapir::fileio::{write_png, OutputFolder};
-use splatting_tapir::geometry::{Camera, Distortion, Pose, Trajectory};
+use splatting_tapir::geometry::Pose;
 use splatting_tapir::gpu::GpuContext;
+use splatting_tapir::splat::cameras::load_cameras;
 use splatting_tapir::splat::path::fly_through;
 use splatting_tapir::splat::video::write_video;
 use splatting_tapir::splat::{ply, Rasterizer, RenderOptions, SplatCamera, Splats};
@@ -62,107 +61,6 @@ pub fn parse_size(s: &str) -> Result<(u32, u32), String> {
     Ok((side(w, "width")?, side(h, "height")?))
 }
 
-/// A named view: image name, intrinsics (OpenCV convention), camera-to-world pose.
-pub type View = (String, Camera, Pose);
-
-/// Named camera views read from `path`: a COLMAP model folder, a
-/// transforms.json (or a folder holding one), or a TUM trajectory with
-/// `intrinsics` (a calibration.txt, or fx,fy,cx,cy) and `size`.
-pub fn load_cameras(
-    path: &Path,
-    intrinsics: Option<&str>,
-    size: Option<(u32, u32)>,
-) -> anyhow::Result<Vec<View>> {
-    let path = &path.to_path_buf();
-    if path.is_dir()
-        && [path.join("images.txt"), path.join("sparse/0/images.txt")]
-            .iter()
-            .any(|p| p.exists())
-    {
-        let dir = if path.join("images.txt").exists() {
-            path.clone()
-        } else {
-            path.join("sparse/0")
-        };
-        let m = ColmapModel::read(&dir)?;
-        return m
-            .images
-            .iter()
-            .map(|img| {
-                let cam = m
-                    .cameras
-                    .iter()
-                    .find(|(id, _)| *id == img.camera_id)
-                    .map(|(_, c)| *c)
-                    .with_context(|| {
-                        format!(
-                            "{}: image {} names camera {}, absent from cameras.txt",
-                            dir.display(),
-                            img.name,
-                            img.camera_id
-                        )
-                    })?;
-                Ok((img.name.clone(), cam, img.pose))
-            })
-            .collect();
-    }
-    let json = if path.is_dir() {
-        path.join("transforms.json")
-    } else {
-        path.clone()
-    };
-    if json.extension().is_some_and(|e| e == "json") {
-        let t = NerfstudioTransforms::read(&json)?;
-        return Ok(t
-            .frames
-            .iter()
-            .map(|f| {
-                let name = Path::new(&f.file_path)
-                    .file_name()
-                    .map(|n| n.to_string_lossy().into_owned())
-                    .unwrap_or_else(|| f.file_path.clone());
-                (name, t.camera, f.pose)
-            })
-            .collect());
-    }
-    let traj = Trajectory::read_any(path)?;
-    let Some(spec) = intrinsics else {
-        bail!(
-            "{}: a trajectory needs --intrinsics (calibration.txt, or fx,fy,cx,cy with --size)",
-            path.display()
-        );
-    };
-    let camera = if Path::new(spec).is_file() {
-        let (w, h) = size.context("--size WxH is needed with a calibration.txt")?;
-        read_calibration(Path::new(spec), w, h)?
-    } else {
-        let v: Vec<f64> = spec
-            .split(',')
-            .map(|x| x.trim().parse::<f64>())
-            .collect::<Result<_, _>>()
-            .with_context(|| format!("--intrinsics '{spec}': expected a file or fx,fy,cx,cy"))?;
-        let [fx, fy, cx, cy] = v[..] else {
-            bail!("--intrinsics '{spec}': expected fx,fy,cx,cy");
-        };
-        let (width, height) = size.context("--size WxH is needed with --intrinsics fx,fy,cx,cy")?;
-        Camera {
-            width,
-            height,
-            fx,
-            fy,
-            cx,
-            cy,
-            distortion: Distortion::default(),
-        }
-    };
-    Ok(traj
-        .poses
-        .iter()
-        .enumerate()
-        .map(|(i, p)| (format!("frame_{i:06}.png"), camera, *p))
-        .collect())
-}
-
 /// Runs the command: the output folder is checked first, and removed
 /// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
@@ -184,6 +82,30 @@ pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
 
 fn run_in(ctx: &GpuContext, a: &RenderArgs, folder: &mut OutputFolder) -> anyhow::Result<()> {
     let host = ply::read_ply(&a.splats)?;
+    let broken = (0..host.len())
+        .filter(|&i| {
+            !(host.means[i]
+                .iter()
+                .chain(&host.log_scales[i])
+                .chain(&host.quats[i]))
+            .chain(std::iter::once(&host.opacity_logits[i]))
+            .all(|v| v.is_finite())
+        })
+        .count();
+    if host.is_empty() {
+        eprintln!(
+            "warning: {} holds no splats: every render is the background",
+            a.splats.display()
+        );
+    } else if broken > 0 {
+        eprintln!(
+            "warning: {} of the {} splats in {} have a non-finite value (NaN or infinity): \
+             they cannot render correctly; the file is damaged or came from a diverged training run",
+            broken,
+            host.len(),
+            a.splats.display()
+        );
+    }
     let views = load_cameras(&a.cameras, a.intrinsics.as_deref(), a.size)?;
     if views.is_empty() {
         bail!("{}: no cameras", a.cameras.display());

@@ -124,6 +124,9 @@ pub struct RunArgs {
     /// At most this many frames.
     #[arg(long)]
     max_frames: Option<usize>,
+    /// Use a damaged video's frames up to the damage instead of refusing it.
+    #[arg(long)]
+    truncated_ok: bool,
     /// Skip the fly-through video.
     #[arg(long)]
     no_video: bool,
@@ -239,6 +242,7 @@ impl RunArgs {
                 max_frames: self.max_frames,
                 intrinsics,
                 fps: self.fps,
+                truncated_ok: self.truncated_ok,
             },
             tracks: TrackStageOptions {
                 tracker,

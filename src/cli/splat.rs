@@ -11,7 +11,7 @@ use super::progress::StepProgress;
 use splatting_tapir::fileio::{write_atomically, write_png, OutputFolder};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::splat::fit::{evaluate, fit, run_key, Checkpoints, FitOptions, Resume};
-use splatting_tapir::splat::scene::{Scene, SceneSource};
+use splatting_tapir::splat::scene::{MissingImages, Scene, SceneSource};
 use splatting_tapir::splat::train::{
     random_in_frusta, DefaultStrategy, DepthWeight, McmcStrategy, Strategy, TrainConfig,
 };
@@ -41,8 +41,12 @@ pub struct SplatArgs {
     #[arg(long, default_value_t = 30_000)]
     iterations: usize,
     /// Train on images downscaled this many times per side.
-    #[arg(long, default_value_t = 1)]
-    downscale: usize,
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    downscale: u32,
+    /// Train on the images that exist when the model names some that do not
+    /// (default: refuse, naming them).
+    #[arg(long)]
+    skip_missing_images: bool,
     /// Highest SH degree (0-3), raised one degree per 1,000 steps.
     #[arg(long, default_value_t = 3)]
     sh_degree: usize,
@@ -126,7 +130,12 @@ fn run_in(ctx: &GpuContext, a: &SplatArgs, folder: &mut OutputFolder) -> anyhow:
         bail!("--iterations must be at least 1");
     }
     let source = SceneSource::detect(&a.input, a.images.as_deref())?;
-    let scene = Scene::load(&source, a.downscale.max(1), a.max_points)?;
+    let missing = if a.skip_missing_images {
+        MissingImages::Skip
+    } else {
+        MissingImages::Refuse
+    };
+    let scene = Scene::load(&source, a.downscale as usize, a.max_points, missing)?;
     let (train, test) = scene.split(a.eval_every);
     if train.is_empty() {
         bail!(

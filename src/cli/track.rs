@@ -14,6 +14,7 @@ use splatting_tapir::pipeline::{file_identity, StageCache};
 use splatting_tapir::seeded::fnv1a_bytes;
 use splatting_tapir::track::klt::{Klt, KltOptions};
 use splatting_tapir::track::overlay::{self, OverlayStyle};
+use splatting_tapir::track::PointTracker;
 use splatting_tapir::track::{
     check_queries, encode_queries, files, read_queries, Clip, FrameResize, PatchSampling, Query,
     QuerySpec, Tapir, TapirVariant, Temporal, TrackOptions, Tracker, Tracks, VisibleTracks,

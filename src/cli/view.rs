@@ -30,7 +30,8 @@ use splatting_tapir::splat::path::fly_through;
 use splatting_tapir::splat::{ply, RenderOptions, SplatCamera, Splats};
 use splatting_tapir::view::{CameraController, ControlMode, Motion, RenderPath, ViewRenderer};
 
-use super::render::{load_cameras, parse_size, View};
+use super::render::parse_size;
+use splatting_tapir::splat::cameras::{load_cameras, NamedCamera as View};
 
 /// Options of the `view` command.
 #[derive(clap::Args)]

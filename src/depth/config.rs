@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde_json::Value;
 
-use super::naming::Naming;
+use super::naming::{BlockTensor, Naming};
 use super::DepthError;
 use crate::gpu::Weights;
 
@@ -259,7 +259,74 @@ impl DepthConfig {
     }
 
     /// The checkpoint's tensors, with Hugging Face names and shapes, in file order.
+    /// Every tensor of a checkpoint of this config in `naming`, name and
+    /// shape, where the position embedding has `pos_tokens` rows (1370 for
+    /// the published models).
     pub fn tensors(&self, naming: Naming, pos_tokens: usize) -> Vec<(String, Vec<usize>)> {
-        naming.tensors(self, pos_tokens)
+        let c = self;
+        let (d, m, f) = (c.hidden, c.mlp_hidden, c.fusion_hidden);
+        let mut out: Vec<(String, Vec<usize>)> = vec![
+            (naming.cls(), vec![1, 1, d]),
+            (naming.mask(), vec![1, d]),
+            (naming.pos(), vec![1, pos_tokens, d]),
+            (naming.patch_weight(), vec![d, 3, c.patch, c.patch]),
+            (naming.patch_bias(), vec![d]),
+        ];
+        let wb = |out: &mut Vec<(String, Vec<usize>)>, prefix: String, w: Vec<usize>| {
+            let bias = vec![w[0]];
+            out.push((format!("{prefix}.weight"), w));
+            out.push((format!("{prefix}.bias"), bias));
+        };
+        for i in 0..c.layers {
+            wb(&mut out, naming.block(i, BlockTensor::Norm1), vec![d]);
+            let qkv = naming.qkv(i);
+            let rows = if qkv.len() == 1 { 3 * d } else { d };
+            for p in qkv {
+                wb(&mut out, p, vec![rows, d]);
+            }
+            wb(&mut out, naming.block(i, BlockTensor::Out), vec![d, d]);
+            out.push((naming.layer_scale(i, 1), vec![d]));
+            wb(&mut out, naming.block(i, BlockTensor::Norm2), vec![d]);
+            wb(&mut out, naming.block(i, BlockTensor::Fc1), vec![m, d]);
+            wb(&mut out, naming.block(i, BlockTensor::Fc2), vec![d, m]);
+            out.push((naming.layer_scale(i, 2), vec![d]));
+        }
+        wb(&mut out, naming.final_norm(), vec![d]);
+        let stages = c.neck_hidden_sizes.len();
+        for (i, (&ci, &factor)) in c
+            .neck_hidden_sizes
+            .iter()
+            .zip(&c.reassemble_factors)
+            .enumerate()
+        {
+            wb(&mut out, naming.project(i), vec![ci, d, 1, 1]);
+            if factor > 1.0 {
+                let k = factor as usize;
+                wb(&mut out, naming.resize(i), vec![ci, ci, k, k]);
+            } else if factor < 1.0 {
+                wb(&mut out, naming.resize(i), vec![ci, ci, 3, 3]);
+            }
+            out.push((naming.neck_conv(i), vec![f, ci, 3, 3]));
+        }
+        for j in 0..stages {
+            wb(
+                &mut out,
+                naming.fusion_projection(j, stages),
+                vec![f, f, 1, 1],
+            );
+            for unit in 1..=2 {
+                for conv in 1..=2 {
+                    wb(
+                        &mut out,
+                        naming.fusion_conv(j, stages, unit, conv),
+                        vec![f, f, 3, 3],
+                    );
+                }
+            }
+        }
+        wb(&mut out, naming.head(1), vec![f / 2, f, 3, 3]);
+        wb(&mut out, naming.head(2), vec![c.head_hidden, f / 2, 3, 3]);
+        wb(&mut out, naming.head(3), vec![1, c.head_hidden, 1, 1]);
+        out
     }
 }

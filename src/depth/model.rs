@@ -166,7 +166,7 @@ impl DepthModel {
                 ),
             });
         }
-        check_tensors(weights, &naming.tensors(&config, pos_tokens))?;
+        check_tensors(weights, &config.tensors(naming, pos_tokens))?;
         let l = Loader { ctx, weights };
         let pos_all = l.host(&naming.pos(), &[1, pos_tokens, d])?;
         let mut cls = l.host(&naming.cls(), &[1, 1, d])?;

@@ -9,7 +9,6 @@
 //!   fused Q|K|V linear), `depth_head.scratch.refinenetK` with K = 4 for the
 //!   deepest fusion stage.
 
-use super::config::DepthConfig;
 use super::DepthError;
 use crate::gpu::Weights;
 
@@ -82,7 +81,7 @@ impl Naming {
         self.embed("patch_embeddings.projection.bias", "patch_embed.proj.bias")
     }
 
-    fn embed(&self, hf: &str, original: &str) -> String {
+    pub(super) fn embed(&self, hf: &str, original: &str) -> String {
         match self {
             Naming::HuggingFace => format!("backbone.embeddings.{hf}"),
             Naming::Original => format!("pretrained.{original}"),
@@ -122,7 +121,7 @@ impl Naming {
         }
     }
 
-    fn block_prefix(&self, i: usize) -> String {
+    pub(super) fn block_prefix(&self, i: usize) -> String {
         match self {
             Naming::HuggingFace => format!("backbone.encoder.layer.{i}"),
             Naming::Original => format!("pretrained.blocks.{i}"),
@@ -181,7 +180,7 @@ impl Naming {
         }
     }
 
-    fn refinenet(&self, j: usize, stages: usize) -> String {
+    pub(super) fn refinenet(&self, j: usize, stages: usize) -> String {
         format!("depth_head.scratch.refinenet{}", stages - j)
     }
 
@@ -193,74 +192,5 @@ impl Naming {
             (Naming::Original, 2) => "depth_head.scratch.output_conv2.0".into(),
             (Naming::Original, _) => "depth_head.scratch.output_conv2.2".into(),
         }
-    }
-
-    /// Every tensor of a checkpoint of `config`, name and shape, where the
-    /// position embedding has `pos_tokens` rows (1370 for the published models).
-    pub fn tensors(&self, c: &DepthConfig, pos_tokens: usize) -> Vec<(String, Vec<usize>)> {
-        let (d, m, f) = (c.hidden, c.mlp_hidden, c.fusion_hidden);
-        let mut out: Vec<(String, Vec<usize>)> = vec![
-            (self.cls(), vec![1, 1, d]),
-            (self.mask(), vec![1, d]),
-            (self.pos(), vec![1, pos_tokens, d]),
-            (self.patch_weight(), vec![d, 3, c.patch, c.patch]),
-            (self.patch_bias(), vec![d]),
-        ];
-        let wb = |out: &mut Vec<(String, Vec<usize>)>, prefix: String, w: Vec<usize>| {
-            let bias = vec![w[0]];
-            out.push((format!("{prefix}.weight"), w));
-            out.push((format!("{prefix}.bias"), bias));
-        };
-        for i in 0..c.layers {
-            wb(&mut out, self.block(i, BlockTensor::Norm1), vec![d]);
-            let qkv = self.qkv(i);
-            let rows = if qkv.len() == 1 { 3 * d } else { d };
-            for p in qkv {
-                wb(&mut out, p, vec![rows, d]);
-            }
-            wb(&mut out, self.block(i, BlockTensor::Out), vec![d, d]);
-            out.push((self.layer_scale(i, 1), vec![d]));
-            wb(&mut out, self.block(i, BlockTensor::Norm2), vec![d]);
-            wb(&mut out, self.block(i, BlockTensor::Fc1), vec![m, d]);
-            wb(&mut out, self.block(i, BlockTensor::Fc2), vec![d, m]);
-            out.push((self.layer_scale(i, 2), vec![d]));
-        }
-        wb(&mut out, self.final_norm(), vec![d]);
-        let stages = c.neck_hidden_sizes.len();
-        for (i, (&ci, &factor)) in c
-            .neck_hidden_sizes
-            .iter()
-            .zip(&c.reassemble_factors)
-            .enumerate()
-        {
-            wb(&mut out, self.project(i), vec![ci, d, 1, 1]);
-            if factor > 1.0 {
-                let k = factor as usize;
-                wb(&mut out, self.resize(i), vec![ci, ci, k, k]);
-            } else if factor < 1.0 {
-                wb(&mut out, self.resize(i), vec![ci, ci, 3, 3]);
-            }
-            out.push((self.neck_conv(i), vec![f, ci, 3, 3]));
-        }
-        for j in 0..stages {
-            wb(
-                &mut out,
-                self.fusion_projection(j, stages),
-                vec![f, f, 1, 1],
-            );
-            for unit in 1..=2 {
-                for conv in 1..=2 {
-                    wb(
-                        &mut out,
-                        self.fusion_conv(j, stages, unit, conv),
-                        vec![f, f, 3, 3],
-                    );
-                }
-            }
-        }
-        wb(&mut out, self.head(1), vec![f / 2, f, 3, 3]);
-        wb(&mut out, self.head(2), vec![c.head_hidden, f / 2, 3, 3]);
-        wb(&mut out, self.head(3), vec![1, c.head_hidden, 1, 1]);
-        out
     }
 }

@@ -229,7 +229,10 @@ fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
         );
         let p = parse_numbers(path, line, &f[4..].join(" "))?;
         let want = match f[1] {
+            "SIMPLE_PINHOLE" => 3,
             "PINHOLE" => 4,
+            "SIMPLE_RADIAL" => 4,
+            "RADIAL" => 5,
             "OPENCV" => 8,
             "FULL_OPENCV" => 12,
             other => {
@@ -237,7 +240,9 @@ fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
                     path,
                     line,
                     format!(
-                        "camera model {other} (this reader knows PINHOLE, OPENCV, FULL_OPENCV)"
+                        "camera model {other} is not supported (this reader knows SIMPLE_PINHOLE, \
+                         PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV; undistort the \
+                         images with COLMAP's image_undistorter for the others)"
                     ),
                 ))
             }
@@ -256,18 +261,40 @@ fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
                 "FULL_OPENCV with k4..k6 is not representable (rational model)",
             ));
         }
-        out.push((
-            id,
-            Camera {
-                width,
-                height,
-                fx: p[0],
-                fy: p[1],
-                cx: p[2] - PIXEL_CENTRE,
-                cy: p[3] - PIXEL_CENTRE,
-                distortion: Distortion::from_coefficients(&p[4..]),
-            },
-        ));
+        // COLMAP's parameter orders: f, cx, cy[, k[, k2]] for the simple
+        // models; fx, fy, cx, cy, k1, k2, p1, p2 for OpenCV's.
+        let (fx, fy, cx, cy, distortion) = match f[1] {
+            "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL" => (
+                p[0],
+                p[0],
+                p[1],
+                p[2],
+                Distortion::from_coefficients(&[
+                    p.get(3).copied().unwrap_or(0.0),
+                    p.get(4).copied().unwrap_or(0.0),
+                ]),
+            ),
+            _ => (
+                p[0],
+                p[1],
+                p[2],
+                p[3],
+                Distortion::from_coefficients(&p[4..]),
+            ),
+        };
+        let camera = Camera {
+            width,
+            height,
+            fx,
+            fy,
+            cx: cx - PIXEL_CENTRE,
+            cy: cy - PIXEL_CENTRE,
+            distortion,
+        };
+        camera
+            .validate()
+            .map_err(|e| FileError::parse(path, line, format!("camera {id}: {e}")))?;
+        out.push((id, camera));
     }
     Ok(out)
 }

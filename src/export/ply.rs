@@ -5,6 +5,7 @@ use std::path::Path;
 
 use glam::Vec3;
 
+use crate::fileio::ply::{parse_header, Scalar};
 use crate::fileio::{write_atomically, FileError};
 
 /// A point with a colour.
@@ -48,57 +49,36 @@ pub fn write(path: &Path, points: &[ColoredPoint]) -> Result<(), FileError> {
     write_atomically(path, &encode(points))
 }
 
-/// Reads a file with exactly the layout [`write()`] produces.
+/// Reads a point cloud: the `vertex` element's `x`, `y`, `z` (any scalar
+/// type) and, when present, `red`, `green`, `blue` as uchar (grey without
+/// them), whatever other properties or elements the file has (normals, a
+/// COLMAP `fused.ply`'s, faces after the vertices). The layout [`write()`]
+/// produces is one such file. Parsed by the crate's one PLY container.
 pub fn read(path: &Path) -> Result<Vec<ColoredPoint>, FileError> {
     let bytes = std::fs::read(path).map_err(|e| FileError::io(path, e))?;
-    let end = b"end_header\n";
-    let header_len = bytes
-        .windows(end.len())
-        .position(|w| w == end)
-        .map(|p| p + end.len())
-        .ok_or_else(|| FileError::invalid(path, "no 'end_header' line"))?;
-    let header = std::str::from_utf8(&bytes[..header_len])
-        .map_err(|_| FileError::invalid(path, "header is not text"))?;
-    let lines: Vec<&str> = header
-        .lines()
-        .map(str::trim)
-        .filter(|l| !l.starts_with("comment"))
-        .collect();
-    let count = match lines.as_slice() {
-        ["ply", "format binary_little_endian 1.0", vertex, props @ .., "end_header"]
-            if props == PROPERTIES =>
-        {
-            vertex
-                .strip_prefix("element vertex ")
-                .and_then(|n| n.parse::<usize>().ok())
-                .ok_or_else(|| FileError::invalid(path, format!("bad element line '{vertex}'")))?
-        }
-        _ => {
-            return Err(FileError::invalid(
-                path,
-                "expected a binary little-endian PLY with float x y z and uchar red green blue",
-            ))
-        }
+    let (header, body) = parse_header(&bytes, path)?;
+    header.check_length(body.len(), path)?;
+    let what = "a point cloud has float x, y, z (and uchar red, green, blue) per vertex";
+    let index = header
+        .index("vertex")
+        .ok_or_else(|| FileError::invalid(path, format!("no element 'vertex': {what}")))?;
+    let element = &header.elements[index];
+    let [x, y, z] = element.fields(["x", "y", "z"], what, path)?;
+    let colour = if element.properties.iter().any(|p| p.name == "red") {
+        let c = |n: &str| element.typed_field(n, Scalar::U8, what, path);
+        Some([c("red")?, c("green")?, c("blue")?])
+    } else {
+        None
     };
-    let body = &bytes[header_len..];
-    if body.len() != count * 15 {
-        return Err(FileError::invalid(
-            path,
-            format!(
-                "{} data bytes for {count} vertices (expected {})",
-                body.len(),
-                count * 15
-            ),
-        ));
+    let data = header.element_bytes(index, body, path)?;
+    if element.row_size == 0 {
+        return Ok(Vec::new());
     }
-    Ok(body
-        .chunks_exact(15)
-        .map(|c| {
-            let f = |i: usize| f32::from_le_bytes(c[4 * i..4 * i + 4].try_into().expect("4 bytes"));
-            ColoredPoint {
-                position: Vec3::new(f(0), f(1), f(2)),
-                color: [c[12], c[13], c[14]],
-            }
+    Ok(data
+        .chunks_exact(element.row_size)
+        .map(|row| ColoredPoint {
+            position: Vec3::new(x.f32(row), y.f32(row), z.f32(row)),
+            color: colour.map_or([128; 3], |c| c.map(|f| f.u8(row))),
         })
         .collect())
 }

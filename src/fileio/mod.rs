@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use thiserror::Error;
 
 mod folder;
+pub(crate) mod ply;
 pub use folder::{OutputFolder, JOURNAL};
 
 /// A problem with one file.

@@ -105,6 +105,70 @@ pub struct Camera {
 }
 
 impl Camera {
+    /// Refuses a camera that cannot be right, whatever file it came from
+    /// (COLMAP, transforms.json, calibration.txt, `--intrinsics`): a zero
+    /// size, a focal length that is not a positive finite number (a negative
+    /// one mirrors the image), a principal point or distortion that is not
+    /// finite. The message says what is wrong; callers name the file.
+    pub fn validate(&self) -> Result<(), String> {
+        if self.width == 0 || self.height == 0 {
+            return Err(format!("image size {}x{}", self.width, self.height));
+        }
+        let tiny = 1e-6 * self.width.max(self.height) as f64;
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !f.is_finite() || f <= tiny {
+                return Err(format!(
+                    "focal length {name} = {f}: it must be a positive number of pixels (a \
+                     negative one mirrors the image)"
+                ));
+            }
+        }
+        let d = self.distortion;
+        if ![self.cx, self.cy, d.k1, d.k2, d.p1, d.p2, d.k3]
+            .iter()
+            .all(|v| v.is_finite())
+        {
+            return Err("a principal point or distortion coefficient is not finite".into());
+        }
+        Ok(())
+    }
+
+    /// What about a valid camera is implausible enough to say: a principal
+    /// point far outside the image, or radial distortion that folds back
+    /// (stops growing with the radius) inside the image's corners, where
+    /// undistortion is ambiguous and poses come out wrong however certified.
+    pub fn warnings(&self) -> Vec<String> {
+        let mut out = Vec::new();
+        let (w, h) = (self.width as f64, self.height as f64);
+        if self.cx < -0.25 * w || self.cx > 1.25 * w || self.cy < -0.25 * h || self.cy > 1.25 * h {
+            out.push(format!(
+                "the principal point ({:.1}, {:.1}) is far outside the {}x{} image",
+                self.cx, self.cy, self.width, self.height
+            ));
+        }
+        let d = self.distortion;
+        // The distorted radius r·(1 + k1 r² + k2 r⁴ + k3 r⁶) must grow with
+        // r out to the farthest corner (normalised coordinates).
+        let corner = [(0.0, 0.0), (w, 0.0), (0.0, h), (w, h)]
+            .iter()
+            .map(|&(x, y)| {
+                (((x - self.cx) / self.fx).powi(2) + ((y - self.cy) / self.fy).powi(2)).sqrt()
+            })
+            .fold(0.0, f64::max);
+        let slope = |r: f64| {
+            let r2 = r * r;
+            1.0 + 3.0 * d.k1 * r2 + 5.0 * d.k2 * r2 * r2 + 7.0 * d.k3 * r2 * r2 * r2
+        };
+        if let Some(k) = (1..=100).find(|&k| slope(corner * k as f64 / 100.0) <= 0.0) {
+            out.push(format!(
+                "the radial distortion (k1 {}, k2 {}, k3 {}) stops growing at {:.0} % of the way \
+                 to the image's corner: check the calibration (its units, its order k1,k2,p1,p2,k3)",
+                d.k1, d.k2, d.k3, k
+            ));
+        }
+        out
+    }
+
     /// A distortion-free camera with horizontal field of view `fov_x_deg`,
     /// square pixels and the principal point at the image centre: the default
     /// when nothing better is known (a guess; callers should warn).

@@ -503,7 +503,7 @@ impl GpuContext {
     /// `params` are the bytes of the kernel's uniform block (binding 0, when
     /// the shader declares one); `buffers` bind in order to the shader's
     /// storage bindings.
-    pub(crate) fn dispatch(
+    pub(super) fn dispatch(
         &self,
         spec: &KernelSpec,
         params: &[u8],
@@ -515,7 +515,7 @@ impl GpuContext {
 
     /// [`GpuContext::dispatch`] for kernels that also read sampled textures
     /// (bound in order to the shader's texture bindings).
-    pub(crate) fn dispatch_with_textures(
+    pub(super) fn dispatch_with_textures(
         &self,
         spec: &KernelSpec,
         params: &[u8],

@@ -7,10 +7,7 @@ use bytemuck::{Pod, Zeroable};
 use super::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/gpu/fill.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "gpu/fill.wgsl",
-    source: include_str!("../../shaders/gpu/fill.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("gpu/fill.wgsl");
 
 const WG: u32 = 256;
 

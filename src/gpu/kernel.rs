@@ -14,7 +14,7 @@ use std::marker::PhantomData;
 use bytemuck::Pod;
 
 use super::pipeline::{KernelSpec, Shader};
-use super::GpuContext;
+use super::{Binding, GpuContext, Result};
 
 #[doc(hidden)]
 pub use inventory;
@@ -101,6 +101,46 @@ impl<P> Kernel<P> {
     /// The untyped pipeline description.
     pub fn spec(&self) -> &KernelSpec {
         &self.spec
+    }
+}
+
+impl<P: Pod> Kernel<P> {
+    /// Launches the kernel over `workgroups`: `params` as its uniform block
+    /// (the type its declaration names, so the bytes cannot be another
+    /// kernel's) and `buffers` in binding order, each checked first against
+    /// the device's storage-binding limit, so an oversized buffer is an
+    /// error naming the kernel instead of a validation failure. The one
+    /// door to [`GpuContext`]'s dispatch outside the engine.
+    pub fn launch(
+        &self,
+        ctx: &GpuContext,
+        params: &P,
+        buffers: &[Binding<'_>],
+        workgroups: [u32; 3],
+    ) -> Result<()> {
+        self.launch_with_textures(ctx, params, buffers, &[], workgroups)
+    }
+
+    /// [`Kernel::launch`] for kernels that also read sampled textures
+    /// (bound in order to the shader's texture bindings).
+    pub fn launch_with_textures(
+        &self,
+        ctx: &GpuContext,
+        params: &P,
+        buffers: &[Binding<'_>],
+        textures: &[&wgpu::TextureView],
+        workgroups: [u32; 3],
+    ) -> Result<()> {
+        for (i, b) in buffers.iter().enumerate() {
+            ctx.check_binding(&format!("{} binding {i}", self.spec.entry()), b.size)?;
+        }
+        ctx.dispatch_with_textures(
+            &self.spec,
+            bytemuck::bytes_of(params),
+            buffers,
+            textures,
+            workgroups,
+        )
     }
 }
 

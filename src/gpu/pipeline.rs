@@ -19,10 +19,23 @@ pub const SHADER_FILES: &[(&str, &str)] = include!(concat!(env!("OUT_DIR"), "/sh
 /// A WGSL source file under `shaders/`.
 #[derive(Debug)]
 pub struct Shader {
-    /// Path relative to `shaders/`, e.g. `ops/matmul.wgsl`.
+    /// Path relative to `shaders/`, e.g. `ops/matmul.wgsl` (see [`shader!`](crate::shader)).
     pub name: &'static str,
     /// The file's text, `//#include` lines not yet resolved.
     pub source: &'static str,
+}
+
+/// The [`Shader`] at a path under `shaders/`, spelled once:
+/// `static SHADER: Shader = shader!("ops/conv.wgsl");` embeds the file at
+/// build time under that name (which `//#include` lines and error messages use).
+#[macro_export]
+macro_rules! shader {
+    ($path:literal) => {
+        $crate::gpu::Shader {
+            name: $path,
+            source: include_str!(concat!(env!("CARGO_MANIFEST_DIR"), "/shaders/", $path)),
+        }
+    };
 }
 
 impl Shader {

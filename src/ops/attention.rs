@@ -8,10 +8,7 @@ use super::{grid_1d, launch, layout, HostTensor, Matmul, Softmax};
 use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/attention.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/attention.wgsl",
-    source: include_str!("../../shaders/ops/attention.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/attention.wgsl");
 
 const WG: u32 = 64;
 /// Keys one invocation walks: with the head dim at its maximum this stays far

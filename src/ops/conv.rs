@@ -9,10 +9,7 @@ use super::{grid_1d, launch, HostTensor};
 use crate::gpu::{Entry, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/conv.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/conv.wgsl",
-    source: include_str!("../../shaders/ops/conv.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/conv.wgsl");
 
 const WG: u32 = 64;
 const WG_X: u32 = 16;

@@ -6,10 +6,7 @@ use super::{grid_1d, launch, Activation, HostTensor};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/elementwise.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/elementwise.wgsl",
-    source: include_str!("../../shaders/ops/elementwise.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/elementwise.wgsl");
 
 const WG: u32 = 256;
 /// Highest rank the strided kernels address.

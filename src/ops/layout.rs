@@ -7,10 +7,7 @@ use super::{grid_1d, launch, HostTensor};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/layout.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/layout.wgsl",
-    source: include_str!("../../shaders/ops/layout.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/layout.wgsl");
 
 const WG: u32 = 256;
 

@@ -6,10 +6,7 @@ use super::{launch, Activation, HostTensor};
 use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/matmul.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/matmul.wgsl",
-    source: include_str!("../../shaders/ops/matmul.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/matmul.wgsl");
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -28,26 +25,17 @@ struct MatmulParams {
 }
 
 /// `shaders/ops/matmul_vec4.wgsl`.
-pub static SHADER_VEC4: Shader = Shader {
-    name: "ops/matmul_vec4.wgsl",
-    source: include_str!("../../shaders/ops/matmul_vec4.wgsl"),
-};
+pub static SHADER_VEC4: Shader = crate::shader!("ops/matmul_vec4.wgsl");
 
 /// `shaders/ops/matmul_texture.wgsl`.
-pub static SHADER_TEXTURE: Shader = Shader {
-    name: "ops/matmul_texture.wgsl",
-    source: include_str!("../../shaders/ops/matmul_texture.wgsl"),
-};
+pub static SHADER_TEXTURE: Shader = crate::shader!("ops/matmul_texture.wgsl");
 
 /// Rows of C per subgroup in the `Subgroup8` kernels (the `//#unroll` counts
 /// in their shaders).
 const SUBGROUP_TILE_ROWS: u32 = 64;
 
 /// `shaders/ops/matmul_subgroup.wgsl`.
-pub static SHADER_SUBGROUP: Shader = Shader {
-    name: "ops/matmul_subgroup.wgsl",
-    source: include_str!("../../shaders/ops/matmul_subgroup.wgsl"),
-};
+pub static SHADER_SUBGROUP: Shader = crate::shader!("ops/matmul_subgroup.wgsl");
 
 crate::kernel_entry!(static MATMUL_SG: MatmulParams = SHADER_SUBGROUP, "matmul_sg";);
 crate::kernel_entry!(static MATMUL_SG_TEXTURE: MatmulParams = SHADER_TEXTURE, "matmul_sg_texture";);

@@ -136,7 +136,7 @@ pub(crate) fn launch<P: Pod>(
         )?;
     }
     let bufs: Vec<_> = tensors.iter().map(|t| t.binding()).collect();
-    ctx.dispatch(spec, bytemuck::bytes_of(params), &bufs, workgroups)
+    kernel.launch(ctx, params, &bufs, workgroups)
 }
 
 /// [`launch`] for kernels that also read textures (bound in binding order).
@@ -156,11 +156,5 @@ pub(crate) fn launch_with_textures<P: Pod>(
         )?;
     }
     let bufs: Vec<_> = tensors.iter().map(|t| t.binding()).collect();
-    ctx.dispatch_with_textures(
-        spec,
-        bytemuck::bytes_of(params),
-        &bufs,
-        textures,
-        workgroups,
-    )
+    kernel.launch_with_textures(ctx, params, &bufs, textures, workgroups)
 }

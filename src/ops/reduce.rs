@@ -7,16 +7,10 @@ use super::{grid_1d, launch, HostTensor};
 use crate::gpu::{AdapterClass, Entry, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/reduce.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/reduce.wgsl",
-    source: include_str!("../../shaders/ops/reduce.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/reduce.wgsl");
 
 /// `shaders/ops/reduce_softmax_subgroup.wgsl`.
-pub static SHADER_SOFTMAX_SUBGROUP: Shader = Shader {
-    name: "ops/reduce_softmax_subgroup.wgsl",
-    source: include_str!("../../shaders/ops/reduce_softmax_subgroup.wgsl"),
-};
+pub static SHADER_SOFTMAX_SUBGROUP: Shader = crate::shader!("ops/reduce_softmax_subgroup.wgsl");
 
 /// Lanes per line of the subgroup softmax (llvmpipe's subgroup size).
 const SOFTMAX_SG_WG: u32 = 8;

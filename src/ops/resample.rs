@@ -9,10 +9,7 @@ use super::{grid_1d, launch, HostTensor};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/resample.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/resample.wgsl",
-    source: include_str!("../../shaders/ops/resample.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/resample.wgsl");
 
 const WG: u32 = 256;
 

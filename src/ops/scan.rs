@@ -7,10 +7,7 @@ use super::{grid_1d, launch};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/scan.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/scan.wgsl",
-    source: include_str!("../../shaders/ops/scan.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/scan.wgsl");
 
 /// Words per workgroup (the shader's `BLOCK`).
 pub const BLOCK: usize = 1024;

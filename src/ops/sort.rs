@@ -8,10 +8,7 @@ use super::{grid_1d, launch};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/sort.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "ops/sort.wgsl",
-    source: include_str!("../../shaders/ops/sort.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("ops/sort.wgsl");
 
 /// Bits per pass (the shader's `DIGITS` is 2^4).
 const DIGIT_BITS: u32 = 4;

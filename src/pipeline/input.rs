@@ -121,6 +121,8 @@ pub struct InputOptions {
     /// Frame rate of a folder of frames, for the trajectory's timestamps
     /// (a video's own rate is used; datasets have timestamps).
     pub fps: f64,
+    /// A video damaged part way is used up to its last decodable frame.
+    pub truncated_ok: bool,
 }
 
 impl Default for InputOptions {
@@ -129,6 +131,7 @@ impl Default for InputOptions {
             max_frames: None,
             intrinsics: None,
             fps: 30.0,
+            truncated_ok: false,
         }
     }
 }
@@ -273,6 +276,7 @@ impl RunInput {
             }
             let selection = FrameOptions {
                 max_frames: options.max_frames,
+                truncated_ok: options.truncated_ok,
                 ..FrameOptions::default()
             };
             let (mut files, mut stems, mut size) = (Vec::new(), Vec::new(), None);
@@ -397,17 +401,11 @@ impl RunInput {
 /// A frame's image file as RGB (its format told by its bytes, as the frame
 /// sources read folders).
 fn read_frame(path: &Path) -> Result<RgbImage, PipelineError> {
-    let e = |msg: String| PipelineError {
+    // FrameError's messages name the file.
+    crate::frames::decode_upright(path).map_err(|x| PipelineError {
         stage: "input",
-        msg: format!("{}: {msg}", path.display()),
-    };
-    Ok(image::ImageReader::open(path)
-        .map_err(|x| e(x.to_string()))?
-        .with_guessed_format()
-        .map_err(|x| e(x.to_string()))?
-        .decode()
-        .map_err(|x| e(format!("cannot decode image: {x}")))?
-        .into_rgb8())
+        msg: x.to_string(),
+    })
 }
 
 fn stem_of(p: &Path) -> String {

@@ -148,6 +148,7 @@ pub fn write_exports(
         transforms.frames.push(NerfstudioFrame {
             file_path: rel,
             pose: estimate.poses[k],
+            camera: None,
         });
     }
     model.points = cloud

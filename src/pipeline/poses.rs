@@ -124,9 +124,13 @@ pub fn pose_stage(
             stats.observations, stats.no_depth, stats.too_far, stats.discontinuity, stats.two_view
         )));
     }
-    let noise_bound = options.noise_bound.unwrap_or_else(|| match source {
-        DepthChoice::Sensor => 0.01,
-        _ => 0.03 * median_depth(&observations),
+    let sensor = source.source().is_sensor();
+    let noise_bound = options.noise_bound.unwrap_or_else(|| {
+        if sensor {
+            0.01
+        } else {
+            0.03 * median_depth(&observations)
+        }
     });
     let config = simsync_config(options, noise_bound, None, options.neighbours);
     let rec = synchronize(&observations, &config)
@@ -144,10 +148,7 @@ pub fn pose_stage(
     let mut estimate = simsync.clone();
     let mut fused: Vec<DVec3> = rec.points.iter().map(|p| p.position).collect();
     let mut refined = None;
-    if options
-        .refine
-        .unwrap_or(!matches!(source, DepthChoice::Sensor))
-    {
+    if options.refine.unwrap_or(!sensor) {
         let points: Vec<(u32, DVec3)> = rec.points.iter().map(|p| (p.track, p.position)).collect();
         let (poses, xs, r) = bundle_adjust(
             &observations,

@@ -11,7 +11,7 @@
 use std::path::Path;
 use std::time::Instant;
 
-use super::depth::{default_choice, depth_stage, DepthChoice};
+use super::depth::{default_choice, depth_stage, DepthChoice, DepthInputs};
 use super::input::{InputOptions, RunInput};
 use super::outputs::{write_exports, write_flythrough, write_points, OutputLayout};
 use super::poses::{chain_baseline, pose_stage, PoseOptions};
@@ -145,9 +145,10 @@ fn run_in(
         ("depth", depth_name.clone()),
         ("intrinsics", inp.intrinsics_from.to_string()),
     ];
+    let d = camera.distortion;
     log(&format!(
         "{t} frames of {}x{} from the {} {}\n  tracker: {}\n  depth: {}\n  intrinsics: {} \
-         (fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2})",
+         (fx {:.2}, fy {:.2}, cx {:.2}, cy {:.2}{})",
         camera.width,
         camera.height,
         inp.kind.name(),
@@ -158,8 +159,19 @@ fn run_in(
         camera.fx,
         camera.fy,
         camera.cx,
-        camera.cy
+        camera.cy,
+        if d.is_none() {
+            String::new()
+        } else {
+            format!(
+                "; k1 {}, k2 {}, p1 {}, p2 {}, k3 {}",
+                d.k1, d.k2, d.p1, d.p2, d.k3
+            )
+        }
     ));
+    for w in camera.warnings() {
+        log(&format!("warning: {w}"));
+    }
 
     // Stage 1: tracks.
     let started = Instant::now();
@@ -191,7 +203,10 @@ fn run_in(
     let started = Instant::now();
     let depth = depth_stage(
         ctx,
-        &inp,
+        &DepthInputs {
+            input: &inp,
+            tracks: visible,
+        },
         &depth_choice,
         &OutputLayout::stage(&out, "depth"),
         log,

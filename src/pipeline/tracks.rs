@@ -20,8 +20,8 @@ use crate::npy;
 use crate::seeded::fnv1a_bytes;
 use crate::track::klt::{corner_queries, corners_away_from, CornerOptions, Klt};
 use crate::track::{
-    encode_queries, files, Clip, Observation, Query, QuerySpec, Tapir, TapirVariant, Temporal,
-    TrackOptions, Tracker, VisibleTracks,
+    encode_queries, files, Clip, Observation, PointTracker, Query, QuerySpec, Tapir, TapirVariant,
+    Temporal, VisibleTracks,
 };
 
 /// Which tracker runs.
@@ -58,6 +58,16 @@ impl TrackerChoice {
 }
 
 impl TrackerChoice {
+    /// The tracker, ready to track (TAPIR's weights loaded).
+    pub fn open(&self, ctx: &GpuContext) -> Result<Box<dyn PointTracker>, PipelineError> {
+        Ok(match self {
+            TrackerChoice::Klt => Box::new(Klt::default()),
+            TrackerChoice::Tapir { weights, variant } => {
+                Box::new(Tapir::load(ctx, weights, *variant, Temporal::Offline).map_err(err)?)
+            }
+        })
+    }
+
     /// Fails, saying where to get them, when the weights are missing: a
     /// run checks this before any work.
     pub fn check(&self) -> Result<(), PipelineError> {
@@ -162,7 +172,8 @@ pub fn track_stage(
                                "conventions": 2})
         }
     };
-    let mut model: Option<Tapir> = None;
+    // Opened (TAPIR's weights loaded) only when a chunk is not in the cache.
+    let mut tracker: Option<Box<dyn PointTracker>> = None;
     let mut frames: Vec<Vec<Observation>> = vec![Vec::new(); t];
     let mut seen: Vec<HashSet<u32>> = vec![HashSet::new(); t];
     let mut carried: Vec<(u32, [f32; 2])> = Vec::new();
@@ -221,21 +232,14 @@ pub fn track_stage(
                         input.stems[range.end - 1]
                     )));
                 }
-                let tracks = match &options.tracker {
-                    TrackerChoice::Klt => Klt::default().track(ctx, &clip, &queries),
-                    TrackerChoice::Tapir { weights, variant } => {
-                        if model.is_none() {
-                            model = Some(
-                                Tapir::load(ctx, weights, *variant, Temporal::Offline)
-                                    .map_err(err)?,
-                            );
-                        }
-                        let m = model.as_ref().expect("loaded above");
-                        Tracker::new(ctx, m, clip.len(), clip.size(), TrackOptions::default())
-                            .and_then(|tr| tr.track(ctx, &clip, &queries))
-                    }
+                if tracker.is_none() {
+                    tracker = Some(options.tracker.open(ctx)?);
                 }
-                .map_err(err)?;
+                let tracks = tracker
+                    .as_ref()
+                    .expect("opened above")
+                    .track(ctx, &clip, &queries)
+                    .map_err(err)?;
                 // Ids: the carried tracks keep theirs, fresh ones get the next.
                 let ids: Vec<u32> = carried
                     .iter()

@@ -8,10 +8,7 @@ use crate::gpu::kernel::grid_1d;
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/splat/adam.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "splat/adam.wgsl",
-    source: include_str!("../../shaders/splat/adam.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("splat/adam.wgsl");
 
 const WG: u32 = 256;
 
@@ -153,12 +150,7 @@ impl Adam {
                 state.m.range(first, len)?,
                 state.v.range(first, len)?,
             ];
-            ctx.dispatch(
-                kernel.spec(),
-                bytemuck::bytes_of(&p),
-                &bindings,
-                grid_1d(ctx, len, WG),
-            )?;
+            kernel.launch(ctx, &p, &bindings, grid_1d(ctx, len, WG))?;
         }
         Ok(())
     }

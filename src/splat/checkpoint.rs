@@ -26,8 +26,8 @@ pub fn encode(state: &TrainState) -> Result<Vec<u8>, String> {
     encode_keyed(state, None)
 }
 
-/// The checkpoint's bytes, with `key` (what the run trains on and with:
-/// [`crate::splat::fit::Checkpoints::key`]) in its metadata, so that a
+/// The checkpoint's bytes, with `key` (a hash of what the run trains on and
+/// with) in its metadata, so that a
 /// resume can tell its own checkpoint from another scene's.
 pub fn encode_keyed(state: &TrainState, key: Option<&str>) -> Result<Vec<u8>, String> {
     let n = state.splats.len();

@@ -198,7 +198,8 @@ pub fn fit(
         let t = trainer.steps();
         let k = view_for_step(config.seed, t, train.len());
         let report = report_every > 0 && (t + 1) % report_every == 0;
-        let stats = trainer.step(ctx, &scene.views[train[k]].camera, &targets[k], report)?;
+        let mut stats = trainer.step(ctx, &scene.views[train[k]].camera, &targets[k], report)?;
+        stats.splats = trainer.refine(ctx)?;
         progress(FitEvent::Step(stats));
         if let Some(c) = checkpoints {
             if stats.step % c.every.max(1) == 0 || stats.step == config.iterations {

@@ -11,10 +11,7 @@ use crate::gpu::kernel::{grid_1d, Kernel};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/splat/loss.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "splat/loss.wgsl",
-    source: include_str!("../../shaders/splat/loss.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("splat/loss.wgsl");
 
 /// INRIA's SSIM weight.
 pub const DEFAULT_LAMBDA: f32 = 0.2;
@@ -37,10 +34,7 @@ crate::kernel_entry!(static SSIM_GRAD_H: LossParams = SHADER, "ssim_grad_h";);
 crate::kernel_entry!(static SSIM_GRAD_V: LossParams = SHADER, "ssim_grad_v";);
 
 /// `shaders/splat/depth_loss.wgsl`.
-pub static DEPTH_SHADER: Shader = Shader {
-    name: "splat/depth_loss.wgsl",
-    source: include_str!("../../shaders/splat/depth_loss.wgsl"),
-};
+pub static DEPTH_SHADER: Shader = crate::shader!("splat/depth_loss.wgsl");
 
 #[repr(C)]
 #[derive(Clone, Copy, Pod, Zeroable)]
@@ -152,9 +146,9 @@ impl DepthLoss {
             weight: self.weight,
             weight_over_count: self.weight / n.max(1) as f32,
         };
-        ctx.dispatch(
-            DEPTH_L1.kernel().with("WG", WG).spec(),
-            bytemuck::bytes_of(&p),
+        DEPTH_L1.kernel().with("WG", WG).launch(
+            ctx,
+            &p,
             &[
                 depth.binding(),
                 target.binding(),
@@ -247,12 +241,7 @@ impl PhotometricLoss {
         let v_image = Tensor::zeros(ctx, &[h, w, 5])?;
         let run = |k: Kernel<LossParams>, bufs: &[&Tensor]| {
             let b: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
-            ctx.dispatch(
-                k.with("WG", WG).spec(),
-                bytemuck::bytes_of(&p),
-                &b,
-                grid_1d(ctx, n, WG),
-            )
+            k.with("WG", WG).launch(ctx, &p, &b, grid_1d(ctx, n, WG))
         };
         run(SSIM_H.kernel(), &[rendered, &target.words, &moments])?;
         run(

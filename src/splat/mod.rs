@@ -4,6 +4,7 @@
 
 pub mod adam;
 pub mod camera;
+pub mod cameras;
 pub mod checkpoint;
 pub mod fit;
 pub mod gpu;

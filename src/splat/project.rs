@@ -20,10 +20,7 @@ use super::{RenderOptions, TILE};
 use crate::gpu::{kernel::grid_1d, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/splat/project.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "splat/project.wgsl",
-    source: include_str!("../../shaders/splat/project.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("splat/project.wgsl");
 
 /// Floats per splat in [`Projection::projected`] (`PROJECTED_STRIDE` in
 /// `shaders/splat/common/projected.wgsl`): mean2d.xy, depth, conic.abc,
@@ -159,12 +156,7 @@ pub fn project(
         bindings.push(out.projected.binding());
         bindings.push(out.tile_counts.binding());
         bindings.push(out.depth_keys.binding());
-        ctx.dispatch(
-            kernel.spec(),
-            bytemuck::bytes_of(&p),
-            &bindings,
-            grid_1d(ctx, len, WG),
-        )?;
+        kernel.launch(ctx, &p, &bindings, grid_1d(ctx, len, WG))?;
     }
     Ok(out)
 }
@@ -232,12 +224,7 @@ pub fn project_backward(
         for (t, w) in grads.params().into_iter().zip(widths) {
             bindings.push(splat_range(t, w, first, len)?);
         }
-        ctx.dispatch(
-            kernel.spec(),
-            bytemuck::bytes_of(&p),
-            &bindings,
-            grid_1d(ctx, len, WG),
-        )?;
+        kernel.launch(ctx, &p, &bindings, grid_1d(ctx, len, WG))?;
     }
     Ok(grads)
 }

@@ -17,30 +17,15 @@ use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 use crate::ops::{ExclusiveScan, RadixSort};
 
 /// `shaders/splat/tiles.wgsl`.
-pub static TILES: Shader = Shader {
-    name: "splat/tiles.wgsl",
-    source: include_str!("../../shaders/splat/tiles.wgsl"),
-};
+pub static TILES: Shader = crate::shader!("splat/tiles.wgsl");
 /// `shaders/splat/rasterize.wgsl`.
-pub static RASTERIZE: Shader = Shader {
-    name: "splat/rasterize.wgsl",
-    source: include_str!("../../shaders/splat/rasterize.wgsl"),
-};
+pub static RASTERIZE: Shader = crate::shader!("splat/rasterize.wgsl");
 /// `shaders/splat/rasterize_backward.wgsl` (native f32 atomics).
-pub static BACKWARD: Shader = Shader {
-    name: "splat/rasterize_backward.wgsl",
-    source: include_str!("../../shaders/splat/rasterize_backward.wgsl"),
-};
+pub static BACKWARD: Shader = crate::shader!("splat/rasterize_backward.wgsl");
 /// `shaders/splat/rasterize_backward_subgroup.wgsl` (subgroup sums, then f32 atomics).
-pub static BACKWARD_SUBGROUP: Shader = Shader {
-    name: "splat/rasterize_backward_subgroup.wgsl",
-    source: include_str!("../../shaders/splat/rasterize_backward_subgroup.wgsl"),
-};
+pub static BACKWARD_SUBGROUP: Shader = crate::shader!("splat/rasterize_backward_subgroup.wgsl");
 /// `shaders/splat/rasterize_backward_cas.wgsl` (compare-and-swap).
-pub static BACKWARD_CAS: Shader = Shader {
-    name: "splat/rasterize_backward_cas.wgsl",
-    source: include_str!("../../shaders/splat/rasterize_backward_cas.wgsl"),
-};
+pub static BACKWARD_CAS: Shader = crate::shader!("splat/rasterize_backward_cas.wgsl");
 
 const WG: u32 = 256;
 /// Intersections per tile a CPU adapter composites in one dispatch: the
@@ -157,12 +142,7 @@ pub fn depth_order(ctx: &GpuContext, projection: &Projection) -> Result<Tensor> 
         isects: 0,
     };
     let iota = IOTA.kernel().with("WG", WG);
-    ctx.dispatch(
-        iota.spec(),
-        bytemuck::bytes_of(&p),
-        &[ids.binding()],
-        grid_1d(ctx, n, WG),
-    )?;
+    iota.launch(ctx, &p, &[ids.binding()], grid_1d(ctx, n, WG))?;
     let (_, order) = RadixSort { bits: 32 }.forward(ctx, &projection.depth_keys, &ids, n)?;
     Ok(order)
 }
@@ -247,12 +227,7 @@ impl Rasterizer {
             projection.tile_counts.binding(),
             offsets.binding(),
         ];
-        ctx.dispatch(
-            gather.spec(),
-            bytemuck::bytes_of(&p),
-            &bindings,
-            grid_1d(ctx, n + 1, WG),
-        )?;
+        gather.launch(ctx, &p, &bindings, grid_1d(ctx, n + 1, WG))?;
         ExclusiveScan.forward(ctx, &offsets, n + 1)?;
         let total = bytemuck::cast_slice::<f32, u32>(&offsets.read_range(ctx, n, 1)?)[0] as usize;
         let tile_keys = Tensor::uninit(ctx, &[total.max(1)])?;
@@ -267,12 +242,7 @@ impl Rasterizer {
             tile_keys.binding(),
             isect_splats.binding(),
         ];
-        ctx.dispatch(
-            write.spec(),
-            bytemuck::bytes_of(&p),
-            &bindings,
-            grid_1d(ctx, n, WG),
-        )?;
+        write.launch(ctx, &p, &bindings, grid_1d(ctx, n, WG))?;
         // Stable sort on the tile bits only: each tile stays in depth order.
         let bits = (usize::BITS - (num_tiles.max(2) - 1).leading_zeros()).max(1);
         let (sorted_tiles, sorted_splats) =
@@ -280,12 +250,7 @@ impl Rasterizer {
         let tile_ranges = Tensor::from_u32(ctx, &vec![0; 2 * num_tiles], &[2 * num_tiles])?;
         let bounds = TILE_BOUNDS.kernel().with("WG", WG);
         let bindings = [sorted_tiles.binding(), tile_ranges.binding()];
-        ctx.dispatch(
-            bounds.spec(),
-            bytemuck::bytes_of(&p),
-            &bindings,
-            grid_1d(ctx, total, WG),
-        )?;
+        bounds.launch(ctx, &p, &bindings, grid_1d(ctx, total, WG))?;
         let windows = self.windows(ctx, &tile_ranges, total)?;
         // Composite.
         let rgb = Tensor::uninit(ctx, &[h, w, 3])?;
@@ -310,12 +275,7 @@ impl Rasterizer {
                 alpha.binding(),
                 last.binding(),
             ];
-            ctx.dispatch(
-                kernel.spec(),
-                bytemuck::bytes_of(&rp),
-                &bindings,
-                [tiles[0], tiles[1], 1],
-            )?;
+            kernel.launch(ctx, &rp, &bindings, [tiles[0], tiles[1], 1])?;
         }
         Ok(Render {
             width: w,
@@ -415,12 +375,7 @@ impl Rasterizer {
                 v_image.binding(),
                 v_projected.binding(),
             ];
-            ctx.dispatch(
-                kernel.spec(),
-                bytemuck::bytes_of(&rp),
-                &bindings,
-                [tiles[0], tiles[1], 1],
-            )?;
+            kernel.launch(ctx, &rp, &bindings, [tiles[0], tiles[1], 1])?;
         }
         let grads = project_backward(
             ctx,

@@ -111,10 +111,13 @@ impl SceneSource {
             input.join("sparse"),
         ] {
             if model.join("images.txt").is_file() {
+                // COLMAP's own layout is <scene>/images beside
+                // <scene>/sparse/0, whichever of them the user names.
                 let images = match images {
                     Some(p) => p.to_path_buf(),
                     None => [input.join("images"), model.join("images")]
                         .into_iter()
+                        .chain(model.ancestors().skip(1).take(2).map(|a| a.join("images")))
                         .find(|p| p.is_dir())
                         .unwrap_or_else(|| input.join("images")),
                 };
@@ -137,9 +140,29 @@ fn stem(name: &str) -> String {
         .unwrap_or_else(|| name.to_string())
 }
 
+/// A posed image as stored. Its camera (a COLMAP model's, a
+/// transforms.json's) describes the stored pixels, as COLMAP reads them, so
+/// an EXIF orientation is not applied, but said.
 fn read_image(path: &Path) -> Result<RgbImage, FileError> {
-    Ok(image::open(path)
-        .map_err(|e| FileError::invalid(path, format!("cannot read image: {e}")))?
+    use image::ImageDecoder;
+    let bad = |e: String| FileError::invalid(path, format!("cannot read image: {e}"));
+    let mut decoder = image::ImageReader::open(path)
+        .map_err(|e| FileError::io(path, e))?
+        .with_guessed_format()
+        .map_err(|e| FileError::io(path, e))?
+        .into_decoder()
+        .map_err(|e| bad(e.to_string()))?;
+    if let Ok(o) = decoder.orientation() {
+        if o != image::metadata::Orientation::NoTransforms {
+            log::warn!(
+                "{}: its EXIF orientation ({o:?}) is not applied: the camera model describes the \
+                 stored pixels (as COLMAP reads them)",
+                path.display()
+            );
+        }
+    }
+    Ok(image::DynamicImage::from_decoder(decoder)
+        .map_err(|e| bad(e.to_string()))?
         .to_rgb8())
 }
 
@@ -178,16 +201,103 @@ pub fn make_view(
     }
 }
 
+/// What [`Scene::load`] does with the images a model names that do not exist.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MissingImages {
+    /// Refuse the scene, naming them and how many (the default: a model
+    /// whose images are not all there is often the wrong folder).
+    Refuse,
+    /// Train on the rest, saying how many were left out.
+    Skip,
+}
+
+/// The images of `names` (relative to `dir`) that are not there, refused or
+/// dropped as `missing` says; returns the indices to read.
+fn present(
+    dir: &Path,
+    names: &[&str],
+    model: &Path,
+    missing: MissingImages,
+) -> Result<Vec<usize>, FileError> {
+    let (here, gone): (Vec<usize>, Vec<usize>) =
+        (0..names.len()).partition(|&i| dir.join(names[i]).is_file());
+    if gone.is_empty() {
+        return Ok(here);
+    }
+    let shown: Vec<&str> = gone.iter().take(5).map(|&i| names[i]).collect();
+    let what = format!(
+        "{} of the {} images it names are not in {} ({}{})",
+        gone.len(),
+        names.len(),
+        dir.display(),
+        shown.join(", "),
+        if gone.len() > shown.len() {
+            ", ..."
+        } else {
+            ""
+        }
+    );
+    match missing {
+        MissingImages::Skip if !here.is_empty() => {
+            log::warn!(
+                "{}: {what}; training on the other {}",
+                model.display(),
+                here.len()
+            );
+            Ok(here)
+        }
+        _ => Err(FileError::invalid(
+            model,
+            format!(
+                "{what}: point --images at their folder, or give --skip-missing-images to train \
+                 on the rest"
+            ),
+        )),
+    }
+}
+
+/// Refuses an image whose size is not its camera's.
+fn check_size(
+    pixels: &RgbImage,
+    camera: &Camera,
+    file: &Path,
+    model: &Path,
+) -> Result<(), FileError> {
+    if pixels.dimensions() != (camera.width, camera.height) {
+        return Err(FileError::invalid(
+            file,
+            format!(
+                "the image is {}x{} but {} gives its camera as {}x{}: use the images the model \
+                 was made from (not resized copies), or fix the camera",
+                pixels.width(),
+                pixels.height(),
+                model.display(),
+                camera.width,
+                camera.height
+            ),
+        ));
+    }
+    Ok(())
+}
+
 impl Scene {
     /// Reads a scene from `source`, images downscaled `factor` times; at
-    /// most `max_points` initial points.
-    pub fn load(source: &SceneSource, factor: usize, max_points: usize) -> Result<Self, FileError> {
+    /// most `max_points` initial points; images the model names that do not
+    /// exist are refused or skipped as `missing` says.
+    pub fn load(
+        source: &SceneSource,
+        factor: usize,
+        max_points: usize,
+        missing: MissingImages,
+    ) -> Result<Self, FileError> {
         let mut scene = match source {
             SceneSource::Tum(root) => Self::from_tum(root, factor, max_points)?,
             SceneSource::Colmap { model, images } => {
                 let m = ColmapModel::read(model)?;
+                let names: Vec<&str> = m.images.iter().map(|i| i.name.as_str()).collect();
+                let keep = present(images, &names, &model.join("images.txt"), missing)?;
                 let mut views = Vec::new();
-                for img in &m.images {
+                for img in keep.iter().map(|&k| &m.images[k]) {
                     let camera = m
                         .cameras
                         .iter()
@@ -202,7 +312,9 @@ impl Scene {
                                 ),
                             )
                         })?;
-                    let pixels = read_image(&images.join(&img.name))?;
+                    let file = images.join(&img.name);
+                    let pixels = read_image(&file)?;
+                    check_size(&pixels, camera, &file, &model.join("cameras.txt"))?;
                     views.push(make_view(
                         stem(&img.name),
                         pixels,
@@ -221,13 +333,17 @@ impl Scene {
             SceneSource::Transforms(path) => {
                 let t = NerfstudioTransforms::read(path)?;
                 let dir = path.parent().unwrap_or(Path::new("."));
+                let names: Vec<&str> = t.frames.iter().map(|f| f.file_path.as_str()).collect();
+                let keep = present(dir, &names, path, missing)?;
                 let mut views = Vec::new();
-                for f in &t.frames {
-                    let pixels = read_image(&dir.join(&f.file_path))?;
+                for f in keep.iter().map(|&k| &t.frames[k]) {
+                    let file = dir.join(&f.file_path);
+                    let pixels = read_image(&file)?;
+                    check_size(&pixels, f.camera_or(&t.camera), &file, path)?;
                     views.push(make_view(
                         stem(&f.file_path),
                         pixels,
-                        &t.camera,
+                        f.camera_or(&t.camera),
                         &f.pose,
                         factor,
                     ));

@@ -11,10 +11,7 @@ use crate::ops::elementwise::check_u32;
 use crate::ops::{grid_1d, launch, Activation, Conv2d, HostTensor, Matmul, Mean, Unary};
 
 /// `shaders/track/cost_volume.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "track/cost_volume.wgsl",
-    source: include_str!("../../shaders/track/cost_volume.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("track/cost_volume.wgsl");
 
 const WG: u32 = 64;
 

@@ -3,9 +3,10 @@
 //! `occlusion.npy` and `expected_dist.npy` N×T logits, `visible.npy` N×T
 //! booleans (tapnet's rule), `queries.npy` N×3 (t, y, x).
 
+use super::clip::Query;
+use super::clip::Tracks;
 use super::config::TrackError;
-use super::points::{encode_queries, Query};
-use super::tracker::Tracks;
+use super::points::encode_queries;
 use crate::npy;
 
 /// The files, in the order [`encode`] returns them.

@@ -11,6 +11,7 @@
 #![deny(missing_docs)]
 
 pub mod backbone;
+pub mod clip;
 pub mod config;
 pub mod cost_volume;
 pub mod files;
@@ -22,11 +23,11 @@ pub mod refine;
 pub mod tracker;
 
 pub use backbone::{Backbone, FeatureGrids, FrameResize};
+pub use clip::{Clip, PointTracker, Query, Tracks};
 pub use config::{TapirConfig, TapirVariant, Temporal, TrackError};
 pub use online::OnlineTracker;
 pub use points::{
-    check_queries, encode_queries, read_queries, Observation, Query, QuerySpec, TrackId,
-    VisibleTracks,
+    check_queries, encode_queries, read_queries, Observation, QuerySpec, TrackId, VisibleTracks,
 };
 pub use refine::PatchSampling;
-pub use tracker::{default_resolutions, Clip, Tapir, TrackOptions, TrackTimes, Tracker, Tracks};
+pub use tracker::{default_resolutions, Tapir, TrackOptions, TrackTimes, Tracker};

@@ -5,10 +5,11 @@
 use image::RgbImage;
 
 use super::backbone::{FeatureGrids, FrameResize};
+use super::clip::{Clip, Tracks};
 use super::config::TrackError;
 use super::cost_volume::SoftArgmax;
 use super::refine::{tile_queries, update, CausalState, MixerInput, TrackState, FEATURE};
-use super::tracker::{default_resolutions, download, pool, Clip, Tapir, TrackOptions, Tracks};
+use super::tracker::{default_resolutions, download, pool, Tapir, TrackOptions};
 use crate::gpu::{GpuContext, Result as GpuResult, Tensor};
 use crate::ops::Unary;
 

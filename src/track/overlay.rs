@@ -5,8 +5,8 @@
 
 use image::{Rgb, RgbImage};
 
-use super::points::Query;
-use super::tracker::Tracks;
+use super::clip::Query;
+use super::clip::Tracks;
 
 /// Drawing options.
 #[derive(Clone, Copy, Debug, PartialEq)]

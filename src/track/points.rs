@@ -3,33 +3,13 @@
 
 use std::path::Path;
 
+use super::clip::{Query, Tracks};
 use super::config::TrackError;
-use super::tracker::Tracks;
 use crate::geometry::ImageSize;
 use crate::seeded::{fnv1a, splitmix64, unit_f32 as unit};
 
 /// Identifies a track: the index of its query.
 pub type TrackId = u32;
-
-/// A point to track: a frame and raster pixels of that frame ((0, 0) is the
-/// top-left corner of the top-left pixel). Query files keep tapnet's
-/// `(t, y, x)` row order; only the TAPIR code uses that order inside.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Query {
-    /// Frame index.
-    pub frame: usize,
-    /// Column, in pixels.
-    pub x: f32,
-    /// Row, in pixels.
-    pub y: f32,
-}
-
-impl Query {
-    /// tapnet's `(t, y, x)`.
-    pub fn tyx(&self) -> [f32; 3] {
-        [self.frame as f32, self.y, self.x]
-    }
-}
 
 /// How query points are chosen (frame index and raster pixels, see [`Query`]).
 #[derive(Clone, Debug, PartialEq)]

@@ -10,10 +10,7 @@ use crate::ops::elementwise::check_u32;
 use crate::ops::{grid_1d, launch, Activation, Binary, BinaryOp, HostTensor, LayerNorm, Matmul};
 
 /// `shaders/track/refine.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "track/refine.wgsl",
-    source: include_str!("../../shaders/track/refine.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("track/refine.wgsl");
 
 const WG: u32 = 256;
 /// Per-track feature width: hires (128) then lowres (256) channels.

@@ -11,10 +11,7 @@ use super::{buffer_entry, whole};
 use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/view/present.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "view/present.wgsl",
-    source: include_str!("../../shaders/view/present.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("view/present.wgsl");
 
 const STORAGE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: true };
 

@@ -14,10 +14,7 @@ use crate::splat::rasterize::depth_order;
 use crate::splat::{RenderOptions, SplatCamera, Splats};
 
 /// `shaders/view/quads.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "view/quads.wgsl",
-    source: include_str!("../../shaders/view/quads.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("view/quads.wgsl");
 
 const STORAGE: wgpu::BufferBindingType = wgpu::BufferBindingType::Storage { read_only: true };
 

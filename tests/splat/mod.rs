@@ -7,6 +7,7 @@ mod ply;
 pub(crate) mod project;
 mod rasterize;
 mod reference;
+mod scene;
 mod train;
 
 use glam::{DMat3, DVec3};

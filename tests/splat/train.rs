@@ -7,7 +7,7 @@ use glam::DVec3;
 use rand::{Rng, SeedableRng};
 use splatting_tapir::splat::loss::Target;
 use splatting_tapir::splat::metrics::{depth_abs_rel, psnr, to_unit};
-use splatting_tapir::splat::scene::{Scene, SceneSource};
+use splatting_tapir::splat::scene::{MissingImages, Scene, SceneSource};
 use splatting_tapir::splat::train::{
     relocated, view_for_step, DefaultStrategy, DepthWeight, McmcStrategy, Strategy, TrainConfig,
     Trainer,
@@ -18,7 +18,13 @@ use crate::common::ctx;
 
 fn synth_scene(dir: &std::path::Path, frames: usize) -> Scene {
     let summary = crate::common::textured_room(&dir.join("room"), frames, (80, 60), false);
-    Scene::load(&SceneSource::Tum(summary.root), 1, 6000).unwrap()
+    Scene::load(
+        &SceneSource::Tum(summary.root),
+        1,
+        6000,
+        MissingImages::Refuse,
+    )
+    .unwrap()
 }
 
 fn held_out_psnr(trainer: &Trainer, scene: &Scene, test: &[usize]) -> f64 {
@@ -46,6 +52,7 @@ fn train(trainer: &mut Trainer, scene: &Scene, train: &[usize], targets: &[Targe
         trainer
             .step(ctx(), &scene.views[train[k]].camera, &targets[k], false)
             .unwrap();
+        trainer.refine(ctx()).unwrap();
     }
 }
 
@@ -336,7 +343,13 @@ fn splat_and_render_commands_write_their_outputs() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert_eq!(std::fs::read_dir(&views).unwrap().count(), 8);
+    // Eight views, beside render's journal of what it wrote.
+    let pngs = std::fs::read_dir(&views)
+        .unwrap()
+        .flatten()
+        .filter(|e| e.path().extension().is_some_and(|x| x == "png"))
+        .count();
+    assert_eq!(pngs, 8);
     let img = image::open(views.join("frame_000000.png"))
         .unwrap()
         .to_rgb8();

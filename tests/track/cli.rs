@@ -1,6 +1,7 @@
 //! The `track` command end to end.
 
 use super::*;
+use splatting_tapir::track::PointTracker;
 
 /// An offline TAPIR checkpoint with the official names and shapes, seeded.
 fn write_tapir(path: &Path, seed: u64) {

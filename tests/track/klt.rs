@@ -8,6 +8,7 @@ use splatting_tapir::geometry::ImageSize;
 use splatting_tapir::track::klt::{
     self, select_corners, CornerOptions, Klt, KltKernel, KltOptions,
 };
+use splatting_tapir::track::PointTracker;
 use splatting_tapir::track::{Clip, Query};
 
 use crate::common::{ctx, Fixture};

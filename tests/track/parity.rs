@@ -1,6 +1,7 @@
 //! The tracker against tapnet's torch outputs on fixtures.
 
 use super::*;
+use splatting_tapir::track::PointTracker;
 
 #[test]
 fn feature_grids_and_query_features_match_tapnet() {

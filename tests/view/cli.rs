@@ -241,3 +241,44 @@ fn a_bad_script_line_is_named_before_a_window_opens() {
         "{stderr}"
     );
 }
+
+/// Issue 27 item 7: `view --script … | head -c1` died at its first
+/// `screenshot:` line and took no later screenshot; a closed stdout now
+/// ends only the printing.
+#[test]
+fn a_closed_stdout_ends_only_the_printing() {
+    let tmp = tempfile::tempdir().unwrap();
+    scene(tmp.path());
+    std::fs::write(
+        tmp.path().join("s.txt"),
+        "camera 1\nscreenshot a.png\ncamera 2\nscreenshot b.png\nquit\n",
+    )
+    .unwrap();
+    let mut child = xvfb_run()
+        .arg("view")
+        .arg(tmp.path().join("splats.ply"))
+        .arg("--cameras")
+        .arg(tmp.path().join("sparse"))
+        .arg("--script")
+        .arg(tmp.path().join("s.txt"))
+        .arg("--screenshots")
+        .arg(tmp.path().join("shots"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        o.status.success(),
+        "{}: {}",
+        o.status,
+        String::from_utf8_lossy(&o.stderr)
+    );
+    for shot in ["a.png", "b.png"] {
+        assert!(
+            tmp.path().join("shots").join(shot).is_file(),
+            "{shot} not taken"
+        );
+    }
+}

@@ -16,24 +16,18 @@
 use bytemuck::{Pod, Zeroable};
 use image::RgbImage;
 
+use super::clip::Query;
+use super::clip::{Clip, PointTracker, Tracks};
 use super::config::TrackError;
-use super::points::Query;
-use super::tracker::{Clip, Tracks};
 use crate::geometry::ImageSize;
 use crate::gpu::kernel::grid_1d;
 use crate::gpu::{AdapterClass, GpuContext, Result as GpuResult, Shader, Tensor};
 
 /// `shaders/track/klt.wgsl`.
-pub static SHADER: Shader = Shader {
-    name: "track/klt.wgsl",
-    source: include_str!("../../../shaders/track/klt.wgsl"),
-};
+pub static SHADER: Shader = crate::shader!("track/klt.wgsl");
 
 /// `shaders/track/klt_lanes.wgsl`: the solve on CPU adapters.
-pub static LANES_SHADER: Shader = Shader {
-    name: "track/klt_lanes.wgsl",
-    source: include_str!("../../../shaders/track/klt_lanes.wgsl"),
-};
+pub static LANES_SHADER: Shader = crate::shader!("track/klt_lanes.wgsl");
 
 const WG: u32 = 64;
 /// Lanes of a point's workgroup in `lk_lanes`: llvmpipe's SIMD width and
@@ -203,9 +197,9 @@ fn padded_texture(
     bufs.push(&words);
     let kernel = entry.kernel().with("WG", WG).with("PAD", PAD as u32);
     let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
-    ctx.dispatch(
-        kernel.spec(),
-        bytemuck::bytes_of(&p),
+    kernel.launch(
+        ctx,
+        &p,
         &bindings,
         grid_1d(ctx, texels * rows / per_invocation, WG),
     )?;
@@ -273,12 +267,7 @@ fn dispatch_lanes(
 ) -> GpuResult<()> {
     let kernel = entry.kernel().with("WG", wg);
     let bindings: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
-    ctx.dispatch(
-        kernel.spec(),
-        bytemuck::bytes_of(p),
-        &bindings,
-        grid_1d(ctx, threads, wg),
-    )
+    kernel.launch(ctx, p, &bindings, grid_1d(ctx, threads, wg))
 }
 
 /// Invocations of `pyr_down` and `scharr` for a level of `size`: four
@@ -464,9 +453,9 @@ impl Klt {
                         status.binding(),
                         level.binding(),
                     ];
-                    ctx.dispatch_with_textures(
-                        kernel.spec(),
-                        &[],
+                    kernel.launch_with_textures(
+                        ctx,
+                        &(),
                         &bufs,
                         &[&pa.bytes, &pa.grads, &pb.bytes],
                         grid_1d(ctx, n * LANES_WG as usize, LANES_WG),
@@ -519,20 +508,11 @@ impl Klt {
         }
         Ok((fwd, ok))
     }
+}
 
-    /// Tracks `queries` (raster pixels, as TAPIR's) through `clip`,
-    /// forwards and backwards from each query's frame.
-    pub fn track(
-        &self,
-        ctx: &GpuContext,
-        clip: &Clip,
-        queries: &[Query],
-    ) -> Result<Tracks, TrackError> {
-        self.track_with_progress(ctx, clip, queries, &mut |_, _| {})
-    }
-
+impl PointTracker for Klt {
     /// [`Klt::track`], calling `progress(done, total)` after each frame pair.
-    pub fn track_with_progress(
+    fn track_with_progress(
         &self,
         ctx: &GpuContext,
         clip: &Clip,
@@ -619,6 +599,8 @@ impl Klt {
         })
     }
 }
+
+impl Klt {}
 
 /// How corners are chosen (`goodFeaturesToTrack`'s parameters).
 #[derive(Clone, Copy, Debug, PartialEq)]
