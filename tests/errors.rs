@@ -569,3 +569,73 @@ fn names_in(dir: &Path) -> Vec<String> {
     v.sort();
     v
 }
+
+/// Issue 27 item 15: with RUST_BACKTRACE set (common on developer
+/// machines) a user's error is its message, not a backtrace; without an
+/// XDG_RUNTIME_DIR Mesa's complaint does not open every command's output;
+/// an empty splat file renders the background with a warning; a focal
+/// length below a pixel is refused as one.
+#[test]
+fn user_errors_read_as_errors_and_empty_inputs_are_said() {
+    let tmp = tempfile::tempdir().unwrap();
+    let mut ev = Command::new(env!("CARGO_BIN_EXE_splatting-tapir"));
+    ev.args(["eval", "--delta", "0", "--gt"])
+        .arg(fixture("eval/gt.tum"))
+        .arg("--est")
+        .arg(fixture("eval/est.tum"))
+        .env("RUST_BACKTRACE", "1")
+        .env_remove("RUST_LIB_BACKTRACE")
+        .env_remove("XDG_RUNTIME_DIR");
+    let o = ev.output().unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(stderr.contains("over 0 frames"), "{stderr}");
+    assert!(
+        !stderr.contains("backtrace")
+            && !stderr.contains("rust_begin_unwind")
+            && stderr.lines().count() < 6,
+        "a backtrace for a user's error: {stderr}"
+    );
+    // A GPU command without a runtime dir: no Mesa complaint.
+    let o = Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .arg("info")
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
+    // An empty PLY renders, with a warning.
+    let empty = tmp.path().join("empty.ply");
+    splatting_tapir::splat::ply::write_ply(&empty, &splatting_tapir::splat::HostSplats::default())
+        .unwrap();
+    std::fs::write(tmp.path().join("one.tum"), "0 0 0 0 0 0 0 1\n").unwrap();
+    let o = bin()
+        .arg("render")
+        .arg(&empty)
+        .arg("--cameras")
+        .arg(tmp.path().join("one.tum"))
+        .args(["--intrinsics", "40,40,32,24", "--size", "64x48", "--out"])
+        .arg(tmp.path().join("views"))
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{stderr}");
+    assert!(stderr.contains("holds no splats"), "{stderr}");
+    // A focal length of 1e-30 is not read as a camera.
+    let good = frames(tmp.path(), "frames", false);
+    let o = bin()
+        .arg("run")
+        .arg(&good)
+        .arg("--out")
+        .arg(tmp.path().join("out"))
+        .args(["--intrinsics", "1e-30,1e-30,32,24"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("--intrinsics") && stderr.contains("below one pixel"),
+        "{stderr}"
+    );
+}

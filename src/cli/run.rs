@@ -75,7 +75,7 @@ pub struct RunArgs {
     /// `splatting-tapir depth` writes, or 16-bit <stem>.png in TUM's 5000 per metre).
     /// Default: sensor where the input has one, else model with --depth-weights.
     #[arg(long)]
-    depth: Option<String>,
+    depth: Option<PathBuf>,
     /// Depth-Anything checkpoint (weights/README.md); its config.json is read from beside it.
     #[arg(long)]
     depth_weights: Option<PathBuf>,
@@ -192,9 +192,10 @@ impl RunArgs {
                 format!("{t:?}").to_lowercase()
             ),
         };
-        let depth = match self.depth.as_deref() {
-            Some("sensor") => Some(DepthChoice::Sensor),
-            Some("model") => Some(DepthChoice::Model {
+        // A path, so a folder whose name is not UTF-8 is taken as it is.
+        let depth = match self.depth.as_deref().map(|p| (p, p.to_str())) {
+            Some((_, Some("sensor"))) => Some(DepthChoice::Sensor),
+            Some((_, Some("model"))) => Some(DepthChoice::Model {
                 weights: self.depth_weights.clone().ok_or_else(|| {
                     anyhow::anyhow!(
                         "--depth model needs --depth-weights (Depth-Anything checkpoints: \
@@ -206,11 +207,12 @@ impl RunArgs {
                 metric: self.depth_metric,
                 size: self.depth_size,
             }),
-            Some(folder) => {
-                let dir = PathBuf::from(folder);
+            Some((folder, _)) => {
+                let dir = folder.to_path_buf();
                 if !dir.is_dir() {
                     anyhow::bail!(
-                        "--depth {folder}: not `sensor`, `model`, or a folder of depth maps"
+                        "--depth {}: not `sensor`, `model`, or a folder of depth maps",
+                        folder.display()
                     );
                 }
                 Some(DepthChoice::Folder {

@@ -101,6 +101,13 @@ impl FromStr for Intrinsics {
         if v.iter().any(|x| !x.is_finite()) || v[0] <= 0.0 || v[1] <= 0.0 {
             return Err("focal lengths must be positive and every value finite".into());
         }
+        if v[0] < 1.0 || v[1] < 1.0 {
+            return Err(format!(
+                "focal lengths {} and {} are below one pixel: give them in pixels of the frames \
+                 (not normalised by the image size)",
+                v[0], v[1]
+            ));
+        }
         Ok(Self {
             fx: v[0],
             fy: v[1],

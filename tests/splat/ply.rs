@@ -558,7 +558,7 @@ fn refuses_list_elements_with_rows_before_the_splats() {
     assert_eq!(
         e,
         "splats.ply: element face has the list property 'vertex_indices' and 1 rows: the data \
-         after it cannot be located (only fixed-size elements may precede the splats)"
+         after it cannot be located (only fixed-size elements may precede the one read)"
     );
 }
 
