@@ -2,16 +2,22 @@
 //! on any colour target of the application's device (a window's surface
 //! texture or its own texture, through [`GpuContext::from_device`]), and
 //! the camera controls of a fly/orbit viewer. No windowing crate is needed
-//! here; the `view` command (feature `viewer`) adds the window.
+//! here; [`app`] (feature `viewer`) adds the window.
 //!
 //! Two renderers draw the same image: the trainer's tile rasterizer
 //! ([`RenderPath::Tiles`]) and instanced quads blended by the render
 //! pipeline ([`RenderPath::Quads`], what web-splat and most real-time
 //! viewers do). Both composite front to back in the same depth order.
 
+#[cfg(feature = "viewer")]
+pub mod app;
 pub mod controls;
+#[cfg(feature = "viewer")]
+pub mod error;
 pub mod present;
 pub mod quads;
+#[cfg(feature = "viewer")]
+pub mod script;
 
 use std::num::NonZeroU64;
 
