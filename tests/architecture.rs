@@ -70,6 +70,29 @@ fn import_graph() -> BTreeMap<String, BTreeSet<String>> {
     graph
 }
 
+/// The modules left when those that depend on nothing left are removed
+/// over and over: `None` when that empties the graph (no import loop),
+/// else the loops and what hangs on them.
+fn circle(
+    graph: &BTreeMap<String, BTreeSet<String>>,
+) -> Option<BTreeMap<String, BTreeSet<String>>> {
+    let mut left = graph.clone();
+    while !left.is_empty() {
+        let leaves: Vec<String> = left
+            .iter()
+            .filter(|(_, d)| d.iter().all(|x| !left.contains_key(x)))
+            .map(|(m, _)| m.clone())
+            .collect();
+        if leaves.is_empty() {
+            return Some(left);
+        }
+        for m in leaves {
+            left.remove(&m);
+        }
+    }
+    None
+}
+
 #[test]
 fn module_graph_has_no_loops_and_arrows_point_down() {
     let graph = import_graph();
@@ -81,22 +104,8 @@ fn module_graph_has_no_loops_and_arrows_point_down() {
     ] {
         assert!(graph.contains_key(known), "{known} not found in src/");
     }
-    // Loops: repeatedly remove modules that depend on nothing left.
-    let mut left = graph.clone();
-    while !left.is_empty() {
-        let leaves: Vec<String> = left
-            .iter()
-            .filter(|(_, d)| d.iter().all(|x| !left.contains_key(x)))
-            .map(|(m, _)| m.clone())
-            .collect();
-        assert!(
-            !leaves.is_empty(),
-            "import loop among {:?}",
-            left.keys().collect::<Vec<_>>()
-        );
-        for m in leaves {
-            left.remove(&m);
-        }
+    if let Some(left) = circle(&graph) {
+        panic!("import loop among {:?}", left.keys().collect::<Vec<_>>());
     }
     let stages = [
         "frames", "track", "depth", "lift", "pose", "splat", "pipeline", "datasets", "export",
@@ -237,21 +246,8 @@ fn rooms_have_no_circles_and_only_the_engine_dispatches() {
     assert!(rooms.len() >= 9, "{rooms:?}");
     let mut circles = Vec::new();
     for room in &rooms {
-        let graph = room_graph(room);
-        let mut left = graph.clone();
-        while !left.is_empty() {
-            let leaves: Vec<String> = left
-                .iter()
-                .filter(|(_, d)| d.iter().all(|x| !left.contains_key(x)))
-                .map(|(m, _)| m.clone())
-                .collect();
-            if leaves.is_empty() {
-                circles.push(format!("src/{room}/ among {left:?}"));
-                break;
-            }
-            for m in leaves {
-                left.remove(&m);
-            }
+        if let Some(left) = circle(&room_graph(room)) {
+            circles.push(format!("src/{room}/ among {left:?}"));
         }
     }
     assert!(
