@@ -22,6 +22,7 @@ pub mod pipeline;
 pub mod pose;
 pub mod seeded;
 pub mod selftest;
+pub mod sfm;
 pub mod splat;
 pub mod synth;
 pub mod track;

@@ -267,10 +267,12 @@ fn every_bad_input_gets_a_clear_error_and_exit_code_1() {
             "weights/README.md",
         ],
     ));
+    let mut c = run(&good, "o");
+    c.args(["--depth", "sensor"]);
     rows.push(row(
-        "frames without a depth source",
-        run(&good, "o"),
-        &["no depth sensor", "--depth-weights", "weights/README.md"],
+        "sensor depth asked of frames without one",
+        c,
+        &["--depth sensor", "has no depth maps", "--depth triangulate"],
     ));
     let mut c = run(&good, "p");
     c.args(["--intrinsics", "500,500,32"]);

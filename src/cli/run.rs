@@ -71,9 +71,11 @@ pub struct RunArgs {
     #[arg(long)]
     track_weights: Option<PathBuf>,
     /// The depth: `sensor` (a TUM folder's depth maps), `model` (Depth-Anything from
-    /// --depth-weights), or a folder of maps named by the frames (<stem>.npy as
+    /// --depth-weights), `triangulate` (structure from motion on the tracks: no weights,
+    /// no sensor, scale free), or a folder of maps named by the frames (<stem>.npy as
     /// `splatting-tapir depth` writes, or 16-bit <stem>.png in TUM's 5000 per metre).
-    /// Default: sensor where the input has one, else model with --depth-weights.
+    /// Default: sensor where the input has one, else model with --depth-weights, else
+    /// triangulate.
     #[arg(long)]
     depth: Option<PathBuf>,
     /// Depth-Anything checkpoint (weights/README.md); its config.json is read from beside it.
@@ -195,6 +197,7 @@ impl RunArgs {
         // A path, so a folder whose name is not UTF-8 is taken as it is.
         let depth = match self.depth.as_deref().map(|p| (p, p.to_str())) {
             Some((_, Some("sensor"))) => Some(DepthChoice::Sensor),
+            Some((_, Some("triangulate"))) => Some(DepthChoice::Triangulate),
             Some((_, Some("model"))) => Some(DepthChoice::Model {
                 weights: self.depth_weights.clone().ok_or_else(|| {
                     anyhow::anyhow!(
@@ -211,7 +214,7 @@ impl RunArgs {
                 let dir = folder.to_path_buf();
                 if !dir.is_dir() {
                     anyhow::bail!(
-                        "--depth {}: not `sensor`, `model`, or a folder of depth maps",
+                        "--depth {}: not `sensor`, `model`, `triangulate`, or a folder of depth maps",
                         folder.display()
                     );
                 }
@@ -391,7 +394,20 @@ pub fn demo(ctx: &GpuContext, a: DemoArgs) -> anyhow::Result<()> {
     let report = run_pipeline(ctx, &data, &results, &options, &mut |line| {
         eprintln!("{line}")
     })?;
+    // The same frames posed without their depth, as footage with neither a
+    // depth sensor nor Depth-Anything's weights is: triangulated from the
+    // tracks (the scale is then arbitrary, so ATE is Sim(3)-aligned).
+    let without = a.out.join("results-without-depth");
+    say!("\nthe same frames, their depth withheld (--depth triangulate --until poses):");
+    let bare = RunOptions {
+        depth: Some(DepthChoice::Triangulate),
+        until: Until::Poses,
+        ..options.clone()
+    };
+    let report_bare = run_pipeline(ctx, &data, &without, &bare, &mut |line| eprintln!("{line}"))?;
     print_report(&report, &results);
+    say!("\nwithout the depth (triangulated from the tracks):");
+    print_report(&report_bare, &without);
     top.finish()?;
     Ok(())
 }

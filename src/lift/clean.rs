@@ -5,14 +5,16 @@
 //! moving cameras it rejects good points. The epipolar constraint holds for
 //! any static scene: here each consecutive pair gets a RANSAC fit of the
 //! essential matrix (the eight-point algorithm on undistorted normalised
-//! coordinates, rank 2 enforced, refit on the inliers), and a point whose
+//! coordinates, [`crate::sfm::two_view::eight_point_rank2`], refit on
+//! the inliers), and a point whose
 //! Sampson distance exceeds the threshold in either of its pairs is removed.
 
-use glam::{DMat3, DVec2, DVec3};
+use glam::DVec2;
 
 use crate::geometry::camera::sample_depth;
 use crate::geometry::{Camera, DepthMap};
 use crate::seeded::splitmix64;
+use crate::sfm::two_view::{eight_point_rank2, sampson2};
 use crate::track::VisibleTracks;
 
 /// The two-view check's settings.
@@ -51,115 +53,6 @@ pub fn on_discontinuity(map: &DepthMap, pixel: DVec2, z: f64, fraction: f64) -> 
     false
 }
 
-/// Essential matrix of ≥ 8 normalised correspondences (least squares).
-// Index loops read as the matrix algebra they implement.
-#[allow(clippy::needless_range_loop)]
-fn eight_point(a: &[DVec2], b: &[DVec2]) -> Option<DMat3> {
-    // AᵀA of the rows [x'x, x'y, x', y'x, y'y, y', x, y, 1] of x'ᵀ E x = 0.
-    let mut ata = [[0.0f64; 9]; 9];
-    for (p, q) in a.iter().zip(b) {
-        let r = [
-            q.x * p.x,
-            q.x * p.y,
-            q.x,
-            q.y * p.x,
-            q.y * p.y,
-            q.y,
-            p.x,
-            p.y,
-            1.0,
-        ];
-        for i in 0..9 {
-            for j in 0..9 {
-                ata[i][j] += r[i] * r[j];
-            }
-        }
-    }
-    let e = smallest_eigenvector(&ata)?;
-    let m = DMat3::from_cols(
-        DVec3::new(e[0], e[3], e[6]),
-        DVec3::new(e[1], e[4], e[7]),
-        DVec3::new(e[2], e[5], e[8]),
-    );
-    // Rank 2: remove the smallest singular direction, M (I - v vᵀ) with v the
-    // smallest eigenvector of MᵀM.
-    let mtm = m.transpose() * m;
-    let mut s = [[0.0; 9]; 9];
-    for i in 0..3 {
-        for j in 0..3 {
-            s[i][j] = mtm.col(j)[i];
-        }
-    }
-    for (k, row) in s.iter_mut().enumerate().skip(3) {
-        row[k] = 1e30; // pad to 9x9: these directions are never the smallest
-    }
-    let v = smallest_eigenvector(&s)?;
-    let v = DVec3::new(v[0], v[1], v[2]);
-    Some(m * (DMat3::IDENTITY - DMat3::from_cols(v * v.x, v * v.y, v * v.z)))
-}
-
-/// The eigenvector of the smallest eigenvalue of a symmetric 9×9 matrix (Jacobi).
-#[allow(clippy::needless_range_loop)]
-fn smallest_eigenvector(m: &[[f64; 9]; 9]) -> Option<[f64; 9]> {
-    let mut a = *m;
-    let mut v = [[0.0f64; 9]; 9];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for _ in 0..60 {
-        let off: f64 = (0..9)
-            .flat_map(|i| (0..9).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum();
-        if off < 1e-30 {
-            break;
-        }
-        for p in 0..9 {
-            for q in p + 1..9 {
-                if a[p][q].abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for k in 0..9 {
-                    let (akp, akq) = (a[k][p], a[k][q]);
-                    a[k][p] = c * akp - s * akq;
-                    a[k][q] = s * akp + c * akq;
-                }
-                for k in 0..9 {
-                    let (apk, aqk) = (a[p][k], a[q][k]);
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
-                for row in v.iter_mut() {
-                    let (vkp, vkq) = (row[p], row[q]);
-                    row[p] = c * vkp - s * vkq;
-                    row[q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    let k = (0..9).min_by(|&i, &j| a[i][i].total_cmp(&a[j][j]))?;
-    let out: [f64; 9] = std::array::from_fn(|i| v[i][k]);
-    out.iter().all(|x| x.is_finite()).then_some(out)
-}
-
-/// Squared Sampson distance of `p ↔ q` to the epipolar geometry `e`.
-fn sampson2(e: &DMat3, p: DVec2, q: DVec2) -> f64 {
-    let (p3, q3) = (p.extend(1.0), q.extend(1.0));
-    let ep = *e * p3;
-    let etq = e.transpose() * q3;
-    let num = q3.dot(ep);
-    let den = ep.x * ep.x + ep.y * ep.y + etq.x * etq.x + etq.y * etq.y;
-    if den <= 0.0 {
-        return f64::INFINITY;
-    }
-    num * num / den
-}
-
 /// Which of the normalised correspondences `a ↔ b` are inliers of a RANSAC
 /// essential matrix at `threshold` (normalised units).
 pub fn two_view_inliers(
@@ -190,7 +83,7 @@ pub fn two_view_inliers(
         }
         let sa: Vec<DVec2> = idx.iter().map(|&i| a[i]).collect();
         let sb: Vec<DVec2> = idx.iter().map(|&i| b[i]).collect();
-        let Some(e) = eight_point(&sa, &sb) else {
+        let Some(e) = eight_point_rank2(&sa, &sb) else {
             continue;
         };
         let inl: Vec<bool> = (0..n).map(|i| sampson2(&e, a[i], b[i]) <= t2).collect();
@@ -204,7 +97,7 @@ pub fn two_view_inliers(
     let (ia, ib): (Vec<DVec2>, Vec<DVec2>) =
         (0..n).filter(|&i| best[i]).map(|i| (a[i], b[i])).unzip();
     if ia.len() >= 8 {
-        if let Some(e) = eight_point(&ia, &ib) {
+        if let Some(e) = eight_point_rank2(&ia, &ib) {
             return (0..n).map(|i| sampson2(&e, a[i], b[i]) <= t2).collect();
         }
     }

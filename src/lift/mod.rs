@@ -69,7 +69,11 @@ pub fn lift(
 ) -> (Vec<FrameObservations>, LiftStats) {
     let lifted = lift_each(
         tracks,
-        |f| Ok::<_, std::convert::Infallible>(depths.get(f).map(Cow::Borrowed)),
+        |f| {
+            Ok::<_, std::convert::Infallible>(
+                depths.get(f).map(|m| FrameDepth::Map(Cow::Borrowed(m))),
+            )
+        },
         camera,
         options,
     );
@@ -79,11 +83,24 @@ pub fn lift(
     }
 }
 
-/// [`lift`] with each frame's map asked for when its turn comes, so only one
-/// is held at a time (`depth_of(f)`: frame `f`'s map, `None` without one).
+/// A frame's depth as lifting reads it.
+#[derive(Clone, Debug)]
+pub enum FrameDepth<'a> {
+    /// A dense map, sampled at each observation (and checked for
+    /// discontinuities around it).
+    Map(Cow<'a, DepthMap>),
+    /// The depth of some observations, `(index among the frame's
+    /// observations, depth)` ascending: depth triangulated from the tracks,
+    /// which has no neighbourhood to check.
+    Observations(&'a [(usize, f64)]),
+}
+
+/// [`lift`] with each frame's depth asked for when its turn comes, so only
+/// one map is held at a time (`depth_of(f)`: frame `f`'s depth, `None`
+/// without one).
 pub fn lift_each<'a, E>(
     tracks: &VisibleTracks,
-    mut depth_of: impl FnMut(usize) -> Result<Option<Cow<'a, DepthMap>>, E>,
+    mut depth_of: impl FnMut(usize) -> Result<Option<FrameDepth<'a>>, E>,
     camera: &Camera,
     options: &LiftOptions,
 ) -> Result<(Vec<FrameObservations>, LiftStats), E> {
@@ -110,11 +127,14 @@ pub fn lift_each<'a, E>(
             // Tracks are raster pixels; depth maps and the camera put pixel
             // centres at integers.
             let pixel = DVec2::new(o.x as f64 - 0.5, o.y as f64 - 0.5);
-            let Some(map) = depth.as_deref() else {
-                stats.no_depth += 1;
-                continue;
+            let z = match &depth {
+                None => None,
+                Some(FrameDepth::Map(map)) => sample_depth(&map.data, map.width, map.height, pixel),
+                Some(FrameDepth::Observations(at)) => {
+                    at.binary_search_by_key(&k, |p| p.0).ok().map(|i| at[i].1)
+                }
             };
-            let Some(z) = sample_depth(&map.data, map.width, map.height, pixel) else {
+            let Some(z) = z else {
                 stats.no_depth += 1;
                 continue;
             };
@@ -122,9 +142,11 @@ pub fn lift_each<'a, E>(
                 stats.too_far += 1;
                 continue;
             }
-            if clean::on_discontinuity(map, pixel, z, options.discontinuity) {
-                stats.discontinuity += 1;
-                continue;
+            if let Some(FrameDepth::Map(map)) = &depth {
+                if clean::on_discontinuity(map, pixel, z, options.discontinuity) {
+                    stats.discontinuity += 1;
+                    continue;
+                }
             }
             let Some(p) = camera.lift(pixel, z) else {
                 stats.no_depth += 1;

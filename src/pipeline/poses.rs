@@ -4,8 +4,6 @@
 //! poses on the tracks' reprojection error. Seconds of CPU: recomputed on
 //! every run, never cached.
 
-use std::borrow::Cow;
-
 use glam::DVec3;
 
 use super::depth::{DepthChoice, DepthStageOutput};
@@ -99,12 +97,8 @@ pub fn pose_stage(
         max_depth: options.max_depth.unwrap_or(depth.max_depth),
         ..options.lift
     };
-    let (observations, stats) = lift_each(
-        visible,
-        |f| depth.map(f).map(|m| Some(Cow::Owned(m))),
-        camera,
-        &lift_options,
-    )?;
+    let (observations, stats) =
+        lift_each(visible, |f| depth.frame(f).map(Some), camera, &lift_options)?;
     log(&format!(
         "lifting: {} observations, {} without depth, {} deeper than {:.1}, {} on discontinuities, \
          {} failed the two-view check, {} kept",

@@ -64,6 +64,9 @@ pub struct RunReport {
     pub splat_quality: Option<(f64, f64)>,
     /// Splats.
     pub splats: usize,
+    /// The depth source's own summary (a triangulation's frames, points,
+    /// reprojection error and scale convention).
+    pub depth: Option<serde_json::Value>,
 }
 
 impl RunReport {
@@ -112,6 +115,7 @@ impl RunReport {
             "ate_percent_of_path": self.errors.map(|e| 100.0 * e.ate / e.path.max(1e-12)),
             "held_out_psnr": self.splat_quality.map(|q| q.0), "held_out_ssim": self.splat_quality.map(|q| q.1),
             "splats": self.splats,
+            "depth": self.depth,
         })
     }
 }

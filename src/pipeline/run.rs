@@ -43,7 +43,7 @@ pub struct RunOptions {
     /// The tracker, its query points and chunks.
     pub tracks: TrackStageOptions,
     /// The depth source (`None`: the sensor's where the input has one,
-    /// else an error that says what to give).
+    /// else triangulated from the tracks; see [`default_choice`]).
     pub depth: Option<DepthChoice>,
     /// Lifting, SIM-Sync and bundle adjustment.
     pub poses: PoseOptions,
@@ -120,15 +120,10 @@ fn run_in(
     let depth_choice = match &options.depth {
         Some(d) => Some(d.clone()),
         // A run that stops after the tracks needs no depth.
-        None if options.until == Until::Tracks => default_choice(&inp, None),
-        None => Some(default_choice(&inp, None).ok_or_else(|| {
-            err("depth")(format!(
-                "{} ({}) has no depth sensor: give --depth model --depth-weights <Depth-Anything \
-                 checkpoint> (weights/README.md) or --depth <folder of maps>",
-                inp.root.display(),
-                inp.kind.name()
-            ))
-        })?),
+        None if options.until == Until::Tracks => {
+            inp.has_sensor_depth().then_some(DepthChoice::Sensor)
+        }
+        None => Some(default_choice(&inp, None)),
     };
     if let Some(d) = &depth_choice {
         d.check()?;
@@ -212,6 +207,7 @@ fn run_in(
         log,
     )?;
     report.reused.push(("depth", depth.reused));
+    report.depth = depth.report.clone();
     report
         .seconds
         .push(("depth", started.elapsed().as_secs_f64()));

@@ -6,6 +6,7 @@
 //! the frames, poses and options, and training saves a checkpoint there
 //! that a killed run resumes from.
 
+use std::collections::HashMap;
 use std::time::Instant;
 
 use super::depth::{DepthChoice, DepthStageOutput};
@@ -14,6 +15,7 @@ use super::outputs::OutputLayout;
 use super::poses::PosesOutput;
 use super::{err, PipelineError, StageCache};
 use crate::fileio::{write_png, OutputFolder};
+use crate::geometry::camera::sample_rgb;
 use crate::gpu::GpuContext;
 use crate::seeded::fnv1a_bytes;
 use crate::splat::fit::{evaluate, fit, Checkpoints, FitEvent, FitOptions, Resume};
@@ -90,13 +92,39 @@ pub fn splat_stage(
     let rec = &poses.rec;
     let mut views = Vec::new();
     let mut seeds = Vec::new();
+    // Without dense depth the seeds are the fused track points, as COLMAP
+    // + 3DGS start from SfM points, each coloured by the first posed frame
+    // that sees it.
+    let fused: HashMap<u32, usize> = rec
+        .points
+        .iter()
+        .enumerate()
+        .map(|(i, p)| (p.track, i))
+        .collect();
+    let mut seeded = vec![false; poses.fused.len()];
     for (k, &f) in rec.frames.iter().enumerate() {
         let pose = poses.estimate.poses[k];
+        let frame = inp.frame(f)?;
+        if !depth.is_dense() {
+            let to_camera = pose.rotation.transpose();
+            for track in &poses.observations[f].tracks {
+                let Some(&i) = fused.get(track) else { continue };
+                let x = poses.fused[i];
+                let colour = camera
+                    .project(to_camera * (x - pose.translation))
+                    .and_then(|px| sample_rgb(&frame, px));
+                if let (false, Some(c)) = (seeded[i], colour) {
+                    seeded[i] = true;
+                    seeds.push((x, c.map(|v| v as f32 / 255.0)));
+                }
+            }
+            views.push(make_view(inp.stems[f].clone(), frame, &camera, &pose, 1));
+            continue;
+        }
         // A frame's depth is in its own units: Sim(3)'s scale maps them to the world's.
         let mut map = depth.map(f)?;
         let scale = rec.poses[k].scale as f32;
         map.data.iter_mut().for_each(|z| *z *= scale);
-        let frame = inp.frame(f)?;
         if f % 5 == 0 {
             seeds.extend(depth_points(&map, &frame, &camera, &pose, 4000));
         }

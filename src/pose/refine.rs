@@ -197,7 +197,7 @@ fn levenberg_marquardt(
                 *xs = new_xs;
                 current = c;
                 lambda = (lambda / 3.0).max(1e-9);
-                improved = gain > 1e-10;
+                improved = gain > 1e-7;
                 break;
             }
             lambda *= 4.0;
@@ -331,7 +331,9 @@ fn solve(
     // (banded for a video: tracks live within a chunk of frames) and a
     // sparse Cholesky keeps long videos linear rather than cubic in frames.
     let dim = 6 * (nc - 1);
-    let mut blocks: HashMap<(usize, usize), M6> = HashMap::new();
+    // SipHash took a seventh of a long bundle adjustment here; the keys are
+    // small integers, so the Fx hash is enough.
+    let mut blocks: rustc_hash::FxHashMap<(usize, usize), M6> = Default::default();
     let mut rhs = Mat::<f64>::zeros(dim, 1);
     for k in 1..nc {
         let mut b = s.u[k];

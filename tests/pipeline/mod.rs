@@ -5,3 +5,4 @@ mod crash;
 mod learned;
 mod outputs;
 mod run;
+mod triangulate;

@@ -76,7 +76,7 @@ fn run_until_poses_writes_every_output_and_reuses_its_stages() {
     );
 }
 
-fn run_bin(args: &[&str]) -> (String, String) {
+pub(super) fn run_bin(args: &[&str]) -> (String, String) {
     let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
         .arg("run")
         .args(args)
@@ -90,12 +90,12 @@ fn run_bin(args: &[&str]) -> (String, String) {
     )
 }
 
-fn read_report(out: &std::path::Path) -> serde_json::Value {
+pub(super) fn read_report(out: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&std::fs::read_to_string(out.join("report.json")).unwrap()).unwrap()
 }
 
 /// `--intrinsics` for a synthetic room: its camera as the TUM reader sees it.
-fn intrinsics_arg(data: &Path) -> String {
+pub(super) fn intrinsics_arg(data: &Path) -> String {
     let c = TumDataset::open(data).unwrap().camera;
     format!("{},{},{},{}", c.fx, c.fy, c.cx, c.cy)
 }
@@ -103,7 +103,7 @@ fn intrinsics_arg(data: &Path) -> String {
 /// ATE in % of the path of `out`'s trajectory, aligned (Sim(3)) to `data`'s
 /// ground truth in frame order, for an input without timestamps of its
 /// own: checks there are `frames` poses stamped index / `fps`.
-fn ate_in_frame_order(data: &Path, out: &Path, frames: usize, fps: f64) -> f64 {
+pub(super) fn ate_in_frame_order(data: &Path, out: &Path, frames: usize, fps: f64) -> f64 {
     let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
     assert_eq!(est.len(), frames);
     for (i, t) in est.timestamps.iter().enumerate() {

@@ -1,0 +1,86 @@
+//! Footage with no depth sensor and no weights: `run` poses it from the
+//! tracks alone by structure from motion (`--depth triangulate`, the
+//! default without a sensor or `--depth-weights`), then lifts, solves
+//! SIM-Sync and bundle-adjusts as with any depth.
+
+use super::run::{ate_in_frame_order, intrinsics_arg, read_report, run_bin};
+use splatting_tapir::sfm::SCALE_CONVENTION;
+
+/// A TUM folder with its depth withheld (`--depth triangulate`): every
+/// frame posed, near the ground truth, certified; the report says the
+/// scale convention. A plain frames folder with no depth named takes the
+/// same path by default and gives the same poses.
+#[test]
+fn frames_alone_are_posed_by_triangulation() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = 24;
+    let data =
+        crate::common::textured_room(&dir.path().join("room"), frames, (160, 120), false).root;
+    let out = dir.path().join("out");
+    let (stdout, stderr) = run_bin(&[
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--depth",
+        "triangulate",
+        "--until",
+        "poses",
+        "--points",
+        "400",
+    ]);
+    assert!(
+        stderr.contains("triangulate: started from frames"),
+        "{stderr}"
+    );
+    let report = read_report(&out);
+    eprintln!("{stdout}\n{report:#}");
+    assert_eq!(report["posed_frames"], frames, "{report}");
+    assert_eq!(report["depth"]["registered"], frames, "{report}");
+    assert_eq!(report["depth"]["scale"], SCALE_CONVENTION);
+    assert_eq!(report["certificate"]["certified"], true, "{report}");
+    let ate = report["ate_percent_of_path"].as_f64().unwrap();
+    let rpe = report["poses"]["rpe10_rotation_deg"].as_f64().unwrap();
+    let reprojection = report["depth"]["reprojection_rms_px"].as_f64().unwrap();
+    // Measured (lavapipe, 2026-12-23): ATE 0.58 % of the path, RPE-rot@10
+    // 1.06°, SfM reprojection RMS 0.58 px at 160×120; the bounds are 3×.
+    assert!(ate < 1.75, "ATE {ate} % of the path");
+    assert!(rpe < 3.2, "RPE rotation over 10 frames {rpe}°");
+    assert!(reprojection < 1.75, "reprojection RMS {reprojection} px");
+
+    // The frames alone, with the calibration: triangulation by default.
+    let plain = dir.path().join("plain");
+    let (_, stderr) = run_bin(&[
+        data.join("rgb").to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+        "--intrinsics",
+        &intrinsics_arg(&data),
+        "--until",
+        "poses",
+        "--points",
+        "400",
+    ]);
+    assert!(
+        stderr.contains("depth: triangulated from the tracks"),
+        "{stderr}"
+    );
+    let plain_ate = ate_in_frame_order(&data, &plain, frames, 30.0);
+    assert!(
+        (plain_ate - ate).abs() < 1e-6 * ate.max(1.0),
+        "{plain_ate} vs {ate}"
+    );
+    // A re-run reuses the reconstruction.
+    let (_, stderr) = run_bin(&[
+        data.join("rgb").to_str().unwrap(),
+        "--out",
+        plain.to_str().unwrap(),
+        "--intrinsics",
+        &intrinsics_arg(&data),
+        "--until",
+        "poses",
+        "--points",
+        "400",
+    ]);
+    assert!(stderr.contains("triangulate: reused"), "{stderr}");
+    assert!((ate_in_frame_order(&data, &plain, frames, 30.0) - plain_ate).abs() < 1e-12);
+}
