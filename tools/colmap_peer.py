@@ -2,8 +2,8 @@
 """The classical peer of the pose benchmark: COLMAP (through pycolmap) on a
 TUM-layout synthetic sequence written by `splatting-tapir synth`. SIFT
 extraction, exhaustive matching and incremental mapping, on the CPU, with the
-sequence's KNOWN intrinsics (one PINHOLE camera from calibration.txt, kept
-fixed: no focal length, principal point or extra parameter refinement). Each
+sequence's KNOWN intrinsics (one PINHOLE camera from calibration.txt, or
+OPENCV / FULL_OPENCV for a distorted lens, kept fixed: no focal length, principal point or extra parameter refinement). Each
 step is timed with time.perf_counter. The largest reconstruction's poses are
 written, camera to world, as a TUM trajectory (timestamps from rgb.txt by image
 name) to <out>/colmap_trajectory.txt, then scored with the project's own
@@ -33,14 +33,14 @@ import numpy as np
 import pycolmap
 
 
-def read_calibration(path: Path) -> tuple[float, float, float, float]:
+def read_calibration(path: Path) -> tuple[float, float, float, float, list[float]]:
+    """fx, fy, cx, cy and OpenCV's k1 k2 p1 p2 k3 (zeros where absent)."""
     for line in path.read_text().splitlines():
         line = line.strip()
         if line and not line.startswith("#"):
             vals = [float(v) for v in line.split()]
-            if any(abs(v) > 0 for v in vals[4:]):
-                sys.exit(f"{path}: lens distortion {vals[4:]} is not supported (PINHOLE only)")
-            return vals[0], vals[1], vals[2], vals[3]
+            dist = (vals[4:] + [0.0] * 5)[:5]
+            return vals[0], vals[1], vals[2], vals[3], dist
     sys.exit(f"{path}: no calibration line")
 
 
@@ -89,18 +89,26 @@ def main() -> None:
         shutil.rmtree(work)
     (work / "sparse").mkdir(parents=True)
     db = work / "database.db"
-    fx, fy, cx, cy = read_calibration(seq / "calibration.txt")
+    fx, fy, cx, cy, dist = read_calibration(seq / "calibration.txt")
+    # A distorted lens as COLMAP models it: OPENCV (k1 k2 p1 p2), or
+    # FULL_OPENCV when k3 is set; the parameters are kept fixed too.
+    if dist[4] != 0.0:
+        model, extra = "FULL_OPENCV", dist + [0.0, 0.0, 0.0]
+    elif any(dist):
+        model, extra = "OPENCV", dist[:4]
+    else:
+        model, extra = "PINHOLE", []
     stamps = read_rgb_list(seq / "rgb.txt")
     names = sorted(stamps, key=lambda n: float(stamps[n]))
     threads = args.threads
     print(f"pycolmap {pycolmap.__version__} ({pycolmap.COLMAP_version}), CPU, {threads} threads; "
-          f"{len(names)} images, PINHOLE fx={fx} fy={fy} cx={cx} cy={cy} (fixed)")
+          f"{len(names)} images, {model} fx={fx} fy={fy} cx={cx} cy={cy} {extra} (fixed)")
 
     reader = pycolmap.ImageReaderOptions()
-    reader.camera_model = "PINHOLE"
+    reader.camera_model = model
     # calibration.txt is OpenCV's convention (the top-left pixel's centre at
     # (0, 0)); COLMAP puts it at (0.5, 0.5).
-    reader.camera_params = f"{fx},{fy},{cx + 0.5},{cy + 0.5}"
+    reader.camera_params = ",".join(str(v) for v in [fx, fy, cx + 0.5, cy + 0.5] + extra)
     extract = pycolmap.FeatureExtractionOptions()
     extract.num_threads = threads
     extract.use_gpu = False

@@ -109,6 +109,7 @@ impl OutputFolder {
                 BTreeSet::new()
             }
         };
+        remove_dead_temporaries(out, &previous, &[JOURNAL]);
         let journal = std::fs::OpenOptions::new()
             .append(true)
             .create(true)
@@ -220,6 +221,52 @@ impl Drop for OutputFolder {
             let _ = std::fs::remove_dir(&self.path);
         }
     }
+}
+
+/// Removes what killed runs left half-written beside the files `listed`
+/// (paths relative to `root`) and beside `root`'s own bookkeeping files
+/// `own` (`<file>.tmp<pid>` of an atomic write, `<file>.partial<pid>.mp4`
+/// of a video): only temporaries of those files whose process is gone, so
+/// nothing a command did not write, and nothing a live process is
+/// writing, is touched.
+pub(crate) fn remove_dead_temporaries<'a>(
+    root: &Path,
+    listed: impl IntoIterator<Item = &'a String>,
+    own: &[&str],
+) {
+    let mut by_folder: std::collections::BTreeMap<&str, BTreeSet<&str>> = Default::default();
+    for rel in listed {
+        let (folder, name) = rel.rsplit_once('/').unwrap_or(("", rel.as_str()));
+        by_folder.entry(folder).or_default().insert(name);
+    }
+    by_folder.entry("").or_default().extend(own.iter().copied());
+    for (folder, names) in by_folder {
+        let dir = root.join(folder);
+        for entry in entries(&dir) {
+            let Some((base, pid)) = temporary_of(&entry) else {
+                continue;
+            };
+            if names.contains(base) && pid != std::process::id() && !alive(pid) {
+                let _ = std::fs::remove_file(dir.join(&entry));
+            }
+        }
+    }
+}
+
+/// The file a temporary stands in for and the process writing it, for the
+/// names [`super::replace_file`] and the video writer give their
+/// temporaries.
+fn temporary_of(name: &str) -> Option<(&str, u32)> {
+    let (base, pid) = match name
+        .strip_suffix(".mp4")
+        .and_then(|n| n.rsplit_once(".partial"))
+    {
+        Some(split) => split,
+        None => name.rsplit_once(".tmp")?,
+    };
+    let pid = (!pid.is_empty() && pid.bytes().all(|b| b.is_ascii_digit()))
+        .then(|| pid.parse().ok())??;
+    Some((base, pid))
 }
 
 /// The names in `dir`, sorted.

@@ -9,6 +9,9 @@
 //! has that size and hash; a changed key, a missing or altered file, or a
 //! line torn by a killed process means the output is computed again.
 //! Appending a line per output keeps a long run's bookkeeping linear.
+//! Before each write a `writing <name>` line names the file, so the
+//! temporary a killed write leaves is known to be this stage's and is
+//! removed when the cache is next opened.
 
 use std::collections::BTreeMap;
 use std::io::Write;
@@ -46,6 +49,10 @@ impl StageCache {
         let mut done = BTreeMap::new();
         let mut same_key = false;
         if let Ok(text) = std::fs::read_to_string(&journal) {
+            // Whatever the key, the files this journal names are the stage's.
+            let named: Vec<String> = text.lines().filter_map(named_output).collect();
+            let journal_name = format!("{stage}.cache");
+            crate::fileio::remove_dead_temporaries(dir, &named, &[journal_name.as_str()]);
             let mut lines = text.lines();
             same_key = lines
                 .next()
@@ -111,20 +118,30 @@ impl StageCache {
             !name.contains(char::is_whitespace) && !name.is_empty(),
             "output names have no spaces: {name:?}"
         );
+        // Named before the write starts (no sync: a killed process's page
+        // cache survives it), so a cut write's temporary can be cleared.
+        self.append(&format!("writing {name}\n"), false)?;
         write_atomically(&self.path(name), bytes)?;
         let record = Record {
             bytes: bytes.len() as u64,
             hash: fnv1a_bytes(bytes),
         };
+        self.append(
+            &format!("done {} {:016x} {name}\n", record.bytes, record.hash),
+            true,
+        )?;
+        self.done.insert(name.to_string(), record);
+        Ok(())
+    }
+
+    fn append(&self, line: &str, sync: bool) -> Result<(), FileError> {
         let mut f = std::fs::OpenOptions::new()
             .append(true)
             .open(&self.journal)
             .map_err(|e| FileError::io(&self.journal, e))?;
-        writeln!(f, "done {} {:016x} {name}", record.bytes, record.hash)
-            .and_then(|_| f.sync_data())
-            .map_err(|e| FileError::io(&self.journal, e))?;
-        self.done.insert(name.to_string(), record);
-        Ok(())
+        f.write_all(line.as_bytes())
+            .and_then(|_| if sync { f.sync_data() } else { Ok(()) })
+            .map_err(|e| FileError::io(&self.journal, e))
     }
 
     /// Forgets every finished output (`--overwrite`): all are recomputed.
@@ -139,6 +156,14 @@ impl StageCache {
             format!("key {:016x} {canonical}\n", self.key).as_bytes(),
         )
     }
+}
+
+/// The output a `writing` or `done` line names.
+fn named_output(line: &str) -> Option<String> {
+    if let Some(name) = line.strip_prefix("writing ") {
+        return Some(name.trim().to_string());
+    }
+    parse_record(line).map(|(name, _)| name)
 }
 
 fn parse_record(line: &str) -> Option<(String, Record)> {

@@ -1,12 +1,13 @@
 //! Crash and resume (issue 17): each long subcommand is killed with SIGKILL
-//! several times over (during start-up, then a seeded few milliseconds after
-//! each newly finished output, while the next is written); after every kill
-//! each file under an output name is complete (equal to the uninterrupted
-//! run's, or for report.json valid JSON), and the final re-run gives outputs
-//! equal to an uninterrupted run. For `splat`, whose backward pass adds float
-//! gradients atomically so that two uninterrupted runs differ in the last
-//! bits, every file must instead be complete in its format after each kill
-//! and after resuming from its checkpoints.
+//! several times over (during start-up, the moment a temporary appears, and
+//! a seeded few milliseconds after a newly finished output); after every
+//! kill each file under an output name is complete (equal to the
+//! uninterrupted run's, or for report.json valid JSON), and the final re-run
+//! gives outputs equal to an uninterrupted run, with no temporary of a cut
+//! write left. For `splat`, whose backward pass adds float gradients
+//! atomically so that two uninterrupted runs differ in the last bits, every
+//! file must instead be complete in its format after each kill and after
+//! resuming from its checkpoints.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -37,6 +38,32 @@ fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     let mut out = BTreeMap::new();
     walk(dir, dir, &mut out);
     out
+}
+
+/// Relative paths under `dir`, names only (cheap enough to poll).
+fn names(dir: &Path) -> Vec<String> {
+    fn walk(root: &Path, dir: &Path, out: &mut Vec<String>) {
+        let Ok(entries) = std::fs::read_dir(dir) else {
+            return;
+        };
+        for e in entries.flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                walk(root, &p, out);
+            } else {
+                out.push(p.strip_prefix(root).unwrap().to_string_lossy().into_owned());
+            }
+        }
+    }
+    let mut out = Vec::new();
+    walk(dir, dir, &mut out);
+    out
+}
+
+/// A half-written file: the temporary of an atomic write (`.tmp<pid>`) or
+/// of the video writer (`.partial<pid>.mp4`).
+fn temporary(name: &str) -> bool {
+    name.contains(".tmp") || name.contains(".partial")
 }
 
 /// What a resumed run's outputs must be.
@@ -70,14 +97,14 @@ fn volatile(name: &str) -> bool {
 /// `kills` times (each resuming what the kills before left: the first
 /// during start-up, the others just after an output is finished), then
 /// completes it; checks what every kill left and
-/// the final outputs. Returns how many kills landed before completion.
+/// the final outputs.
 fn kill_and_resume(
     what: &str,
     command: &dyn Fn(&Path) -> Command,
     dir: &Path,
     kills: u64,
     same: Same,
-) -> usize {
+) -> Kills {
     let reference_dir = dir.join(format!("{what}_reference"));
     let t = Instant::now();
     let o = command(&reference_dir).output().unwrap();
@@ -89,15 +116,17 @@ fn kill_and_resume(
     let full = t.elapsed();
     let reference = files(&reference_dir);
     let out = dir.join(format!("{what}_killed"));
-    let (mut landed, mut finished_seen) = (0, 0);
+    let (mut landed, mut finished_seen, mut cut) = (0, 0, 0);
     for k in 0..kills {
         // The first kill lands during start-up (adapter, pipelines,
-        // weights); each later one a seeded 0-8 ms after a new finished
-        // output appears, so it hits the writing of the next one, however
-        // fast this machine runs.
+        // weights), or at the first finished output if that comes sooner;
+        // the second and fourth the moment a temporary appears, to cut a
+        // write; the others a seeded 0-8 ms after a new finished output
+        // appears, so they hit the work on the next one, however fast this
+        // machine runs.
         let finished = |dir: &Path| {
-            files(dir)
-                .keys()
+            names(dir)
+                .iter()
                 .filter(|n| reference.contains_key(*n) && !n.ends_with(".cache") && !volatile(n))
                 .count()
         };
@@ -114,13 +143,16 @@ fn kill_and_resume(
             if child.try_wait().unwrap().is_some() {
                 break; // finished before the kill
             }
-            let due = if k == 0 {
-                started.elapsed() >= full.mul_f64(0.3)
+            let aim_at_a_write = k == 1 || k == 3;
+            let due = if aim_at_a_write {
+                names(&out).iter().any(|n| temporary(n))
             } else {
-                finished(&out) > before
+                finished(&out) > before || (k == 0 && started.elapsed() >= full.mul_f64(0.3))
             };
             if due {
-                std::thread::sleep(jitter);
+                if !aim_at_a_write {
+                    std::thread::sleep(jitter);
+                }
                 if child.try_wait().unwrap().is_none() {
                     at = started.elapsed();
                     child.kill().unwrap(); // SIGKILL on Unix
@@ -131,7 +163,9 @@ fn kill_and_resume(
             std::thread::sleep(Duration::from_millis(1));
         }
         child.wait().unwrap();
-        for (name, bytes) in files(&out) {
+        let left = files(&out);
+        cut += left.keys().any(|n| temporary(n)) as usize;
+        for (name, bytes) in left {
             if name.ends_with(".cache") {
                 // The stage journal is appended to; a torn last line is
                 // ignored when read (tests/pipeline/cache.rs).
@@ -165,6 +199,12 @@ fn kill_and_resume(
         String::from_utf8_lossy(&o.stderr)
     );
     let got = files(&out);
+    // What the kills cut off is cleared away when the folder is reopened.
+    let stray: Vec<&String> = got.keys().filter(|n| temporary(n)).collect();
+    assert!(
+        stray.is_empty(),
+        "{what}: temporaries left after resuming: {stray:?}"
+    );
     for (name, want) in &reference {
         if volatile(name) || name.ends_with(".cache") {
             continue;
@@ -194,15 +234,28 @@ fn kill_and_resume(
         "{what}: no kill left a finished output to check"
     );
     eprintln!(
-        "{what}: {landed} of {kills} kills landed in a {full:?} run, {finished_seen} finished \
-         outputs seen after them, all complete; outputs after resuming {}",
+        "{what}: {landed} of {kills} kills landed in a {full:?} run, {cut} of them cut a write, \
+         {finished_seen} finished outputs seen after them, all complete; outputs after resuming {}",
         if same == Same::Bytes {
             "equal"
         } else {
             "complete"
         }
     );
-    landed
+    // Most kills came before the end, for every command.
+    assert!(
+        landed >= 3,
+        "{what}: only {landed} of {kills} kills landed before completion"
+    );
+    Kills { landed, cut }
+}
+
+/// What [`kill_and_resume`]'s kills did.
+struct Kills {
+    /// Came before the command finished.
+    landed: usize,
+    /// Left a half-written temporary behind.
+    cut: usize,
 }
 
 fn bin() -> Command {
@@ -268,28 +321,30 @@ fn killed_depth_track_and_run_resume_to_the_same_outputs() {
             .args(["--until", "poses", "--points", "300"]);
         c
     };
-    let mut landed = 0;
-    landed += kill_and_resume("depth", &depth, dir, 5, Same::Bytes);
-    landed += kill_and_resume("track", &track, dir, 5, Same::Bytes);
-    landed += kill_and_resume("run", &run, dir, 5, Same::Bytes);
+    let mut kills = vec![
+        kill_and_resume("depth", &depth, dir, 5, Same::Bytes),
+        kill_and_resume("track", &track, dir, 5, Same::Bytes),
+        kill_and_resume("run", &run, dir, 5, Same::Bytes),
+    ];
     // splat: resumed from its checkpoints (--resume), every 20 steps.
     let small = crate::common::textured_room(&dir.join("small_room"), 8, (64, 48), false).root;
     let splat = |out: &Path| {
         let mut c = bin();
         c.arg("splat").arg(&small).arg("--out").arg(out);
-        c.args([
-            "--iterations",
-            "160",
-            "--checkpoint-every",
-            "40",
-            "--resume",
-        ]);
+        c.args(["--iterations", "80", "--checkpoint-every", "20", "--resume"]);
         c
     };
-    landed += kill_and_resume("splat", &splat, dir, 5, Same::Complete);
-    // The harness is not vacuous: most kills came before the end.
+    kills.push(kill_and_resume("splat", &splat, dir, 5, Same::Complete));
+    // The harness is not vacuous: most kills came before the end, and some
+    // cut a write half-way (whose temporary the resumed run cleared).
+    let landed: usize = kills.iter().map(|k| k.landed).sum();
+    let cut: usize = kills.iter().map(|k| k.cut).sum();
     assert!(
-        landed >= 12,
+        landed >= 14,
         "only {landed} of 20 kills landed before completion"
+    );
+    assert!(
+        cut >= 1,
+        "no kill cut a write: the temporaries went untested"
     );
 }

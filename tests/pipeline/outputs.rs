@@ -263,6 +263,48 @@ fn the_output_journal_lists_claims_before_writing_and_refuses_files_in_the_way()
     assert_eq!(std::fs::read_to_string(out.join("b.txt")).unwrap(), "mine");
 }
 
+#[test]
+fn a_killed_runs_half_written_temporaries_are_removed_and_nothing_else() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("f");
+    let mut folder = OutputFolder::open(&out, None, "test", false).unwrap();
+    for rel in ["a/one.txt", "v.mp4"] {
+        std::fs::write(folder.claim(rel).unwrap(), "done").unwrap();
+    }
+    folder.finish().unwrap();
+    // A process that has exited: what it left is a killed run's.
+    let mut gone = Command::new("true").spawn().unwrap();
+    let dead = gone.id();
+    gone.wait().unwrap();
+    let mine = std::process::id();
+    let left = [
+        ("a/one.txt.tmp{dead}", false),
+        ("v.mp4.partial{dead}.mp4", false),
+        (".splatting-tapir.cache.tmp{dead}", false),
+        // Not temporaries of listed files, or a live process's: kept.
+        ("a/one.txt.tmp{mine}", true),
+        ("user.txt.tmp{dead}", true),
+        ("a/one.txt.tmpx", true),
+        ("a/two.txt.tmp{dead}", true),
+    ];
+    let name = |t: &str| {
+        t.replace("{dead}", &dead.to_string())
+            .replace("{mine}", &mine.to_string())
+    };
+    for (t, _) in left {
+        std::fs::write(out.join(name(t)), "half").unwrap();
+    }
+    let folder = OutputFolder::open(&out, None, "test", false).unwrap();
+    for (t, kept) in left {
+        assert_eq!(out.join(name(t)).exists(), kept, "{}", name(t));
+    }
+    assert_eq!(
+        std::fs::read_to_string(out.join("a/one.txt")).unwrap(),
+        "done"
+    );
+    drop(folder);
+}
+
 /// A room small enough for a few seconds of splat training per hundred steps.
 fn small_room(dir: &Path, name: &str, frames: usize) -> PathBuf {
     crate::common::textured_room(&dir.join(name), frames, (64, 48), false).root

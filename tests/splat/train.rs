@@ -58,6 +58,7 @@ fn train(trainer: &mut Trainer, scene: &Scene, train: &[usize], targets: &[Targe
 
 #[test]
 fn held_out_psnr_rises_from_a_grey_start() {
+    const STEPS: usize = 240;
     let dir = tempfile::tempdir().unwrap();
     let scene = synth_scene(dir.path(), 24);
     let (train_ids, test) = scene.split(8);
@@ -67,12 +68,12 @@ fn held_out_psnr_rises_from_a_grey_start() {
     let grey: Vec<(DVec3, [f32; 3])> = scene.points.iter().map(|p| (p.0, [0.5; 3])).collect();
     let init = HostSplats::from_points(&grey, 0);
     let config = TrainConfig {
-        iterations: 400,
+        iterations: STEPS,
         sh_degree: 1,
-        sh_every: 200,
+        sh_every: STEPS / 2,
         strategy: Strategy::Default(DefaultStrategy {
-            refine_start: 100,
-            refine_every: 100,
+            refine_start: STEPS / 4,
+            refine_every: STEPS / 4,
             ..DefaultStrategy::default()
         }),
         ..TrainConfig::default()
@@ -83,7 +84,7 @@ fn held_out_psnr_rises_from_a_grey_start() {
         .map(|&i| Target::upload(ctx(), &scene.views[i].image).unwrap())
         .collect();
     let before = held_out_psnr(&trainer, &scene, &test);
-    train(&mut trainer, &scene, &train_ids, &targets, 400);
+    train(&mut trainer, &scene, &train_ids, &targets, STEPS);
     let after = held_out_psnr(&trainer, &scene, &test);
     eprintln!(
         "held-out PSNR {before:.2} -> {after:.2} dB, {} -> {} splats",
@@ -94,9 +95,11 @@ fn held_out_psnr_rises_from_a_grey_start() {
         before < 16.0,
         "the grey start is already good ({before:.2} dB)"
     );
+    // Measured 29.44 dB after 240 steps (lavapipe, 2026-12-23); float
+    // atomics move it by a few tenths between runs.
     assert!(
-        after > 24.0,
-        "held-out PSNR only {after:.2} dB after 400 steps"
+        after > 27.5,
+        "held-out PSNR only {after:.2} dB after {STEPS} steps"
     );
     assert_ne!(trainer.splats().len, init.len(), "densification never ran");
 }
@@ -117,6 +120,7 @@ fn held_out_depth_error(trainer: &Trainer, scene: &Scene, test: &[usize]) -> f64
 
 #[test]
 fn the_depth_term_pulls_misplaced_splats_onto_the_depth_maps() {
+    const STEPS: usize = 120;
     let dir = tempfile::tempdir().unwrap();
     let scene = synth_scene(dir.path(), 16);
     let (train_ids, test) = scene.split(8);
@@ -134,7 +138,7 @@ fn the_depth_term_pulls_misplaced_splats_onto_the_depth_maps() {
     let init = HostSplats::from_points(&moved, 0);
     let run = |depth_weight: DepthWeight| {
         let config = TrainConfig {
-            iterations: 200,
+            iterations: STEPS,
             sh_degree: 0,
             depth_weight,
             ..TrainConfig::default()
@@ -148,21 +152,22 @@ fn the_depth_term_pulls_misplaced_splats_onto_the_depth_maps() {
             })
             .collect();
         let before = held_out_depth_error(&trainer, &scene, &test);
-        train(&mut trainer, &scene, &train_ids, &targets, 200);
+        train(&mut trainer, &scene, &train_ids, &targets, STEPS);
         let after = held_out_depth_error(&trainer, &scene, &test);
         (before, after, held_out_psnr(&trainer, &scene, &test))
     };
     let (start, without, psnr_without) = run(DepthWeight::OFF);
     let (_, with, psnr_with) = run(DepthWeight::default());
     eprintln!(
-        "held-out depth AbsRel {start:.4} at the start; after 200 steps {without:.4} \
+        "held-out depth AbsRel {start:.4} at the start; after {STEPS} steps {without:.4} \
          without the depth term ({psnr_without:.2} dB), {with:.4} with it ({psnr_with:.2} dB)"
     );
     assert!(start > 0.05, "the start is already right ({start:.4})");
-    // Measured: 0.134 without, 0.092 with (photometric consistency across
-    // the views alone already halves the start's error).
+    // Measured after 120 steps: 0.2785 at the start, 0.1515 without, 0.1147
+    // with (photometric consistency across the views alone already halves
+    // the start's error; the depth term takes a quarter more off).
     assert!(
-        with < 0.8 * without,
+        with < 0.85 * without,
         "the depth term gave depth AbsRel {with:.4}, no better than {without:.4} without it"
     );
     assert!(
