@@ -1,7 +1,8 @@
 //! The splat trainer's cost: milliseconds per training step (render, loss,
 //! backward, Adam) and per forward-only render, on random scenes of
 //! `SPLAT_COUNTS` splats (default 100000,500000) at `SPLAT_SIZE` (default
-//! 640x480), SH degree 3, with the per-kernel profile of one step.
+//! 640x480), SH degree 3, with the per-kernel profile of one step and the
+//! compositing backward's variants timed side by side on the first scene.
 //! `cargo bench --bench splat`.
 
 mod common;
@@ -10,10 +11,10 @@ use std::time::Instant;
 
 use glam::DVec3;
 use splatting_tapir::geometry::{Camera, Pose};
-use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime};
+use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime, Tensor};
 use splatting_tapir::splat::loss::Target;
 use splatting_tapir::splat::train::{TrainConfig, Trainer};
-use splatting_tapir::splat::{Rasterizer, RenderOptions, SplatCamera, Splats};
+use splatting_tapir::splat::{Atomics, Rasterizer, RenderOptions, SplatCamera, Splats};
 
 fn main() {
     let ctx = GpuContext::new(&ContextOptions::default()).expect("GPU context");
@@ -79,6 +80,54 @@ fn main() {
                 "\nper-kernel profile of one step with {n} splats:\n{}",
                 KernelTime::table(&times)
             );
+            backward_variants(&ctx, &rast, &splats, &camera);
         }
+    }
+}
+
+/// The compositing backward alone (and the projection's backward after it),
+/// once per variant the adapter can run, on the same render and upstream
+/// gradient: the ratio between them measured in one run.
+fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camera: &SplatCamera) {
+    let f = ctx.features();
+    let mut variants = vec![Atomics::CompareExchange];
+    if f.f32_atomics {
+        variants.push(Atomics::Native);
+    }
+    if f.subgroups {
+        variants.push(Atomics::PerTile {
+            compare_exchange: !f.f32_atomics,
+        });
+        if f.f32_atomics {
+            variants.push(Atomics::Subgroup);
+        }
+    }
+    let px = camera.size.pixels();
+    let v: Vec<f32> = (0..px * 5)
+        .map(|i| splatting_tapir::seeded::unit_f32(7, i as u64) - 0.5)
+        .collect();
+    let v = Tensor::from_slice(ctx, &v, &[px, 5]).expect("upstream gradient");
+    println!("| backward variant | ms (mean of 3) |\n|---|---|");
+    for atomics in variants {
+        let r = Rasterizer { atomics, ..*rast };
+        let render = r.render(ctx, splats, camera).expect("render");
+        let _ = r
+            .backward(ctx, splats, camera, &render, &v)
+            .expect("warm-up");
+        ctx.sync().expect("sync");
+        let t = Instant::now();
+        for _ in 0..3 {
+            let _ = r
+                .backward(ctx, splats, camera, &render, &v)
+                .expect("backward");
+        }
+        ctx.sync().expect("sync");
+        let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+        let chosen = if atomics == rast.atomics {
+            " (chosen)"
+        } else {
+            ""
+        };
+        println!("| {atomics:?}{chosen} | {ms:.0} |");
     }
 }

@@ -1,8 +1,10 @@
 //! The GPU renderer: projection, depth sort, tile binning, tile-sorted
 //! intersection lists and front-to-back compositing
-//! (`shaders/splat/tiles.wgsl`, `rasterize.wgsl`), and the backward pass
-//! (`rasterize_backward.wgsl`, or its compare-and-swap twin on adapters
-//! without float atomics). The CPU twin is [`super::reference::render`].
+//! (`shaders/splat/tiles.wgsl`, `rasterize.wgsl`), and the backward pass:
+//! one splat per lane summed over a tile's pixels
+//! (`rasterize_backward_tile.wgsl`) on CPU adapters, one pixel per lane
+//! (`rasterize_backward.wgsl`, its subgroup-summing and compare-and-swap
+//! twins) elsewhere. The CPU twin is [`super::reference::render`].
 
 use bytemuck::{Pod, Zeroable};
 
@@ -24,6 +26,10 @@ pub static RASTERIZE: Shader = crate::shader!("splat/rasterize.wgsl");
 pub static BACKWARD: Shader = crate::shader!("splat/rasterize_backward.wgsl");
 /// `shaders/splat/rasterize_backward_subgroup.wgsl` (subgroup sums, then f32 atomics).
 pub static BACKWARD_SUBGROUP: Shader = crate::shader!("splat/rasterize_backward_subgroup.wgsl");
+/// `shaders/splat/rasterize_backward_tile.wgsl` (one splat per lane, f32 atomics per tile).
+pub static BACKWARD_TILE: Shader = crate::shader!("splat/rasterize_backward_tile.wgsl");
+/// `shaders/splat/rasterize_backward_tile_cas.wgsl` (one splat per lane, compare-and-swap per tile).
+pub static BACKWARD_TILE_CAS: Shader = crate::shader!("splat/rasterize_backward_tile_cas.wgsl");
 /// `shaders/splat/rasterize_backward_cas.wgsl` (compare-and-swap).
 pub static BACKWARD_CAS: Shader = crate::shader!("splat/rasterize_backward_cas.wgsl");
 
@@ -32,6 +38,10 @@ const WG: u32 = 256;
 /// kernels' loops then stay under llvmpipe's 65,535 iterations per
 /// invocation (one per entry and one per batch of 256).
 const CPU_WINDOW: u32 = 240 * 256;
+/// Lane groups per tile a CPU adapter takes in one dispatch of the
+/// one-splat-per-lane backward: each group walks the tile's 256 pixels, so
+/// its loops stay under llvmpipe's budget (224 x 257 + 512 < 65,535).
+const CPU_TILE_GROUPS: u32 = 224;
 const FORWARD_STATE: usize = 8;
 const BACKWARD_STATE: usize = 5;
 
@@ -70,10 +80,21 @@ crate::kernel_entry!(static RASTERIZE_FORWARD: RasterParams = RASTERIZE, "raster
 crate::kernel_entry!(static RASTERIZE_BACKWARD: RasterParams = BACKWARD, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_CAS: RasterParams = BACKWARD_CAS, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_SUBGROUP: RasterParams = BACKWARD_SUBGROUP, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_TILE: RasterParams = BACKWARD_TILE, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_TILE_CAS: RasterParams = BACKWARD_TILE_CAS, "rasterize_backward";);
 
 /// How the backward pass adds gradients from many pixels into one splat.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Atomics {
+    /// One splat per lane, its gradient summed over the tile's pixels in
+    /// registers (the pixels' back-to-front recurrences as subgroup scans),
+    /// then one `atomicAdd` on `atomic<f32>` per value per tile (needs
+    /// subgroups; with `compare_exchange`, a compare-and-swap add instead,
+    /// for adapters without SHADER_FLOAT32_ATOMIC).
+    PerTile {
+        /// Compare-and-swap adds instead of f32 atomics.
+        compare_exchange: bool,
+    },
     /// Summed over each subgroup, then `atomicAdd` on `atomic<f32>` by one
     /// lane (the adapter has subgroups and SHADER_FLOAT32_ATOMIC).
     Subgroup,
@@ -88,7 +109,7 @@ pub enum Atomics {
 pub struct Rasterizer {
     /// Constants of the renderer.
     pub options: RenderOptions,
-    /// Float atomics or compare-and-swap in the backward pass.
+    /// How the backward pass sums gradients.
     pub atomics: Atomics,
 }
 
@@ -112,6 +133,8 @@ pub struct Render {
     tile_ranges: Tensor,
     last: Tensor,
     windows: Vec<(u32, u32)>,
+    /// The longest tile list (on CPU adapters; the total elsewhere).
+    longest: u32,
 }
 
 impl Render {
@@ -153,14 +176,19 @@ impl Rasterizer {
         Self {
             options,
             // Summing over subgroups first is what gsplat does on CUDA (a warp
-            // sum before each atomic); on llvmpipe the subgroup ops cost more
-            // than the atomics they save (BENCHMARKS.md), so CPU adapters add
-            // per lane.
+            // sum before each atomic). On llvmpipe every float atomic is a
+            // compare-and-swap loop per lane, and summing a tile's pixels per
+            // splat before one atomic is several times faster (BENCHMARKS.md);
+            // it is unmeasured on a GPU (none lent), where the per-pixel pass
+            // keeps a GPU's lanes busier.
             atomics: match (
                 ctx.features().f32_atomics,
                 ctx.features().subgroups,
                 ctx.kernel_class(),
             ) {
+                (f32_atomics, true, AdapterClass::Cpu) => Atomics::PerTile {
+                    compare_exchange: !f32_atomics,
+                },
                 (true, true, AdapterClass::Gpu) => Atomics::Subgroup,
                 (true, _, _) => Atomics::Native,
                 _ => Atomics::CompareExchange,
@@ -251,7 +279,12 @@ impl Rasterizer {
         let bounds = TILE_BOUNDS.kernel().with("WG", WG);
         let bindings = [sorted_tiles.binding(), tile_ranges.binding()];
         bounds.launch(ctx, &p, &bindings, grid_1d(ctx, total, WG))?;
-        let windows = self.windows(ctx, &tile_ranges, total)?;
+        let longest = longest_list(ctx, &tile_ranges, total)?;
+        let window = match ctx.adapter_class() {
+            AdapterClass::Cpu => CPU_WINDOW,
+            AdapterClass::Gpu => longest.max(1),
+        };
+        let windows = windows(longest, window);
         // Composite.
         let rgb = Tensor::uninit(ctx, &[h, w, 3])?;
         let depth = Tensor::uninit(ctx, &[h, w])?;
@@ -289,6 +322,7 @@ impl Rasterizer {
             tile_ranges,
             last,
             windows,
+            longest,
         })
     }
 
@@ -301,31 +335,6 @@ impl Rasterizer {
         camera: &SplatCamera,
     ) -> Result<(Vec<f64>, image::RgbImage)> {
         self.render(ctx, splats, camera)?.image(ctx)
-    }
-
-    /// Windows of each tile's list, one dispatch each: the whole list on a
-    /// GPU, bounded pieces on a CPU adapter (its loop budget).
-    fn windows(
-        &self,
-        ctx: &GpuContext,
-        tile_ranges: &Tensor,
-        total: usize,
-    ) -> Result<Vec<(u32, u32)>> {
-        let longest = if ctx.adapter_class() == AdapterClass::Cpu {
-            let r = tile_ranges.to_u32_vec(ctx)?;
-            r.chunks(2)
-                .map(|c| c[1].saturating_sub(c[0]))
-                .max()
-                .unwrap_or(0)
-        } else {
-            total as u32
-        };
-        let window = match ctx.adapter_class() {
-            AdapterClass::Cpu => CPU_WINDOW,
-            AdapterClass::Gpu => longest.max(1),
-        };
-        let count = longest.div_ceil(window).max(1);
-        Ok((0..count).map(|k| (k * window, window)).collect())
     }
 
     /// Gradients of the splat parameters from the gradient of the image:
@@ -350,19 +359,37 @@ impl Rasterizer {
         }
         let n = splats.len;
         let v_projected = Tensor::zeros(ctx, &[n.max(1), V_PROJECTED_STRIDE])?;
-        let state = if render.windows.len() > 1 {
+        let (kernel, windows) = match self.atomics {
+            Atomics::PerTile { compare_exchange } => {
+                let entry = if compare_exchange {
+                    &RASTERIZE_BACKWARD_TILE_CAS
+                } else {
+                    &RASTERIZE_BACKWARD_TILE
+                };
+                // A workgroup of one subgroup per tile; a CPU adapter's
+                // windows bounded by its loop budget.
+                let info = ctx.adapter_info();
+                let window = match ctx.adapter_class() {
+                    AdapterClass::Cpu => CPU_TILE_GROUPS * info.subgroup_min_size.max(1),
+                    AdapterClass::Gpu => render.longest.max(1),
+                };
+                let kernel = entry.kernel().with("WG", info.subgroup_max_size.max(1));
+                (kernel, windows(render.longest, window))
+            }
+            Atomics::Subgroup => (RASTERIZE_BACKWARD_SUBGROUP.kernel(), render.windows.clone()),
+            Atomics::Native => (RASTERIZE_BACKWARD.kernel(), render.windows.clone()),
+            Atomics::CompareExchange => (RASTERIZE_BACKWARD_CAS.kernel(), render.windows.clone()),
+        };
+        let state = if windows.len() > 1 {
             Tensor::uninit(ctx, &[h * w, BACKWARD_STATE])?
         } else {
             Tensor::uninit(ctx, &[1])?
         };
-        let kernel = match self.atomics {
-            Atomics::Subgroup => RASTERIZE_BACKWARD_SUBGROUP.kernel(),
-            Atomics::Native => RASTERIZE_BACKWARD.kernel(),
-            Atomics::CompareExchange => RASTERIZE_BACKWARD_CAS.kernel(),
-        };
         let tiles = tile_grid(camera);
-        let count = render.windows.len();
-        for (k, &window) in render.windows.iter().rev().enumerate() {
+        let count = windows.len();
+        // From the back of each list to the front: the per-pixel state
+        // (transmittance, what lies behind) carried in `state`.
+        for (k, &window) in windows.iter().rev().enumerate() {
             let rp = self.raster_params(camera, window, k == 0, k + 1 == count);
             let bindings = [
                 render.projection.projected.binding(),
@@ -387,4 +414,25 @@ impl Rasterizer {
         )?;
         Ok((grads, v_projected))
     }
+}
+
+/// The longest tile list: read back on a CPU adapter, whose loop budget
+/// bounds how much of a list one dispatch may take; the total elsewhere
+/// (one window takes every list whole).
+fn longest_list(ctx: &GpuContext, tile_ranges: &Tensor, total: usize) -> Result<u32> {
+    if ctx.adapter_class() != AdapterClass::Cpu {
+        return Ok(total as u32);
+    }
+    let r = tile_ranges.to_u32_vec(ctx)?;
+    Ok(r.chunks(2)
+        .map(|c| c[1].saturating_sub(c[0]))
+        .max()
+        .unwrap_or(0))
+}
+
+/// Windows `(start, length)` of `window` entries covering a list of
+/// `longest`, one dispatch each (at least one).
+fn windows(longest: u32, window: u32) -> Vec<(u32, u32)> {
+    let count = longest.div_ceil(window).max(1);
+    (0..count).map(|k| (k * window, window)).collect()
 }

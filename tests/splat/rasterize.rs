@@ -1,6 +1,6 @@
 //! The GPU renderer against the f64 reference, and its backward pass against
 //! central finite differences of the reference (cut-offs off, so the render
-//! is smooth) and between the two atomics variants.
+//! is smooth) and between the backward variants.
 
 use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
@@ -136,6 +136,84 @@ fn a_tile_list_longer_than_the_loop_budget_is_composited_in_windows() {
     assert!(rel_max(&rgb, &want.rgb, 1.0) < 1e-3, "colour");
 }
 
+/// The gradients of `variants` for a random upstream gradient.
+fn backward_of(
+    splats: &HostSplats,
+    camera: &SplatCamera,
+    options: RenderOptions,
+    variants: &[Atomics],
+) -> Vec<Vec<f64>> {
+    let gpu = Splats::upload(ctx(), splats).unwrap();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(32);
+    let px = camera.size.pixels();
+    let v: Vec<f32> = (0..px * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
+    let vt = Tensor::from_slice(ctx(), &v, &[px, 5]).unwrap();
+    variants
+        .iter()
+        .map(|&atomics| {
+            let rast = Rasterizer { options, atomics };
+            let render = rast.render(ctx(), &gpu, camera).unwrap();
+            let (_, vp) = rast.backward(ctx(), &gpu, camera, &render, &vt).unwrap();
+            vp.to_vec(ctx())
+                .unwrap()
+                .iter()
+                .map(|&x| x as f64)
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn the_backward_over_a_list_longer_than_one_window_equals_one_pass() {
+    // 4,000 faint splats on one 16x16 tile: the one-splat-per-lane backward
+    // takes it in windows of 224 lane groups on a CPU adapter (its loop
+    // budget), the carry between them in `state`; the per-pixel pass takes
+    // it in one.
+    let (mut splats, mut camera) = random_scene(4_000, 5);
+    camera.size = splatting_tapir::geometry::ImageSize::new(16, 16);
+    camera.cx = 8.0;
+    camera.cy = 8.0;
+    camera.rotation = glam::DMat3::IDENTITY;
+    camera.translation = glam::DVec3::ZERO;
+    for (i, m) in splats.means.iter_mut().enumerate() {
+        let a = i as f32 * 0.7;
+        *m = [
+            0.02 * a.cos(),
+            0.02 * a.sin(),
+            3.0 + (i % 100) as f32 * 0.01,
+        ];
+    }
+    for s in &mut splats.log_scales {
+        *s = [-2.0; 3];
+    }
+    for l in &mut splats.opacity_logits {
+        *l = -7.0; // opacity 9e-4: the last splats still show
+    }
+    let options = RenderOptions {
+        alpha_threshold: 0.0,
+        sh_degree: Some(0),
+        ..RenderOptions::default()
+    };
+    let variants = [
+        Atomics::Native,
+        Atomics::PerTile {
+            compare_exchange: false,
+        },
+    ];
+    let out = backward_of(&splats, &camera, options, &variants);
+    let e = rel_max(&out[1], &out[0], 1e-6);
+    let live = out[0].iter().filter(|&&x| x != 0.0).count();
+    eprintln!(
+        "{live} gradient values; windowed one-splat-per-lane backward against one pass: {e:.2e}"
+    );
+    // Measured 9.0e-5 over three windows, and 1.2e-4 at 1,700 splats in
+    // one: the two passes recover each T_i by dividing out ~2,000 factors
+    // (1 - alpha) in another grouping, so f32 rounding, not the windows,
+    // sets the difference; a lost or doubled carry would be of order 1.
+    assert!(e < 1e-3, "the windows differ by {e:.2e}");
+    assert!(live > 4_000, "only {live} gradient values are not zero");
+}
+
 /// Σ v · (rgb, depth, alpha) of the smooth reference render.
 fn image_loss(
     splats: &HostSplats,
@@ -251,32 +329,26 @@ fn render_backward_matches_finite_differences() {
 }
 
 #[test]
-fn subgroup_and_compare_and_swap_gradients_equal_native_atomics() {
+fn every_backward_variant_gives_the_native_atomics_gradients() {
     let (splats, camera) = random_scene(150, 31);
-    let gpu = Splats::upload(ctx(), &splats).unwrap();
-    let mut rng = rand::rngs::StdRng::seed_from_u64(32);
-    let px = camera.size.pixels();
-    let v: Vec<f32> = (0..px * 5).map(|_| rng.random_range(-1.0..1.0)).collect();
-    let vt = Tensor::from_slice(ctx(), &v, &[px, 5]).unwrap();
-    let mut out = Vec::new();
-    for atomics in [Atomics::Native, Atomics::CompareExchange, Atomics::Subgroup] {
-        let rast = Rasterizer {
-            options: RenderOptions::default(),
-            atomics,
-        };
-        let render = rast.render(ctx(), &gpu, &camera).unwrap();
-        let (_, vp) = rast.backward(ctx(), &gpu, &camera, &render, &vt).unwrap();
-        out.push(
-            vp.to_vec(ctx())
-                .unwrap()
-                .iter()
-                .map(|&x| x as f64)
-                .collect::<Vec<_>>(),
-        );
-    }
+    let variants = [
+        Atomics::Native,
+        Atomics::CompareExchange,
+        Atomics::Subgroup,
+        Atomics::PerTile {
+            compare_exchange: false,
+        },
+        Atomics::PerTile {
+            compare_exchange: true,
+        },
+    ];
+    let out = backward_of(&splats, &camera, RenderOptions::default(), &variants);
     // Same terms, summed in another order.
-    assert!(rel_max(&out[1], &out[0], 1e-6) < 1e-4);
-    assert!(rel_max(&out[2], &out[0], 1e-6) < 1e-4);
+    for (k, o) in out.iter().enumerate().skip(1) {
+        let e = rel_max(o, &out[0], 1e-6);
+        eprintln!("{:?}: largest relative difference {e:.2e}", variants[k]);
+        assert!(e < 1e-4, "{:?} differs by {e:.2e}", variants[k]);
+    }
     assert!(out[0].iter().any(|&x| x != 0.0));
 }
 
