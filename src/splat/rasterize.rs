@@ -1,10 +1,10 @@
 //! The GPU renderer: projection, depth sort, tile binning, tile-sorted
 //! intersection lists and front-to-back compositing
-//! (`shaders/splat/tiles.wgsl`, `rasterize.wgsl`), and the backward pass:
-//! one splat per lane summed over a tile's pixels
-//! (`rasterize_backward_tile.wgsl`) on CPU adapters, one pixel per lane
+//! (`shaders/splat/tiles.wgsl`, `rasterize.wgsl`), and the backward pass
 //! (`rasterize_backward.wgsl`, its subgroup-summing and compare-and-swap
-//! twins) elsewhere. The CPU twin is [`super::reference::render`].
+//! twins); on CPU adapters both passes in the strips layout
+//! (`rasterize_strips.wgsl`, `rasterize_backward_strips.wgsl`). The CPU
+//! twin is [`super::reference::render`].
 
 use bytemuck::{Pod, Zeroable};
 
@@ -22,14 +22,16 @@ use crate::ops::{ExclusiveScan, RadixSort};
 pub static TILES: Shader = crate::shader!("splat/tiles.wgsl");
 /// `shaders/splat/rasterize.wgsl`.
 pub static RASTERIZE: Shader = crate::shader!("splat/rasterize.wgsl");
+/// `shaders/splat/rasterize_strips.wgsl` (32 pixels per invocation, for CPU adapters).
+pub static RASTERIZE_STRIPS: Shader = crate::shader!("splat/rasterize_strips.wgsl");
 /// `shaders/splat/rasterize_backward.wgsl` (native f32 atomics).
 pub static BACKWARD: Shader = crate::shader!("splat/rasterize_backward.wgsl");
 /// `shaders/splat/rasterize_backward_subgroup.wgsl` (subgroup sums, then f32 atomics).
 pub static BACKWARD_SUBGROUP: Shader = crate::shader!("splat/rasterize_backward_subgroup.wgsl");
-/// `shaders/splat/rasterize_backward_tile.wgsl` (one splat per lane, f32 atomics per tile).
-pub static BACKWARD_TILE: Shader = crate::shader!("splat/rasterize_backward_tile.wgsl");
-/// `shaders/splat/rasterize_backward_tile_cas.wgsl` (one splat per lane, compare-and-swap per tile).
-pub static BACKWARD_TILE_CAS: Shader = crate::shader!("splat/rasterize_backward_tile_cas.wgsl");
+/// `shaders/splat/rasterize_backward_strips.wgsl` (32 pixels per invocation, f32 atomics).
+pub static BACKWARD_STRIPS: Shader = crate::shader!("splat/rasterize_backward_strips.wgsl");
+/// `shaders/splat/rasterize_backward_strips_cas.wgsl` (32 pixels per invocation, compare-and-swap).
+pub static BACKWARD_STRIPS_CAS: Shader = crate::shader!("splat/rasterize_backward_strips_cas.wgsl");
 /// `shaders/splat/rasterize_backward_cas.wgsl` (compare-and-swap).
 pub static BACKWARD_CAS: Shader = crate::shader!("splat/rasterize_backward_cas.wgsl");
 
@@ -38,10 +40,6 @@ const WG: u32 = 256;
 /// kernels' loops then stay under llvmpipe's 65,535 iterations per
 /// invocation (one per entry and one per batch of 256).
 const CPU_WINDOW: u32 = 240 * 256;
-/// Lane groups per tile a CPU adapter takes in one dispatch of the
-/// one-splat-per-lane backward: each group walks the tile's 256 pixels, so
-/// its loops stay under llvmpipe's budget (224 x 257 + 512 < 65,535).
-const CPU_TILE_GROUPS: u32 = 224;
 const FORWARD_STATE: usize = 8;
 const BACKWARD_STATE: usize = 5;
 
@@ -77,21 +75,34 @@ crate::kernel_entry!(static GATHER_COUNTS: TileParams = TILES, "gather_counts";)
 crate::kernel_entry!(static WRITE_ISECTS: TileParams = TILES, "write_isects";);
 crate::kernel_entry!(static TILE_BOUNDS: TileParams = TILES, "tile_bounds";);
 crate::kernel_entry!(static RASTERIZE_FORWARD: RasterParams = RASTERIZE, "rasterize_forward";);
+crate::kernel_entry!(static RASTERIZE_FORWARD_STRIPS: RasterParams = RASTERIZE_STRIPS, "rasterize_forward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD: RasterParams = BACKWARD, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_CAS: RasterParams = BACKWARD_CAS, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_SUBGROUP: RasterParams = BACKWARD_SUBGROUP, "rasterize_backward";);
-crate::kernel_entry!(static RASTERIZE_BACKWARD_TILE: RasterParams = BACKWARD_TILE, "rasterize_backward";);
-crate::kernel_entry!(static RASTERIZE_BACKWARD_TILE_CAS: RasterParams = BACKWARD_TILE_CAS, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_STRIPS: RasterParams = BACKWARD_STRIPS, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_STRIPS_CAS: RasterParams = BACKWARD_STRIPS_CAS, "rasterize_backward";);
+
+/// How the forward pass lays a tile's pixels over invocations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Forward {
+    /// One pixel per invocation, each splat staged in workgroup memory
+    /// (gsplat's and brush's layout: what a GPU runs well).
+    PerPixel,
+    /// Eight invocations per tile, 32 pixels each in registers, each splat
+    /// read once per invocation: llvmpipe turns every storage or workgroup
+    /// load in a loop into a scalar loop over its lanes.
+    Strips,
+}
 
 /// How the backward pass adds gradients from many pixels into one splat.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Atomics {
-    /// One splat per lane, its gradient summed over the tile's pixels in
-    /// registers (the pixels' back-to-front recurrences as subgroup scans),
-    /// then one `atomicAdd` on `atomic<f32>` per value per tile (needs
-    /// subgroups; with `compare_exchange`, a compare-and-swap add instead,
-    /// for adapters without SHADER_FLOAT32_ATOMIC).
-    PerTile {
+    /// The strips layout of [`Forward::Strips`]: each of a tile's 8
+    /// invocations sums a splat's gradient over its 32 pixels in registers,
+    /// then adds it with one `atomicAdd` on `atomic<f32>` per value (with
+    /// `compare_exchange`, a compare-and-swap add, for adapters without
+    /// SHADER_FLOAT32_ATOMIC).
+    Strips {
         /// Compare-and-swap adds instead of f32 atomics.
         compare_exchange: bool,
     },
@@ -109,6 +120,8 @@ pub enum Atomics {
 pub struct Rasterizer {
     /// Constants of the renderer.
     pub options: RenderOptions,
+    /// The forward pass's layout.
+    pub forward: Forward,
     /// How the backward pass sums gradients.
     pub atomics: Atomics,
 }
@@ -133,8 +146,6 @@ pub struct Render {
     tile_ranges: Tensor,
     last: Tensor,
     windows: Vec<(u32, u32)>,
-    /// The longest tile list (on CPU adapters; the total elsewhere).
-    longest: u32,
 }
 
 impl Render {
@@ -175,18 +186,20 @@ impl Rasterizer {
     pub fn new(ctx: &GpuContext, options: RenderOptions) -> Self {
         Self {
             options,
+            forward: match ctx.kernel_class() {
+                AdapterClass::Cpu => Forward::Strips,
+                AdapterClass::Gpu => Forward::PerPixel,
+            },
             // Summing over subgroups first is what gsplat does on CUDA (a warp
-            // sum before each atomic). On llvmpipe every float atomic is a
-            // compare-and-swap loop per lane, and summing a tile's pixels per
-            // splat before one atomic is several times faster (BENCHMARKS.md);
-            // it is unmeasured on a GPU (none lent), where the per-pixel pass
-            // keeps a GPU's lanes busier.
+            // sum before each atomic). On llvmpipe the strips layout is ten
+            // times faster in both passes (BENCHMARKS.md); on a GPU, where it
+            // would leave most lanes idle, it is unmeasured (none lent).
             atomics: match (
                 ctx.features().f32_atomics,
                 ctx.features().subgroups,
                 ctx.kernel_class(),
             ) {
-                (f32_atomics, true, AdapterClass::Cpu) => Atomics::PerTile {
+                (f32_atomics, _, AdapterClass::Cpu) => Atomics::Strips {
                     compare_exchange: !f32_atomics,
                 },
                 (true, true, AdapterClass::Gpu) => Atomics::Subgroup,
@@ -295,7 +308,10 @@ impl Rasterizer {
         } else {
             Tensor::uninit(ctx, &[1])?
         };
-        let kernel = RASTERIZE_FORWARD.kernel();
+        let kernel = match self.forward {
+            Forward::PerPixel => RASTERIZE_FORWARD.kernel(),
+            Forward::Strips => RASTERIZE_FORWARD_STRIPS.kernel(),
+        };
         for (k, &window) in windows.iter().enumerate() {
             let rp = self.raster_params(camera, window, k == 0, k + 1 == windows.len());
             let bindings = [
@@ -322,7 +338,6 @@ impl Rasterizer {
             tile_ranges,
             last,
             windows,
-            longest,
         })
     }
 
@@ -360,21 +375,13 @@ impl Rasterizer {
         let n = splats.len;
         let v_projected = Tensor::zeros(ctx, &[n.max(1), V_PROJECTED_STRIDE])?;
         let (kernel, windows) = match self.atomics {
-            Atomics::PerTile { compare_exchange } => {
+            Atomics::Strips { compare_exchange } => {
                 let entry = if compare_exchange {
-                    &RASTERIZE_BACKWARD_TILE_CAS
+                    &RASTERIZE_BACKWARD_STRIPS_CAS
                 } else {
-                    &RASTERIZE_BACKWARD_TILE
+                    &RASTERIZE_BACKWARD_STRIPS
                 };
-                // A workgroup of one subgroup per tile; a CPU adapter's
-                // windows bounded by its loop budget.
-                let info = ctx.adapter_info();
-                let window = match ctx.adapter_class() {
-                    AdapterClass::Cpu => CPU_TILE_GROUPS * info.subgroup_min_size.max(1),
-                    AdapterClass::Gpu => render.longest.max(1),
-                };
-                let kernel = entry.kernel().with("WG", info.subgroup_max_size.max(1));
-                (kernel, windows(render.longest, window))
+                (entry.kernel(), render.windows.clone())
             }
             Atomics::Subgroup => (RASTERIZE_BACKWARD_SUBGROUP.kernel(), render.windows.clone()),
             Atomics::Native => (RASTERIZE_BACKWARD.kernel(), render.windows.clone()),

@@ -5,7 +5,9 @@
 use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
 use splatting_tapir::splat::reference;
-use splatting_tapir::splat::{Atomics, HostSplats, Rasterizer, RenderOptions, SplatCamera, Splats};
+use splatting_tapir::splat::{
+    Atomics, Forward, HostSplats, Rasterizer, RenderOptions, SplatCamera, Splats,
+};
 
 use super::project::random_scene;
 use super::rel_max;
@@ -15,11 +17,15 @@ fn gpu_render(
     splats: &HostSplats,
     camera: &SplatCamera,
     options: RenderOptions,
+    forward: Forward,
 ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let gpu = Splats::upload(ctx(), splats).unwrap();
-    let r = Rasterizer::new(ctx(), options)
-        .render(ctx(), &gpu, camera)
-        .unwrap();
+    let r = Rasterizer {
+        forward,
+        ..Rasterizer::new(ctx(), options)
+    }
+    .render(ctx(), &gpu, camera)
+    .unwrap();
     let f = |t: &Tensor| {
         t.to_vec(ctx())
             .unwrap()
@@ -32,8 +38,10 @@ fn gpu_render(
 
 #[test]
 fn render_matches_the_reference() {
-    for (seed, n, background, antialiased) in
-        [(1, 200, [0.0; 3], false), (2, 600, [0.2, 0.5, 0.9], true)]
+    let cases = [(1, 200, [0.0; 3], false), (2, 600, [0.2, 0.5, 0.9], true)];
+    for ((seed, n, background, antialiased), forward) in cases
+        .into_iter()
+        .flat_map(|c| [(c, Forward::PerPixel), (c, Forward::Strips)])
     {
         let (splats, camera) = random_scene(n, seed);
         let options = RenderOptions {
@@ -42,7 +50,7 @@ fn render_matches_the_reference() {
             ..RenderOptions::default()
         };
         let want = reference::render(&splats, &camera, &options);
-        let (rgb, depth, alpha) = gpu_render(&splats, &camera, options);
+        let (rgb, depth, alpha) = gpu_render(&splats, &camera, options, forward);
         // f32 against f64: a pixel can take a splat right at a cut-off the
         // other way, so compare the error distribution, not only the worst.
         let err: Vec<f64> = rgb
@@ -55,21 +63,27 @@ fn render_matches_the_reference() {
         let p99 = sorted[sorted.len() * 99 / 100];
         assert!(
             p99 < 1e-4,
-            "seed {seed}: 99th percentile colour error {p99}"
+            "{forward:?} seed {seed}: 99th percentile colour error {p99}"
         );
         assert!(
             sorted[sorted.len() - 1] < 2e-2,
-            "seed {seed}: worst colour error {}",
+            "{forward:?} seed {seed}: worst colour error {}",
             sorted[sorted.len() - 1]
         );
         assert!(rel_max(&alpha, &want.alpha, 1.0) < 2e-2);
         let drawn: Vec<usize> = (0..alpha.len()).filter(|&i| want.alpha[i] > 0.5).collect();
-        assert!(drawn.len() > 100, "seed {seed}: the scene covers little");
+        assert!(
+            drawn.len() > 100,
+            "{forward:?} seed {seed}: the scene covers little"
+        );
         let depth_err = drawn
             .iter()
             .map(|&i| (depth[i] - want.depth[i]).abs() / want.depth[i])
             .fold(0.0, f64::max);
-        assert!(depth_err < 1e-3, "seed {seed}: depth error {depth_err}");
+        assert!(
+            depth_err < 1e-3,
+            "{forward:?} seed {seed}: depth error {depth_err}"
+        );
         // Not trivially black: a negative control against the background.
         let bg_err = rgb
             .iter()
@@ -91,12 +105,14 @@ fn an_empty_or_invisible_scene_renders_the_background() {
         background: [0.25, 0.5, 0.75],
         ..RenderOptions::default()
     };
-    let (rgb, _, alpha) = gpu_render(&splats, &camera, options);
-    assert!(alpha.iter().all(|&a| a == 0.0));
-    assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
-    let empty = HostSplats::default();
-    let (rgb, _, _) = gpu_render(&empty, &camera, options);
-    assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
+    for forward in [Forward::PerPixel, Forward::Strips] {
+        let (rgb, _, alpha) = gpu_render(&splats, &camera, options, forward);
+        assert!(alpha.iter().all(|&a| a == 0.0));
+        assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
+        let empty = HostSplats::default();
+        let (rgb, _, _) = gpu_render(&empty, &camera, options, forward);
+        assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
+    }
 }
 
 #[test]
@@ -130,10 +146,29 @@ fn a_tile_list_longer_than_the_loop_budget_is_composited_in_windows() {
         ..RenderOptions::default()
     };
     let want = reference::render(&splats, &camera, &options);
-    let (rgb, _, alpha) = gpu_render(&splats, &camera, options);
-    assert!(want.alpha.iter().all(|&a| a > 0.3), "the splats do add up");
-    assert!(rel_max(&alpha, &want.alpha, 1.0) < 1e-3, "alpha");
-    assert!(rel_max(&rgb, &want.rgb, 1.0) < 1e-3, "colour");
+    for forward in [Forward::PerPixel, Forward::Strips] {
+        let (rgb, _, alpha) = gpu_render(&splats, &camera, options, forward);
+        assert!(want.alpha.iter().all(|&a| a > 0.3), "the splats do add up");
+        assert!(
+            rel_max(&alpha, &want.alpha, 1.0) < 1e-3,
+            "{forward:?} alpha"
+        );
+        assert!(rel_max(&rgb, &want.rgb, 1.0) < 1e-3, "{forward:?} colour");
+    }
+    // Both backward layouts over the same two windows, each its own code.
+    let variants = [
+        Atomics::Native,
+        Atomics::Strips {
+            compare_exchange: false,
+        },
+    ];
+    let out = backward_of(&splats, &camera, options, &variants);
+    let e = rel_max(&out[1], &out[0], 1e-6);
+    let live = out[0].iter().filter(|&&x| x != 0.0).count();
+    eprintln!("{live} gradient values; the strips backward against the per-pixel one: {e:.2e}");
+    // f32 rounding of ~70,000 divisions T / (1 - alpha) in each.
+    assert!(e < 1e-3, "the windowed backward passes differ by {e:.2e}");
+    assert!(live > 70_000, "only {live} gradient values are not zero");
 }
 
 /// The gradients of `variants` for a random upstream gradient.
@@ -151,7 +186,10 @@ fn backward_of(
     variants
         .iter()
         .map(|&atomics| {
-            let rast = Rasterizer { options, atomics };
+            let rast = Rasterizer {
+                atomics,
+                ..Rasterizer::new(ctx(), options)
+            };
             let render = rast.render(ctx(), &gpu, camera).unwrap();
             let (_, vp) = rast.backward(ctx(), &gpu, camera, &render, &vt).unwrap();
             vp.to_vec(ctx())
@@ -161,57 +199,6 @@ fn backward_of(
                 .collect()
         })
         .collect()
-}
-
-#[test]
-fn the_backward_over_a_list_longer_than_one_window_equals_one_pass() {
-    // 4,000 faint splats on one 16x16 tile: the one-splat-per-lane backward
-    // takes it in windows of 224 lane groups on a CPU adapter (its loop
-    // budget), the carry between them in `state`; the per-pixel pass takes
-    // it in one.
-    let (mut splats, mut camera) = random_scene(4_000, 5);
-    camera.size = splatting_tapir::geometry::ImageSize::new(16, 16);
-    camera.cx = 8.0;
-    camera.cy = 8.0;
-    camera.rotation = glam::DMat3::IDENTITY;
-    camera.translation = glam::DVec3::ZERO;
-    for (i, m) in splats.means.iter_mut().enumerate() {
-        let a = i as f32 * 0.7;
-        *m = [
-            0.02 * a.cos(),
-            0.02 * a.sin(),
-            3.0 + (i % 100) as f32 * 0.01,
-        ];
-    }
-    for s in &mut splats.log_scales {
-        *s = [-2.0; 3];
-    }
-    for l in &mut splats.opacity_logits {
-        *l = -7.0; // opacity 9e-4: the last splats still show
-    }
-    let options = RenderOptions {
-        alpha_threshold: 0.0,
-        sh_degree: Some(0),
-        ..RenderOptions::default()
-    };
-    let variants = [
-        Atomics::Native,
-        Atomics::PerTile {
-            compare_exchange: false,
-        },
-    ];
-    let out = backward_of(&splats, &camera, options, &variants);
-    let e = rel_max(&out[1], &out[0], 1e-6);
-    let live = out[0].iter().filter(|&&x| x != 0.0).count();
-    eprintln!(
-        "{live} gradient values; windowed one-splat-per-lane backward against one pass: {e:.2e}"
-    );
-    // Measured 9.0e-5 over three windows, and 1.2e-4 at 1,700 splats in
-    // one: the two passes recover each T_i by dividing out ~2,000 factors
-    // (1 - alpha) in another grouping, so f32 rounding, not the windows,
-    // sets the difference; a lost or doubled carry would be of order 1.
-    assert!(e < 1e-3, "the windows differ by {e:.2e}");
-    assert!(live > 4_000, "only {live} gradient values are not zero");
 }
 
 /// Σ v · (rgb, depth, alpha) of the smooth reference render.
@@ -335,10 +322,10 @@ fn every_backward_variant_gives_the_native_atomics_gradients() {
         Atomics::Native,
         Atomics::CompareExchange,
         Atomics::Subgroup,
-        Atomics::PerTile {
+        Atomics::Strips {
             compare_exchange: false,
         },
-        Atomics::PerTile {
+        Atomics::Strips {
             compare_exchange: true,
         },
     ];
