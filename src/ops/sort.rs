@@ -1,14 +1,20 @@
 //! Stable radix sort of u32 keys carrying u32 values
-//! (`shaders/ops/sort.wgsl`): the splat renderer's depth order and tile order.
+//! (`shaders/ops/sort.wgsl`, or `sort_strips.wgsl` for CPU adapters): the
+//! splat renderer's depth order and tile order.
 
 use bytemuck::{Pod, Zeroable};
 
 use super::scan::{ExclusiveScan, BLOCK};
 use super::{grid_1d, launch};
-use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
+use crate::gpu::{AdapterClass, GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/ops/sort.wgsl`.
 pub static SHADER: Shader = crate::shader!("ops/sort.wgsl");
+/// `shaders/ops/sort_strips.wgsl` (8 invocations per block, each a run of keys).
+pub static STRIPS: Shader = crate::shader!("ops/sort_strips.wgsl");
+
+/// Keys per block of `sort_strips.wgsl` (8 runs of 256).
+const STRIPS_BLOCK: usize = 2048;
 
 /// Bits per pass (the shader's `DIGITS` is 2^4).
 const DIGIT_BITS: u32 = 4;
@@ -24,6 +30,8 @@ struct SortParams {
 
 crate::kernel_entry!(static SORT_COUNT: SortParams = SHADER, "sort_count";);
 crate::kernel_entry!(static SORT_SCATTER: SortParams = SHADER, "sort_scatter";);
+crate::kernel_entry!(static SORT_COUNT_STRIPS: SortParams = STRIPS, "sort_count";);
+crate::kernel_entry!(static SORT_SCATTER_STRIPS: SortParams = STRIPS, "sort_scatter";);
 
 /// Sorts by the low `bits` bits of the keys (rounded up to whole 4-bit
 /// digits), keeping the input order of equal keys, so that sorting by depth
@@ -65,7 +73,14 @@ impl RadixSort {
         if n == 0 {
             return Ok((k.0, v.0));
         }
-        let blocks = n.div_ceil(BLOCK);
+        // On a CPU adapter each invocation takes a run of keys in turn
+        // (llvmpipe reads workgroup arrays lane by lane, and the GPU
+        // kernel's scan reads them 32 times per key): eight times faster.
+        let (block, count, scatter) = match ctx.kernel_class() {
+            AdapterClass::Cpu => (STRIPS_BLOCK, &SORT_COUNT_STRIPS, &SORT_SCATTER_STRIPS),
+            AdapterClass::Gpu => (BLOCK, &SORT_COUNT, &SORT_SCATTER),
+        };
+        let blocks = n.div_ceil(block);
         let counts = Tensor::uninit(ctx, &[16 * blocks])?;
         let groups = grid_1d(ctx, blocks, 1);
         let passes = self.bits.div_ceil(DIGIT_BITS);
@@ -81,11 +96,11 @@ impl RadixSort {
             } else {
                 (&k.0, &v.0)
             };
-            launch(ctx, &SORT_COUNT.kernel(), &p, &[src_k, &counts], groups)?;
+            launch(ctx, &count.kernel(), &p, &[src_k, &counts], groups)?;
             ExclusiveScan.forward(ctx, &counts, 16 * blocks)?;
             launch(
                 ctx,
-                &SORT_SCATTER.kernel(),
+                &scatter.kernel(),
                 &p,
                 &[src_k, &counts, src_v, &k.1, &v.1],
                 groups,

@@ -46,6 +46,9 @@ fn radix_sort_is_a_stable_sort() {
         (1, 32, u32::MAX, 2),
         (1000, 8, 200, 3),
         (1025, 12, 4095, 4),
+        // Past one block of the CPU layout (2048 keys, runs of 256).
+        (2049, 16, 9, 8),
+        (6_000, 4, 15, 9),
         (70_001, 32, 5000, 5), // many ties
         (100_000, 32, u32::MAX, 6),
         (4_200_000, 32, u32::MAX, 7), // over 4 M keys
