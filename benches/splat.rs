@@ -14,7 +14,7 @@ use splatting_tapir::geometry::{Camera, Pose};
 use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime, Tensor};
 use splatting_tapir::splat::loss::Target;
 use splatting_tapir::splat::train::{TrainConfig, Trainer};
-use splatting_tapir::splat::{Atomics, Forward, Rasterizer, RenderOptions, SplatCamera, Splats};
+use splatting_tapir::splat::{Atomics, Layout, Rasterizer, RenderOptions, SplatCamera, Splats};
 
 fn main() {
     let ctx = GpuContext::new(&ContextOptions::default()).expect("GPU context");
@@ -85,14 +85,14 @@ fn main() {
     }
 }
 
-/// The whole render once per forward layout, then the compositing backward
-/// alone (and the projection's backward after it) once per variant the
-/// adapter can run, on the same render and upstream gradient: the ratios
-/// between them measured in one run.
+/// The whole render once per layout, then the compositing backward alone
+/// (and the projection's backward after it) once per (layout, atomics)
+/// variant the adapter can run, on the same render and upstream gradient:
+/// the ratios between them measured in one run.
 fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camera: &SplatCamera) {
-    println!("| forward layout | render ms (mean of 3) |\n|---|---|");
-    for forward in [Forward::PerPixel, Forward::Strips] {
-        let r = Rasterizer { forward, ..*rast };
+    println!("| layout | render ms (mean of 3) |\n|---|---|");
+    for layout in [Layout::PerPixel, Layout::Strips] {
+        let r = Rasterizer { layout, ..*rast };
         let _ = r.render(ctx, splats, camera).expect("warm-up");
         ctx.sync().expect("sync");
         let t = Instant::now();
@@ -101,62 +101,54 @@ fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camer
         }
         ctx.sync().expect("sync");
         let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
-        let chosen = if forward == rast.forward {
+        let chosen = if layout == rast.layout {
             " (chosen)"
         } else {
             ""
         };
-        println!("| {forward:?}{chosen} | {ms:.0} |");
+        println!("| {layout:?}{chosen} | {ms:.0} |");
     }
     println!();
     let f = ctx.features();
-    let mut variants = vec![
-        Atomics::CompareExchange,
-        Atomics::Strips {
-            compare_exchange: !f.f32_atomics,
-        },
-    ];
+    let mut atomics = vec![Atomics::CompareExchange];
     if f.f32_atomics {
-        variants.push(Atomics::Native);
-    }
-    if f.subgroups && f.f32_atomics {
-        variants.push(Atomics::Subgroup);
+        atomics.push(Atomics::Native);
+        if f.subgroups {
+            atomics.push(Atomics::Subgroup);
+        }
     }
     let px = camera.size.pixels();
     let v: Vec<f32> = (0..px * 5)
         .map(|i| splatting_tapir::seeded::unit_f32(7, i as u64) - 0.5)
         .collect();
     let v = Tensor::from_slice(ctx, &v, &[px, 5]).expect("upstream gradient");
-    println!("| backward variant | ms (mean of 3) |\n|---|---|");
-    for atomics in variants {
-        // The forward layout the backward variant reads its render from.
-        let forward = match atomics {
-            Atomics::Strips { .. } => Forward::Strips,
-            _ => Forward::PerPixel,
-        };
-        let r = Rasterizer {
-            atomics,
-            forward,
-            ..*rast
-        };
-        let render = r.render(ctx, splats, camera).expect("render");
-        let _ = r
-            .backward(ctx, splats, camera, &render, &v)
-            .expect("warm-up");
-        ctx.sync().expect("sync");
-        let t = Instant::now();
-        for _ in 0..3 {
+    println!("| backward (layout, atomics) | ms (mean of 3) |\n|---|---|");
+    for layout in [Layout::PerPixel, Layout::Strips] {
+        for &atomics in &atomics {
+            let r = Rasterizer {
+                layout,
+                atomics,
+                ..*rast
+            };
+            let render = r.render(ctx, splats, camera).expect("render");
             let _ = r
                 .backward(ctx, splats, camera, &render, &v)
-                .expect("backward");
+                .expect("warm-up");
+            ctx.sync().expect("sync");
+            let t = Instant::now();
+            for _ in 0..3 {
+                let _ = r
+                    .backward(ctx, splats, camera, &render, &v)
+                    .expect("backward");
+            }
+            ctx.sync().expect("sync");
+            let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+            let chosen = if (layout, atomics) == (rast.layout, rast.atomics) {
+                " (chosen)"
+            } else {
+                ""
+            };
+            println!("| {layout:?}, {atomics:?}{chosen} | {ms:.0} |");
         }
-        ctx.sync().expect("sync");
-        let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
-        let chosen = if atomics == rast.atomics {
-            " (chosen)"
-        } else {
-            ""
-        };
-        println!("| {atomics:?}{chosen} | {ms:.0} |");
     }
 }

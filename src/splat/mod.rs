@@ -23,7 +23,7 @@ pub mod video;
 
 pub use camera::SplatCamera;
 pub use gpu::Splats;
-pub use rasterize::{Atomics, Forward, Rasterizer, Render};
+pub use rasterize::{Atomics, Layout, Rasterizer, Render};
 pub use splats::{sh_coeffs, HostSplats, MAX_SH_DEGREE, SH_C0};
 
 /// Tile side in pixels.

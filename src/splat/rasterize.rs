@@ -32,6 +32,9 @@ pub static BACKWARD_SUBGROUP: Shader = crate::shader!("splat/rasterize_backward_
 pub static BACKWARD_STRIPS: Shader = crate::shader!("splat/rasterize_backward_strips.wgsl");
 /// `shaders/splat/rasterize_backward_strips_cas.wgsl` (32 pixels per invocation, compare-and-swap).
 pub static BACKWARD_STRIPS_CAS: Shader = crate::shader!("splat/rasterize_backward_strips_cas.wgsl");
+/// `shaders/splat/rasterize_backward_strips_subgroup.wgsl` (32 pixels per invocation, subgroup sums).
+pub static BACKWARD_STRIPS_SUBGROUP: Shader =
+    crate::shader!("splat/rasterize_backward_strips_subgroup.wgsl");
 /// `shaders/splat/rasterize_backward_cas.wgsl` (compare-and-swap).
 pub static BACKWARD_CAS: Shader = crate::shader!("splat/rasterize_backward_cas.wgsl");
 
@@ -81,33 +84,27 @@ crate::kernel_entry!(static RASTERIZE_BACKWARD_CAS: RasterParams = BACKWARD_CAS,
 crate::kernel_entry!(static RASTERIZE_BACKWARD_SUBGROUP: RasterParams = BACKWARD_SUBGROUP, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_STRIPS: RasterParams = BACKWARD_STRIPS, "rasterize_backward";);
 crate::kernel_entry!(static RASTERIZE_BACKWARD_STRIPS_CAS: RasterParams = BACKWARD_STRIPS_CAS, "rasterize_backward";);
+crate::kernel_entry!(static RASTERIZE_BACKWARD_STRIPS_SUBGROUP: RasterParams = BACKWARD_STRIPS_SUBGROUP, "rasterize_backward";);
 
-/// How the forward pass lays a tile's pixels over invocations.
+/// How both passes lay a tile's pixels over invocations.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Forward {
+pub enum Layout {
     /// One pixel per invocation, each splat staged in workgroup memory
     /// (gsplat's and brush's layout: what a GPU runs well).
     PerPixel,
     /// Eight invocations per tile, 32 pixels each in registers, each splat
-    /// read once per invocation: llvmpipe turns every storage or workgroup
-    /// load in a loop into a scalar loop over its lanes.
+    /// read once per invocation and, backward, its gradient summed over the
+    /// invocation's pixels before it is added: llvmpipe turns every storage
+    /// or workgroup load in a loop into a scalar loop over its lanes.
     Strips,
 }
 
 /// How the backward pass adds gradients from many pixels into one splat.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Atomics {
-    /// The strips layout of [`Forward::Strips`]: each of a tile's 8
-    /// invocations sums a splat's gradient over its 32 pixels in registers,
-    /// then adds it with one `atomicAdd` on `atomic<f32>` per value (with
-    /// `compare_exchange`, a compare-and-swap add, for adapters without
-    /// SHADER_FLOAT32_ATOMIC).
-    Strips {
-        /// Compare-and-swap adds instead of f32 atomics.
-        compare_exchange: bool,
-    },
     /// Summed over each subgroup, then `atomicAdd` on `atomic<f32>` by one
-    /// lane (the adapter has subgroups and SHADER_FLOAT32_ATOMIC).
+    /// lane (the adapter has subgroups and SHADER_FLOAT32_ATOMIC): a pixel's
+    /// or, in the strips layout, an invocation's terms.
     Subgroup,
     /// `atomicAdd` on `atomic<f32>` per lane (SHADER_FLOAT32_ATOMIC).
     Native,
@@ -120,8 +117,8 @@ pub enum Atomics {
 pub struct Rasterizer {
     /// Constants of the renderer.
     pub options: RenderOptions,
-    /// The forward pass's layout.
-    pub forward: Forward,
+    /// The layout of both passes.
+    pub layout: Layout,
     /// How the backward pass sums gradients.
     pub atomics: Atomics,
 }
@@ -186,22 +183,23 @@ impl Rasterizer {
     pub fn new(ctx: &GpuContext, options: RenderOptions) -> Self {
         Self {
             options,
-            forward: match ctx.kernel_class() {
-                AdapterClass::Cpu => Forward::Strips,
-                AdapterClass::Gpu => Forward::PerPixel,
+            // On llvmpipe the strips layout is ten times faster in both
+            // passes (BENCHMARKS.md); on a GPU, where it would leave most
+            // lanes idle, it is unmeasured (none lent).
+            layout: match ctx.kernel_class() {
+                AdapterClass::Cpu => Layout::Strips,
+                AdapterClass::Gpu => Layout::PerPixel,
             },
             // Summing over subgroups first is what gsplat does on CUDA (a warp
-            // sum before each atomic). On llvmpipe the strips layout is ten
-            // times faster in both passes (BENCHMARKS.md); on a GPU, where it
-            // would leave most lanes idle, it is unmeasured (none lent).
+            // sum before each atomic). On llvmpipe, in the strips layout where
+            // each add already stands for 32 pixels, the subgroup sum gains
+            // nothing (1.37 s against 1.28 s, BENCHMARKS.md): CPU adapters add
+            // per invocation.
             atomics: match (
                 ctx.features().f32_atomics,
                 ctx.features().subgroups,
                 ctx.kernel_class(),
             ) {
-                (f32_atomics, _, AdapterClass::Cpu) => Atomics::Strips {
-                    compare_exchange: !f32_atomics,
-                },
                 (true, true, AdapterClass::Gpu) => Atomics::Subgroup,
                 (true, _, _) => Atomics::Native,
                 _ => Atomics::CompareExchange,
@@ -308,9 +306,9 @@ impl Rasterizer {
         } else {
             Tensor::uninit(ctx, &[1])?
         };
-        let kernel = match self.forward {
-            Forward::PerPixel => RASTERIZE_FORWARD.kernel(),
-            Forward::Strips => RASTERIZE_FORWARD_STRIPS.kernel(),
+        let kernel = match self.layout {
+            Layout::PerPixel => RASTERIZE_FORWARD.kernel(),
+            Layout::Strips => RASTERIZE_FORWARD_STRIPS.kernel(),
         };
         for (k, &window) in windows.iter().enumerate() {
             let rp = self.raster_params(camera, window, k == 0, k + 1 == windows.len());
@@ -374,19 +372,16 @@ impl Rasterizer {
         }
         let n = splats.len;
         let v_projected = Tensor::zeros(ctx, &[n.max(1), V_PROJECTED_STRIDE])?;
-        let (kernel, windows) = match self.atomics {
-            Atomics::Strips { compare_exchange } => {
-                let entry = if compare_exchange {
-                    &RASTERIZE_BACKWARD_STRIPS_CAS
-                } else {
-                    &RASTERIZE_BACKWARD_STRIPS
-                };
-                (entry.kernel(), render.windows.clone())
-            }
-            Atomics::Subgroup => (RASTERIZE_BACKWARD_SUBGROUP.kernel(), render.windows.clone()),
-            Atomics::Native => (RASTERIZE_BACKWARD.kernel(), render.windows.clone()),
-            Atomics::CompareExchange => (RASTERIZE_BACKWARD_CAS.kernel(), render.windows.clone()),
+        let entry = match (self.layout, self.atomics) {
+            (Layout::PerPixel, Atomics::Subgroup) => &RASTERIZE_BACKWARD_SUBGROUP,
+            (Layout::PerPixel, Atomics::Native) => &RASTERIZE_BACKWARD,
+            (Layout::PerPixel, Atomics::CompareExchange) => &RASTERIZE_BACKWARD_CAS,
+            (Layout::Strips, Atomics::Subgroup) => &RASTERIZE_BACKWARD_STRIPS_SUBGROUP,
+            (Layout::Strips, Atomics::Native) => &RASTERIZE_BACKWARD_STRIPS,
+            (Layout::Strips, Atomics::CompareExchange) => &RASTERIZE_BACKWARD_STRIPS_CAS,
         };
+        let kernel = entry.kernel();
+        let windows = &render.windows;
         let state = if windows.len() > 1 {
             Tensor::uninit(ctx, &[h * w, BACKWARD_STATE])?
         } else {

@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
 use splatting_tapir::splat::reference;
 use splatting_tapir::splat::{
-    Atomics, Forward, HostSplats, Rasterizer, RenderOptions, SplatCamera, Splats,
+    Atomics, HostSplats, Layout, Rasterizer, RenderOptions, SplatCamera, Splats,
 };
 
 use super::project::random_scene;
@@ -17,11 +17,11 @@ fn gpu_render(
     splats: &HostSplats,
     camera: &SplatCamera,
     options: RenderOptions,
-    forward: Forward,
+    layout: Layout,
 ) -> (Vec<f64>, Vec<f64>, Vec<f64>) {
     let gpu = Splats::upload(ctx(), splats).unwrap();
     let r = Rasterizer {
-        forward,
+        layout,
         ..Rasterizer::new(ctx(), options)
     }
     .render(ctx(), &gpu, camera)
@@ -39,9 +39,9 @@ fn gpu_render(
 #[test]
 fn render_matches_the_reference() {
     let cases = [(1, 200, [0.0; 3], false), (2, 600, [0.2, 0.5, 0.9], true)];
-    for ((seed, n, background, antialiased), forward) in cases
+    for ((seed, n, background, antialiased), layout) in cases
         .into_iter()
-        .flat_map(|c| [(c, Forward::PerPixel), (c, Forward::Strips)])
+        .flat_map(|c| [(c, Layout::PerPixel), (c, Layout::Strips)])
     {
         let (splats, camera) = random_scene(n, seed);
         let options = RenderOptions {
@@ -50,7 +50,7 @@ fn render_matches_the_reference() {
             ..RenderOptions::default()
         };
         let want = reference::render(&splats, &camera, &options);
-        let (rgb, depth, alpha) = gpu_render(&splats, &camera, options, forward);
+        let (rgb, depth, alpha) = gpu_render(&splats, &camera, options, layout);
         // f32 against f64: a pixel can take a splat right at a cut-off the
         // other way, so compare the error distribution, not only the worst.
         let err: Vec<f64> = rgb
@@ -63,18 +63,18 @@ fn render_matches_the_reference() {
         let p99 = sorted[sorted.len() * 99 / 100];
         assert!(
             p99 < 1e-4,
-            "{forward:?} seed {seed}: 99th percentile colour error {p99}"
+            "{layout:?} seed {seed}: 99th percentile colour error {p99}"
         );
         assert!(
             sorted[sorted.len() - 1] < 2e-2,
-            "{forward:?} seed {seed}: worst colour error {}",
+            "{layout:?} seed {seed}: worst colour error {}",
             sorted[sorted.len() - 1]
         );
         assert!(rel_max(&alpha, &want.alpha, 1.0) < 2e-2);
         let drawn: Vec<usize> = (0..alpha.len()).filter(|&i| want.alpha[i] > 0.5).collect();
         assert!(
             drawn.len() > 100,
-            "{forward:?} seed {seed}: the scene covers little"
+            "{layout:?} seed {seed}: the scene covers little"
         );
         let depth_err = drawn
             .iter()
@@ -82,7 +82,7 @@ fn render_matches_the_reference() {
             .fold(0.0, f64::max);
         assert!(
             depth_err < 1e-3,
-            "{forward:?} seed {seed}: depth error {depth_err}"
+            "{layout:?} seed {seed}: depth error {depth_err}"
         );
         // Not trivially black: a negative control against the background.
         let bg_err = rgb
@@ -105,12 +105,12 @@ fn an_empty_or_invisible_scene_renders_the_background() {
         background: [0.25, 0.5, 0.75],
         ..RenderOptions::default()
     };
-    for forward in [Forward::PerPixel, Forward::Strips] {
-        let (rgb, _, alpha) = gpu_render(&splats, &camera, options, forward);
+    for layout in [Layout::PerPixel, Layout::Strips] {
+        let (rgb, _, alpha) = gpu_render(&splats, &camera, options, layout);
         assert!(alpha.iter().all(|&a| a == 0.0));
         assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
         let empty = HostSplats::default();
-        let (rgb, _, _) = gpu_render(&empty, &camera, options, forward);
+        let (rgb, _, _) = gpu_render(&empty, &camera, options, layout);
         assert!(rgb.chunks(3).all(|c| c == [0.25, 0.5, 0.75]));
     }
 }
@@ -146,21 +146,16 @@ fn a_tile_list_longer_than_the_loop_budget_is_composited_in_windows() {
         ..RenderOptions::default()
     };
     let want = reference::render(&splats, &camera, &options);
-    for forward in [Forward::PerPixel, Forward::Strips] {
-        let (rgb, _, alpha) = gpu_render(&splats, &camera, options, forward);
+    for layout in [Layout::PerPixel, Layout::Strips] {
+        let (rgb, _, alpha) = gpu_render(&splats, &camera, options, layout);
         assert!(want.alpha.iter().all(|&a| a > 0.3), "the splats do add up");
-        assert!(
-            rel_max(&alpha, &want.alpha, 1.0) < 1e-3,
-            "{forward:?} alpha"
-        );
-        assert!(rel_max(&rgb, &want.rgb, 1.0) < 1e-3, "{forward:?} colour");
+        assert!(rel_max(&alpha, &want.alpha, 1.0) < 1e-3, "{layout:?} alpha");
+        assert!(rel_max(&rgb, &want.rgb, 1.0) < 1e-3, "{layout:?} colour");
     }
     // Both backward layouts over the same two windows, each its own code.
     let variants = [
-        Atomics::Native,
-        Atomics::Strips {
-            compare_exchange: false,
-        },
+        (Layout::PerPixel, Atomics::Native),
+        (Layout::Strips, Atomics::Native),
     ];
     let out = backward_of(&splats, &camera, options, &variants);
     let e = rel_max(&out[1], &out[0], 1e-6);
@@ -176,7 +171,7 @@ fn backward_of(
     splats: &HostSplats,
     camera: &SplatCamera,
     options: RenderOptions,
-    variants: &[Atomics],
+    variants: &[(Layout, Atomics)],
 ) -> Vec<Vec<f64>> {
     let gpu = Splats::upload(ctx(), splats).unwrap();
     let mut rng = rand::rngs::StdRng::seed_from_u64(32);
@@ -185,8 +180,9 @@ fn backward_of(
     let vt = Tensor::from_slice(ctx(), &v, &[px, 5]).unwrap();
     variants
         .iter()
-        .map(|&atomics| {
+        .map(|&(layout, atomics)| {
             let rast = Rasterizer {
+                layout,
                 atomics,
                 ..Rasterizer::new(ctx(), options)
             };
@@ -318,17 +314,12 @@ fn render_backward_matches_finite_differences() {
 #[test]
 fn every_backward_variant_gives_the_native_atomics_gradients() {
     let (splats, camera) = random_scene(150, 31);
-    let variants = [
-        Atomics::Native,
-        Atomics::CompareExchange,
-        Atomics::Subgroup,
-        Atomics::Strips {
-            compare_exchange: false,
-        },
-        Atomics::Strips {
-            compare_exchange: true,
-        },
-    ];
+    let variants: Vec<(Layout, Atomics)> = [Layout::PerPixel, Layout::Strips]
+        .into_iter()
+        .flat_map(|l| {
+            [Atomics::Native, Atomics::CompareExchange, Atomics::Subgroup].map(|a| (l, a))
+        })
+        .collect();
     let out = backward_of(&splats, &camera, RenderOptions::default(), &variants);
     // Same terms, summed in another order.
     for (k, o) in out.iter().enumerate().skip(1) {
