@@ -5,7 +5,7 @@
 
 use glam::{DMat3, DVec2, DVec3};
 
-use super::{triangulate, two_view, Builder, SfmError, View};
+use super::{homography, triangulate, two_view, Builder, SfmError, View};
 
 /// A candidate initial pair.
 struct Candidate {
@@ -65,7 +65,7 @@ impl Builder<'_> {
                 if fit.count < min_shared {
                     continue;
                 }
-                let h = two_view::homography_inliers(&a, &bb, &ransac);
+                let h = homography::homography_inliers(&a, &bb, &ransac);
                 if h as f64 > self.options.max_homography_ratio * fit.count as f64 {
                     deferred += 1;
                     continue;

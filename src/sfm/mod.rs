@@ -18,6 +18,7 @@
 //! median depth of the kept observations is 1 ([`SCALE_CONVENTION`]).
 //! Results are deterministic (seeded samples, ordered maps).
 
+pub mod homography;
 mod initial;
 pub mod linalg;
 pub mod pnp;
