@@ -5,36 +5,13 @@
 // input order. No workgroup waits on another (no decoupled look-back), so it
 // runs on software rasterizers that give no forward-progress guarantee.
 
+//#include "common/sort.wgsl"
+
 const WG: u32 = 256u;
 const PER_THREAD: u32 = 4u;
 const BLOCK: u32 = 1024u;
-const DIGITS: u32 = 16u;
-
-struct SortParams {
-    n: u32,
-    shift: u32,
-    blocks: u32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: SortParams;
-@group(0) @binding(1) var<storage, read> keys_in: array<u32>;
-@group(0) @binding(2) var<storage, read_write> counts: array<u32>;
-
-@group(0) @binding(3) var<storage, read> values_in: array<u32>;
-@group(0) @binding(4) var<storage, read_write> keys_out: array<u32>;
-@group(0) @binding(5) var<storage, read_write> values_out: array<u32>;
-
 var<workgroup> histogram: array<atomic<u32>, DIGITS>;
 var<workgroup> ranks: array<array<u32, WG>, DIGITS>;
-
-fn block_id(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return wid.x + wid.y * nwg.x;
-}
-
-fn digit(key: u32) -> u32 {
-    return (key >> p.shift) & (DIGITS - 1u);
-}
 
 // counts[d * blocks + b] = number of keys of block b with digit d.
 @compute @workgroup_size(WG)

@@ -9,26 +9,11 @@
 // over them (ops/scan.wgsl), then a stable scatter; a key's rank among its
 // block's equal digits counts the runs of the invocations before it.
 
+//#include "common/sort.wgsl"
+
 const LANES: u32 = 8u;
 const RUN: u32 = 256u;
 const BLOCK: u32 = 2048u;
-const DIGITS: u32 = 16u;
-
-struct SortParams {
-    n: u32,
-    shift: u32,
-    blocks: u32,
-    _pad: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: SortParams;
-@group(0) @binding(1) var<storage, read> keys_in: array<u32>;
-@group(0) @binding(2) var<storage, read_write> counts: array<u32>;
-
-@group(0) @binding(3) var<storage, read> values_in: array<u32>;
-@group(0) @binding(4) var<storage, read_write> keys_out: array<u32>;
-@group(0) @binding(5) var<storage, read_write> values_out: array<u32>;
-
 // Each invocation's 16 digit counts, four to a vector.
 var<workgroup> lane_counts: array<array<vec4<u32>, 4>, LANES>;
 
@@ -38,14 +23,6 @@ const D2: vec4<u32> = vec4<u32>(8u, 9u, 10u, 11u);
 const D3: vec4<u32> = vec4<u32>(12u, 13u, 14u, 15u);
 const ZERO: vec4<u32> = vec4<u32>(0u);
 const ONE: vec4<u32> = vec4<u32>(1u);
-
-fn block_id(wid: vec3<u32>, nwg: vec3<u32>) -> u32 {
-    return wid.x + wid.y * nwg.x;
-}
-
-fn digit(key: u32) -> u32 {
-    return (key >> p.shift) & (DIGITS - 1u);
-}
 
 // The run of invocation `lane` in `block`: [start, end).
 fn run_of(block: u32, lane: u32) -> vec2<u32> {

@@ -17,10 +17,10 @@
 // Long lists run window by window from the end, state carried in `state`.
 //#include "splat/common/projected.wgsl"
 //#include "splat/common/raster_params.wgsl"
+//#include "splat/common/strips.wgsl"
 
 // Floats of per-pixel state: T, rest rgb, rest depth.
 const STATE: u32 = 5u;
-const ROWS: u32 = 2u;
 
 @group(0) @binding(0) var<uniform> p: RasterParams;
 @group(0) @binding(1) var<storage, read> projected: array<f32>;
@@ -58,14 +58,6 @@ var<private> g_r: vec4<f32>;
 var<private> g_g: vec4<f32>;
 var<private> g_b: vec4<f32>;
 var<private> g_depth: vec4<f32>;
-
-fn pixel_x(origin: vec2<u32>, k: u32) -> vec4<u32> {
-    return vec4<u32>(origin.x + (k % 4u) * 4u) + vec4<u32>(0u, 1u, 2u, 3u);
-}
-
-fn pixel_y(origin: vec2<u32>, k: u32) -> u32 {
-    return origin.y + k / 4u;
-}
 
 fn begin_pixel(k: u32, c: u32, x: u32, y: u32) {
     let pix = y * p.width + x;
@@ -204,7 +196,7 @@ fn rasterize_backward(
     @builtin(workgroup_id) wid: vec3<u32>,
 ) {
     let tile = wid.x + wid.y * p.tiles_x;
-    let origin = vec2<u32>(wid.x * 16u, wid.y * 16u + lane * ROWS);
+    let origin = strip_origin(wid, lane);
     let range_start = tile_ranges[2u * tile];
     let range_end = tile_ranges[2u * tile + 1u];
     let lo = min(range_start + p.window_start, range_end);

@@ -13,10 +13,10 @@
 // src/splat/reference.rs::rasterize.
 //#include "splat/common/projected.wgsl"
 //#include "splat/common/raster_params.wgsl"
+//#include "splat/common/strips.wgsl"
 
 // Floats of per-pixel state: T, rgb, depth sum, weight sum, last (bits), done (bits).
 const STATE: u32 = 8u;
-const ROWS: u32 = 2u;
 
 @group(0) @binding(0) var<uniform> p: RasterParams;
 @group(0) @binding(1) var<storage, read> projected: array<f32>;
@@ -39,15 +39,6 @@ var<private> depth_sum: array<vec4<f32>, 8>;
 var<private> weight: array<vec4<f32>, 8>;
 var<private> last: array<vec4<u32>, 8>;
 var<private> done: array<vec4<bool>, 8>;
-
-// The pixel of quad k, component c, for the lane whose first row is y0.
-fn pixel_x(origin: vec2<u32>, k: u32) -> vec4<u32> {
-    return vec4<u32>(origin.x + (k % 4u) * 4u) + vec4<u32>(0u, 1u, 2u, 3u);
-}
-
-fn pixel_y(origin: vec2<u32>, k: u32) -> u32 {
-    return origin.y + k / 4u;
-}
 
 // One splat over the four pixels of quad k (front to back).
 fn composite(k: u32, origin: vec2<u32>, g: vec4<f32>, c: vec3<f32>, color: vec3<f32>, index: u32) {
@@ -172,7 +163,7 @@ fn rasterize_forward(
     @builtin(workgroup_id) wid: vec3<u32>,
 ) {
     let tile = wid.x + wid.y * p.tiles_x;
-    let origin = vec2<u32>(wid.x * 16u, wid.y * 16u + lane * ROWS);
+    let origin = strip_origin(wid, lane);
     let range_start = tile_ranges[2u * tile];
     let range_end = tile_ranges[2u * tile + 1u];
     let lo = min(range_start + p.window_start, range_end);
