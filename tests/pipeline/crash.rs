@@ -21,23 +21,10 @@ use splatting_tapir::seeded::unit_f32;
 /// Files (relative path → bytes) under `dir`, temporaries of atomic writes
 /// included: what a user would see there.
 fn files(dir: &Path) -> BTreeMap<String, Vec<u8>> {
-    fn walk(root: &Path, dir: &Path, out: &mut BTreeMap<String, Vec<u8>>) {
-        let Ok(entries) = std::fs::read_dir(dir) else {
-            return;
-        };
-        for e in entries.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(root, &p, out);
-            } else if let Ok(bytes) = std::fs::read(&p) {
-                let rel = p.strip_prefix(root).unwrap().to_string_lossy().into_owned();
-                out.insert(rel, bytes);
-            }
-        }
-    }
-    let mut out = BTreeMap::new();
-    walk(dir, dir, &mut out);
-    out
+    names(dir)
+        .into_iter()
+        .filter_map(|rel| std::fs::read(dir.join(&rel)).ok().map(|b| (rel, b)))
+        .collect()
 }
 
 /// Relative paths under `dir`, names only (cheap enough to poll).

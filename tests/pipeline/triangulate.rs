@@ -49,17 +49,20 @@ fn frames_alone_are_posed_by_triangulation() {
 
     // The frames alone, with the calibration: triangulation by default.
     let plain = dir.path().join("plain");
-    let (_, stderr) = run_bin(&[
-        data.join("rgb").to_str().unwrap(),
+    let intrinsics = intrinsics_arg(&data);
+    let rgb = data.join("rgb");
+    let args = [
+        rgb.to_str().unwrap(),
         "--out",
         plain.to_str().unwrap(),
         "--intrinsics",
-        &intrinsics_arg(&data),
+        &intrinsics,
         "--until",
         "poses",
         "--points",
         "400",
-    ]);
+    ];
+    let (_, stderr) = run_bin(&args);
     assert!(
         stderr.contains("depth: triangulated from the tracks"),
         "{stderr}"
@@ -70,17 +73,7 @@ fn frames_alone_are_posed_by_triangulation() {
         "{plain_ate} vs {ate}"
     );
     // A re-run reuses the reconstruction.
-    let (_, stderr) = run_bin(&[
-        data.join("rgb").to_str().unwrap(),
-        "--out",
-        plain.to_str().unwrap(),
-        "--intrinsics",
-        &intrinsics_arg(&data),
-        "--until",
-        "poses",
-        "--points",
-        "400",
-    ]);
+    let (_, stderr) = run_bin(&args);
     assert!(stderr.contains("triangulate: reused"), "{stderr}");
     assert!((ate_in_frame_order(&data, &plain, frames, 30.0) - plain_ate).abs() < 1e-12);
 }
