@@ -161,8 +161,9 @@ fn a_tile_list_longer_than_the_loop_budget_is_composited_in_windows() {
     let e = rel_max(&out[1], &out[0], 1e-6);
     let live = out[0].iter().filter(|&&x| x != 0.0).count();
     eprintln!("{live} gradient values; the strips backward against the per-pixel one: {e:.2e}");
-    // f32 rounding of ~70,000 divisions T / (1 - alpha) in each.
-    assert!(e < 1e-3, "the windowed backward passes differ by {e:.2e}");
+    // Measured 8.3e-7 (the same divisions T / (1 - alpha) in the same
+    // order, summed over 32 pixels before the atomics instead of one).
+    assert!(e < 5e-6, "the windowed backward passes differ by {e:.2e}");
     assert!(live > 70_000, "only {live} gradient values are not zero");
 }
 
@@ -325,7 +326,8 @@ fn every_backward_variant_gives_the_native_atomics_gradients() {
     for (k, o) in out.iter().enumerate().skip(1) {
         let e = rel_max(o, &out[0], 1e-6);
         eprintln!("{:?}: largest relative difference {e:.2e}", variants[k]);
-        assert!(e < 1e-4, "{:?} differs by {e:.2e}", variants[k]);
+        // Measured at most 5.3e-7 (summation order only).
+        assert!(e < 5e-6, "{:?} differs by {e:.2e}", variants[k]);
     }
     assert!(out[0].iter().any(|&x| x != 0.0));
 }
