@@ -109,8 +109,8 @@ fn run_in(
     let out = folder.path().to_path_buf();
     let mut report = RunReport::default();
     let t0 = Instant::now();
-    let inp = RunInput::open(input, &options.input, &OutputLayout::stage(&out, "frames"))?;
-    let camera = inp.camera;
+    let mut inp = RunInput::open(input, &options.input, &OutputLayout::stage(&out, "frames"))?;
+    let mut camera = inp.camera;
     let t = inp.len();
     report.frames = t;
     report.camera = Some(camera);
@@ -208,6 +208,17 @@ fn run_in(
     )?;
     report.reused.push(("depth", depth.reused));
     report.depth = depth.report.clone();
+    if let Some(refined) = depth.camera {
+        // The guessed intrinsics, refined where the depth was made: the
+        // depth is in this camera, so lifting, the exports and the splats
+        // must be too.
+        camera = refined;
+        inp.camera = refined;
+        report.camera = Some(refined);
+        if let Some(s) = report.sources.iter_mut().find(|s| s.0 == "intrinsics") {
+            s.1 = format!("guessed, focal length refined to {:.1} px", refined.fx);
+        }
+    }
     report
         .seconds
         .push(("depth", started.elapsed().as_secs_f64()));

@@ -11,6 +11,15 @@
 //! sensor depth the two agree and refinement changes little. XM and the
 //! SIM-Sync authors suggest the same local refinement after the global,
 //! certifiable solve.
+//!
+//! With guessed intrinsics ([`RefineOptions::refine_focal`]) one focal
+//! length shared by every frame is refined too, as COLMAP's mapper does for
+//! an unknown camera: a focal off by a fifth bends the whole trajectory
+//! (measured on a real phone video: 7° of rotation error against COLMAP).
+//! It enters as one scale `s` of every projection, `s (x/z, y/z)`, so the
+//! focal becomes `s · focal_px` and the observations' normalised points
+//! divide by `s`. In the reduced camera system it is one more row, dense
+//! against every camera.
 
 use std::collections::HashMap;
 
@@ -38,6 +47,9 @@ pub struct RefineOptions {
     /// The residual, in pixels, above which an observation is an outlier
     /// after a round.
     pub inlier_px: f64,
+    /// Refine one focal length shared by every frame (the intrinsics were
+    /// guessed); the result is [`RefineReport::focal_scale`].
+    pub refine_focal: bool,
 }
 
 impl Default for RefineOptions {
@@ -48,6 +60,7 @@ impl Default for RefineOptions {
             iterations: 20,
             rounds: 3,
             inlier_px: 2.0,
+            refine_focal: false,
         }
     }
 }
@@ -61,6 +74,11 @@ pub struct RefineReport {
     pub iterations: usize,
     /// Observations used in the first round and in the last.
     pub observations: (usize, usize),
+    /// The refined focal length over `focal_px` (1 unless
+    /// [`RefineOptions::refine_focal`]). The returned poses and points are
+    /// those of a camera with this focal: an observation's normalised point
+    /// `n` is `n / focal_scale` there.
+    pub focal_scale: f64,
 }
 
 /// One observation: frame slot, point slot, undistorted normalised image point.
@@ -73,7 +91,8 @@ struct Obs {
 /// Refines camera-to-world `poses` of the `frames` (indices into `obs`) and
 /// the world `points` (track id, position) on the reprojection error of the
 /// lifted observations `obs` (their direction only: `(x/z, y/z)`). The first
-/// frame stays fixed. Returns the refined poses and points.
+/// frame stays fixed. Returns the refined poses and points (for the
+/// refined focal, when it is refined).
 pub fn bundle_adjust(
     obs: &[FrameObservations],
     frames: &[usize],
@@ -109,16 +128,19 @@ pub fn bundle_adjust(
     let delta = options.huber_px / options.focal_px;
     let mut report = RefineReport {
         observations: (list.len(), list.len()),
+        focal_scale: 1.0,
         ..Default::default()
     };
-    let rms = |list: &[Obs], cams: &[(DMat3, DVec3)], xs: &[DVec3]| {
+    // In pixels of the focal the residual is measured with (`s · focal_px`).
+    let rms = |list: &[Obs], cams: &[(DMat3, DVec3)], xs: &[DVec3], s: f64| {
         let sq: f64 = list
             .iter()
-            .map(|o| residual(&cams[o.frame], xs[o.point], o.n).length_squared())
+            .map(|o| residual(&cams[o.frame], xs[o.point], o.n, s).length_squared())
             .sum();
         (sq / list.len().max(1) as f64).sqrt() * options.focal_px
     };
-    let start = rms(&list, &cams, &xs);
+    let mut s = 1.0;
+    let start = rms(&list, &cams, &xs, s);
     report.rms_px = (start, start);
     if cams.len() < 2 || list.is_empty() {
         return (poses.to_vec(), xs, report);
@@ -126,14 +148,16 @@ pub fn bundle_adjust(
     for round in 0..options.rounds.max(1) {
         if round > 0 {
             let limit = options.inlier_px / options.focal_px;
-            list.retain(|o| residual(&cams[o.frame], xs[o.point], o.n).length() <= limit);
+            list.retain(|o| residual(&cams[o.frame], xs[o.point], o.n, s).length() <= limit);
             keep_constrained(&mut list, points.len());
         }
+        let focal = options.refine_focal.then_some(&mut s);
         report.iterations +=
-            levenberg_marquardt(&list, &mut cams, &mut xs, delta, options.iterations);
+            levenberg_marquardt(&list, &mut cams, &mut xs, focal, delta, options.iterations);
     }
     report.observations.1 = list.len();
-    report.rms_px.1 = rms(&list, &cams, &xs);
+    report.rms_px.1 = rms(&list, &cams, &xs, s);
+    report.focal_scale = s;
     let refined = cams
         .iter()
         .map(|(r, t)| Pose {
@@ -144,19 +168,20 @@ pub fn bundle_adjust(
     (refined, xs, report)
 }
 
-/// Levenberg-Marquardt on `list` from `cams`, `xs` (updated in place);
-/// returns the iterations run.
+/// Levenberg-Marquardt on `list` from `cams`, `xs` and, when given, the
+/// focal scale (updated in place); returns the iterations run.
 fn levenberg_marquardt(
     list: &[Obs],
     cams: &mut Vec<(DMat3, DVec3)>,
     xs: &mut Vec<DVec3>,
+    mut focal: Option<&mut f64>,
     delta: f64,
     iterations: usize,
 ) -> usize {
-    let cost = |cams: &[(DMat3, DVec3)], xs: &[DVec3]| -> f64 {
+    let cost = |cams: &[(DMat3, DVec3)], xs: &[DVec3], s: f64| -> f64 {
         let mut c = 0.0;
         for o in list {
-            let e = residual(&cams[o.frame], xs[o.point], o.n).length();
+            let e = residual(&cams[o.frame], xs[o.point], o.n, s).length();
             c += if e <= delta {
                 0.5 * e * e
             } else {
@@ -165,7 +190,8 @@ fn levenberg_marquardt(
         }
         c
     };
-    let mut current = cost(cams, xs);
+    let mut s = focal.as_deref().copied().unwrap_or(1.0);
+    let mut current = cost(cams, xs, s);
     let nc = cams.len();
     // Observations grouped by point, for the Schur complement.
     let mut by_point: Vec<Vec<usize>> = vec![Vec::new(); xs.len()];
@@ -174,10 +200,10 @@ fn levenberg_marquardt(
     }
     let mut lambda = 1e-4;
     for it in 0..iterations {
-        let sys = normal_equations(list, cams, xs, nc, delta);
+        let sys = normal_equations(list, cams, xs, s, focal.is_some(), nc, delta);
         let mut improved = false;
         while lambda < 1e8 {
-            let Some((dc, dx)) = solve(&sys, list, &by_point, nc, lambda) else {
+            let Some((dc, dx, ds)) = solve(&sys, list, &by_point, nc, lambda) else {
                 lambda *= 10.0;
                 continue;
             };
@@ -190,11 +216,22 @@ fn levenberg_marquardt(
                 })
                 .collect();
             let new_xs: Vec<DVec3> = xs.iter().zip(&dx).map(|(x, d)| *x + *d).collect();
-            let c = cost(&new_cams, &new_xs);
+            let new_s = s + ds;
+            // A focal scale at or below zero is a step through the singular
+            // camera, never a better fit.
+            if new_s <= 0.0 {
+                lambda *= 4.0;
+                continue;
+            }
+            let c = cost(&new_cams, &new_xs, new_s);
             if c < current {
                 let gain = (current - c) / current.max(1e-300);
                 *cams = new_cams;
                 *xs = new_xs;
+                s = new_s;
+                if let Some(f) = focal.as_deref_mut() {
+                    *f = s;
+                }
                 current = c;
                 lambda = (lambda / 3.0).max(1e-9);
                 improved = gain > 1e-7;
@@ -217,32 +254,46 @@ fn keep_constrained(list: &mut Vec<Obs>, points: usize) {
     list.retain(|o| seen[o.point] >= 2);
 }
 
-/// Projection residual (predicted − observed) of `x` in camera `cam`.
-fn residual(cam: &(DMat3, DVec3), x: DVec3, n: DVec2) -> DVec2 {
+/// Projection residual (predicted − observed) of `x` in camera `cam`,
+/// the projection scaled by the focal scale `s`.
+fn residual(cam: &(DMat3, DVec3), x: DVec3, n: DVec2, s: f64) -> DVec2 {
     let p = cam.0 * x + cam.1;
     if p.z <= 1e-9 {
         return DVec2::splat(1.0);
     }
-    DVec2::new(p.x / p.z, p.y / p.z) - n
+    DVec2::new(p.x / p.z, p.y / p.z) * s - n
 }
 
 type M6 = [[f64; 6]; 6];
 type M63 = [[f64; 3]; 6];
 
 /// The Gauss-Newton system's blocks: per camera `U` and `g_c`, per point
-/// `V` and `g_p`, per observation `W = J_cᵀ w J_p`.
+/// `V` and `g_p`, per observation `W = J_cᵀ w J_p`; with the focal scale
+/// refined, its own `U_ff`, `g_f`, its coupling to each camera `U_cf` and
+/// to each point `W_fp`.
 struct System {
     u: Vec<M6>,
     gc: Vec<[f64; 6]>,
     v: Vec<DMat3>,
     gp: Vec<DVec3>,
     w: Vec<M63>,
+    focal: Option<FocalBlocks>,
+}
+
+/// The focal scale's rows of the Gauss-Newton system.
+struct FocalBlocks {
+    uff: f64,
+    gf: f64,
+    ucf: Vec<[f64; 6]>,
+    wf: Vec<DVec3>,
 }
 
 fn normal_equations(
     list: &[Obs],
     cams: &[(DMat3, DVec3)],
     xs: &[DVec3],
+    scale: f64,
+    refine_focal: bool,
     nc: usize,
     delta: f64,
 ) -> System {
@@ -252,6 +303,12 @@ fn normal_equations(
         v: vec![DMat3::ZERO; xs.len()],
         gp: vec![DVec3::ZERO; xs.len()],
         w: Vec::with_capacity(list.len()),
+        focal: refine_focal.then(|| FocalBlocks {
+            uff: 0.0,
+            gf: 0.0,
+            ucf: vec![[0.0; 6]; nc],
+            wf: vec![DVec3::ZERO; xs.len()],
+        }),
     };
     for o in list {
         let cam = &cams[o.frame];
@@ -260,14 +317,15 @@ fn normal_equations(
             s.w.push([[0.0; 3]; 6]);
             continue;
         }
-        let r = DVec2::new(p.x / p.z, p.y / p.z) - o.n;
+        let proj = DVec2::new(p.x / p.z, p.y / p.z);
+        let r = proj * scale - o.n;
         let e = r.length();
         let wt = if e <= delta { 1.0 } else { delta / e };
-        let iz = 1.0 / p.z;
-        // d(proj)/d(p_c), 2 x 3.
+        let iz = scale / p.z;
+        // d(s proj)/d(p_c), 2 x 3.
         let jp = [
-            DVec3::new(iz, 0.0, -p.x * iz * iz),
-            DVec3::new(0.0, iz, -p.y * iz * iz),
+            DVec3::new(iz, 0.0, -p.x * iz / p.z),
+            DVec3::new(0.0, iz, -p.y * iz / p.z),
         ];
         // Camera: p_c' = exp(ω) p_c + δt, so d p_c = -[p_c]x ω + δt.
         // Row i of J_c: (jp_i · (-[p]x) , jp_i) = ((p × jp_i), jp_i).
@@ -295,14 +353,24 @@ fn normal_equations(
             s.v[o.point] +=
                 DMat3::from_cols(jx[i] * jx[i].x, jx[i] * jx[i].y, jx[i] * jx[i].z) * wt;
             s.gp[o.point] -= jx[i] * (wt * rv[i]);
+            // d(s proj)/ds is the projection itself.
+            if let Some(fb) = &mut s.focal {
+                let js = [proj.x, proj.y][i];
+                fb.uff += wt * js * js;
+                fb.gf -= wt * js * rv[i];
+                for (u, j) in fb.ucf[o.frame].iter_mut().zip(jc[i]) {
+                    *u += wt * j * js;
+                }
+                fb.wf[o.point] += jx[i] * (wt * js);
+            }
         }
         s.w.push(wblock);
     }
     s
 }
 
-/// A step: per camera (ω, δt), per point δX.
-type Step = (Vec<[DVec3; 2]>, Vec<DVec3>);
+/// A step: per camera (ω, δt), per point δX, the focal scale's.
+type Step = (Vec<[DVec3; 2]>, Vec<DVec3>, f64);
 
 /// The damped reduced camera system solved (camera 0 fixed), then the
 /// points back-substituted; `None` where it is not positive definite.
@@ -330,11 +398,22 @@ fn solve(
     // block only where the two frames see a common point, so S is sparse
     // (banded for a video: tracks live within a chunk of frames) and a
     // sparse Cholesky keeps long videos linear rather than cubic in frames.
-    let dim = 6 * (nc - 1);
+    let cams = 6 * (nc - 1);
+    // The focal scale, when refined, is the last unknown.
+    let dim = cams + usize::from(s.focal.is_some());
     // SipHash took a seventh of a long bundle adjustment here; the keys are
     // small integers, so the Fx hash is enough.
     let mut blocks: rustc_hash::FxHashMap<(usize, usize), M6> = Default::default();
     let mut rhs = Mat::<f64>::zeros(dim, 1);
+    // The focal row: S_ff and S_fc (per camera 1..), before and after the
+    // points are eliminated.
+    let mut sff = 0.0;
+    let mut sfc = vec![[0.0; 6]; nc];
+    if let Some(fb) = &s.focal {
+        sff = fb.uff * (1.0 + lambda) + 1e-12;
+        rhs[(cams, 0)] = fb.gf;
+        sfc.clone_from(&fb.ucf);
+    }
     for k in 1..nc {
         let mut b = s.u[k];
         for (i, row) in b.iter_mut().enumerate() {
@@ -352,10 +431,21 @@ fn solve(
     for (p, members) in by_point.iter().enumerate() {
         // W_kp V⁻¹ for each observation of p.
         let wv: Vec<M63> = members.iter().map(|&i| mul63(&s.w[i], vinv[p])).collect();
+        // V⁻¹ W_fpᵀ: the focal's coupling through this point.
+        let vwf = s.focal.as_ref().map(|fb| vinv[p] * fb.wf[p]);
+        if let (Some(fb), Some(vwf)) = (&s.focal, vwf) {
+            sff -= fb.wf[p].dot(vwf);
+            rhs[(cams, 0)] -= vwf.dot(s.gp[p]);
+        }
         for (ai, &i) in members.iter().enumerate() {
             let k = list[i].frame;
             if k == 0 {
                 continue;
+            }
+            if let Some(vwf) = vwf {
+                for (r, v) in sfc[k].iter_mut().enumerate() {
+                    *v -= DVec3::from_array(s.w[i][r]).dot(vwf);
+                }
             }
             let gp = s.gp[p].to_array();
             for r in 0..6 {
@@ -388,6 +478,14 @@ fn solve(
             }
         }
     }
+    if s.focal.is_some() {
+        for (k, row) in sfc.iter().enumerate().skip(1) {
+            for (r, &v) in row.iter().enumerate() {
+                triplets.push(Triplet::new(cams, 6 * (k - 1) + r, v));
+            }
+        }
+        triplets.push(Triplet::new(cams, cams, sff));
+    }
     let a = SparseColMat::<usize, f64>::try_new_from_triplets(dim, dim, &triplets).ok()?;
     let llt = a.sp_cholesky(Side::Lower).ok()?;
     let d = llt.solve(&rhs);
@@ -402,9 +500,13 @@ fn solve(
             DVec3::new(d[(o + 3, 0)], d[(o + 4, 0)], d[(o + 5, 0)]),
         ];
     }
+    let ds = if s.focal.is_some() { d[(cams, 0)] } else { 0.0 };
     let mut dx = vec![DVec3::ZERO; np];
     for (p, members) in by_point.iter().enumerate() {
         let mut g = s.gp[p];
+        if let Some(fb) = &s.focal {
+            g -= fb.wf[p] * ds;
+        }
         for &i in members {
             let step = dc[list[i].frame];
             let dcv = [
@@ -417,5 +519,5 @@ fn solve(
         }
         dx[p] = vinv[p] * g;
     }
-    Some((dc, dx))
+    Some((dc, dx, ds))
 }

@@ -12,7 +12,12 @@
 //!   (angle, cheirality and reprojection checks); retry frames that failed
 //!   once more points exist;
 //! - bundle-adjust globally each time the model has grown by a quarter,
-//!   and at the end; drop observations that reproject badly after each.
+//!   and at the end; drop observations that reproject badly after each;
+//! - with guessed intrinsics ([`SfmOptions::refine_focal`]), refine one
+//!   shared focal length in each bundle adjustment once three frames are
+//!   registered (two views leave it nearly free), as COLMAP does for an
+//!   unknown camera: the observations are normalised again with it, so
+//!   PnP and triangulation after it use the refined camera.
 //!
 //! The scale is free without metric depth: the convention is that the
 //! median depth of the kept observations is 1 ([`SCALE_CONVENTION`]).
@@ -102,6 +107,10 @@ pub struct SfmOptions {
     pub ba_growth: f64,
     /// Seed of every RANSAC.
     pub seed: u64,
+    /// Refine the focal length (shared by every frame, the principal point
+    /// kept) in bundle adjustment: the camera's intrinsics were guessed.
+    /// Only for a camera without distortion (a guess has none).
+    pub refine_focal: bool,
 }
 
 impl Default for SfmOptions {
@@ -114,6 +123,7 @@ impl Default for SfmOptions {
             ransac_iterations: 1000,
             ba_growth: 1.25,
             seed: 0,
+            refine_focal: false,
         }
     }
 }
@@ -144,6 +154,11 @@ pub struct SfmReport {
     pub rms_px: f64,
     /// Global bundle adjustments run.
     pub bundle_adjustments: usize,
+    /// The focal length of the reconstruction in pixels (`fx`; `fy` scaled
+    /// alike): the camera's, or the refined one.
+    pub focal_px: f64,
+    /// Whether [`SfmReport::focal_px`] was refined from the camera's.
+    pub focal_refined: bool,
 }
 
 /// A reconstruction: per frame its pose (`None`: not registered), per
@@ -198,7 +213,13 @@ struct Builder<'a> {
     outliers: HashSet<(usize, u32)>,
     /// Registration order (the first is bundle adjustment's fixed frame).
     order: Vec<usize>,
+    /// The mean of `fx` and `fy` the observations are normalised with.
     focal: f64,
+    /// `fx` of the camera the observations are normalised with over the
+    /// given camera's (1 until a refinement).
+    focal_scale: f64,
+    /// [`SfmOptions::refine_focal`] for a camera without distortion.
+    refine_focal: bool,
     options: &'a SfmOptions,
     bundle_adjustments: usize,
 }
@@ -232,6 +253,8 @@ pub fn reconstruct(
         outliers: HashSet::default(),
         order: Vec::new(),
         focal: 0.5 * (camera.fx + camera.fy),
+        focal_scale: 1.0,
+        refine_focal: options.refine_focal && camera.distortion.is_none(),
         options,
         bundle_adjustments: 0,
     };
@@ -266,7 +289,9 @@ pub fn reconstruct(
     b.retriangulate();
     b.bundle_adjust(true);
     b.normalise_scale();
-    let report = b.report((i, j));
+    let mut report = b.report((i, j));
+    report.focal_px = camera.fx * b.focal_scale;
+    report.focal_refined = b.refine_focal;
     log(&format!(
         "triangulate: {} of {t} frames registered, {} points, reprojection RMS {:.3} px over {} \
          observations, {} bundle adjustments",
@@ -418,7 +443,7 @@ impl Builder<'_> {
             .enumerate()
             .filter_map(|(k, p)| p.map(|p| (k as u32, p)))
             .collect();
-        let (poses, xs, _) = bundle_adjust(
+        let (poses, xs, refined) = bundle_adjust(
             &obs,
             &self.order,
             &poses,
@@ -428,9 +453,13 @@ impl Builder<'_> {
                 inlier_px: self.options.max_error_px,
                 rounds: if full { 2 } else { 1 },
                 iterations: if full { 20 } else { 4 },
+                refine_focal: self.refine_focal && self.order.len() >= 3,
                 ..RefineOptions::default()
             },
         );
+        if refined.focal_scale != 1.0 {
+            self.rescale_focal(refined.focal_scale);
+        }
         for (k, &f) in self.order.iter().enumerate() {
             self.views[f] = Some(View::of(&poses[k]));
         }
@@ -438,6 +467,20 @@ impl Builder<'_> {
             self.points[track as usize] = Some(x);
         }
         self.filter();
+    }
+
+    /// The camera's focal multiplied by `s`: every normalised observation
+    /// divides by it (the principal point stays, and the guessed camera has
+    /// no distortion, so normalising is linear).
+    fn rescale_focal(&mut self, s: f64) {
+        for list in &mut self.frames {
+            list.iter_mut().for_each(|o| o.1 /= s);
+        }
+        for list in &mut self.tracks {
+            list.iter_mut().for_each(|o| o.1 /= s);
+        }
+        self.focal *= s;
+        self.focal_scale *= s;
     }
 
     /// Marks observations that reproject beyond the bound (or behind the
@@ -516,6 +559,7 @@ impl Builder<'_> {
             observations: count,
             rms_px: (sq / count.max(1) as f64).sqrt() * self.focal,
             bundle_adjustments: self.bundle_adjustments,
+            ..SfmReport::default()
         }
     }
 }

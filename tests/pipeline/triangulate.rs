@@ -4,6 +4,8 @@
 //! SIM-Sync and bundle-adjusts as with any depth.
 
 use super::run::{ate_in_frame_order, intrinsics_arg, read_report, run_bin};
+use splatting_tapir::datasets::TumDataset;
+use splatting_tapir::geometry::Camera;
 use splatting_tapir::sfm::SCALE_CONVENTION;
 
 /// A TUM folder with its depth withheld (`--depth triangulate`): every
@@ -76,4 +78,50 @@ fn frames_alone_are_posed_by_triangulation() {
     let (_, stderr) = run_bin(&args);
     assert!(stderr.contains("triangulate: reused"), "{stderr}");
     assert!((ate_in_frame_order(&data, &plain, frames, 30.0) - plain_ate).abs() < 1e-12);
+
+    // The frames alone, with nothing known of the lens: the guessed focal
+    // length is refined by the bundle adjustments and every later stage
+    // uses the refined camera (the report's, the exported model's).
+    let guessed = dir.path().join("guessed");
+    let args = [
+        rgb.to_str().unwrap(),
+        "--out",
+        guessed.to_str().unwrap(),
+        "--until",
+        "poses",
+        "--points",
+        "400",
+    ];
+    let (_, stderr) = run_bin(&args);
+    let report = read_report(&guessed);
+    let truth = TumDataset::open(&data).unwrap().camera.fx;
+    let guess = Camera::guess(160, 120).fx;
+    let focal = report["depth"]["focal_px"].as_f64().unwrap();
+    eprintln!("{stderr}\nfocal: truth {truth}, guess {guess}, refined {focal}");
+    assert!(stderr.contains("focal length refined"), "{stderr}");
+    assert_eq!(report["depth"]["focal_refined"], true, "{report}");
+    assert!((guess / truth - 1.0).abs() > 0.1, "the guess is the truth");
+    // Measured (2026-12-23): the refined focal 2.1 % from the truth (the
+    // guess 46 % off; 262 points at 160x120), ATE 0.33 % of the path (0.32 %
+    // with the true focal); the bounds are about 3x.
+    assert!(
+        (focal / truth - 1.0).abs() < 0.06,
+        "focal {focal}, truth {truth}"
+    );
+    assert!(
+        (report["camera"]["fx"].as_f64().unwrap() - focal).abs() < 1e-9,
+        "{report}"
+    );
+    let guessed_ate = ate_in_frame_order(&data, &guessed, frames, 30.0);
+    eprintln!("ATE with the guessed focal: {guessed_ate} %");
+    assert!(
+        guessed_ate < 1.0,
+        "ATE {guessed_ate} % with a guessed focal"
+    );
+    let cameras = std::fs::read_to_string(guessed.join("sparse/0/cameras.txt")).unwrap();
+    assert!(cameras.contains(&format!(" {focal} ")), "{cameras}");
+    // Re-run: the refined camera comes back from the stage's cache.
+    let (_, stderr) = run_bin(&args);
+    assert!(stderr.contains("triangulate: reused"), "{stderr}");
+    assert_eq!(read_report(&guessed)["camera"], report["camera"]);
 }

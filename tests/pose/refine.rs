@@ -115,3 +115,82 @@ fn bundle_adjustment_recovers_a_long_banded_video() {
         assert!(dt < 1e-7, "frame {i}: position off by {dt}");
     }
 }
+
+/// An unknown camera: observations normalised with a focal length a
+/// quarter too long (a guess), cameras on a 60° arc around the points (the
+/// rotation makes the focal observable; parallel axes would not). With
+/// `refine_focal` the shared focal comes back exactly and the points fit;
+/// without it the wrong focal stays in the residual.
+#[test]
+fn bundle_adjustment_refines_a_guessed_focal_length() {
+    let mut rng = StdRng::seed_from_u64(11);
+    let frames = 30;
+    let guess_over_truth = 1.25;
+    let truth: Vec<Pose> = (0..frames)
+        .map(|i| {
+            let a = (i as f64 / (frames - 1) as f64 - 0.5) * 60f64.to_radians();
+            // Looking at the origin from 4 m, turning about y.
+            let rotation = DMat3::from_rotation_y(a + std::f64::consts::PI);
+            Pose {
+                rotation,
+                translation: DVec3::new(4.0 * a.sin(), 0.1 * (i as f64).cos(), 4.0 * a.cos()),
+            }
+        })
+        .collect();
+    let mut obs: Vec<FrameObservations> = (0..frames)
+        .map(|_| FrameObservations {
+            points: Vec::new(),
+            tracks: Vec::new(),
+            weights: None,
+        })
+        .collect();
+    let mut points = Vec::new();
+    for k in 0..600u32 {
+        let x = DVec3::new(
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+            rng.random_range(-1.0..1.0),
+        );
+        points.push((k, x));
+        for (f, pose) in truth.iter().enumerate() {
+            let p = pose.rotation.transpose() * (x - pose.translation);
+            assert!(p.z > 1.0, "point {k} behind frame {f}");
+            // What a guessed focal makes of the pixel: n = (u - c) / f_guess.
+            let n = p / p.z / guess_over_truth;
+            obs[f].points.push(n.truncate().extend(1.0));
+            obs[f].tracks.push(k);
+        }
+    }
+    let all: Vec<usize> = (0..frames).collect();
+    let options = RefineOptions {
+        focal_px: 800.0,
+        huber_px: 100.0,
+        iterations: 60,
+        rounds: 1,
+        refine_focal: true,
+        ..RefineOptions::default()
+    };
+    let (_, _, refined) = bundle_adjust(&obs, &all, &truth, &points, &options);
+    let (_, _, fixed) = bundle_adjust(
+        &obs,
+        &all,
+        &truth,
+        &points,
+        &RefineOptions {
+            refine_focal: false,
+            ..options
+        },
+    );
+    eprintln!("refined {refined:?}\nfixed {fixed:?}");
+    assert!(
+        (refined.focal_scale * guess_over_truth - 1.0).abs() < 1e-6,
+        "focal scale {} (truth {})",
+        refined.focal_scale,
+        1.0 / guess_over_truth
+    );
+    assert!(refined.rms_px.1 < 1e-4, "{:?}", refined.rms_px);
+    assert_eq!(fixed.focal_scale, 1.0);
+    // The poses and points absorb most of the wrong focal, not all of it
+    // (measured 0.78 px left, from 33.8): what the refinement has to go on.
+    assert!(fixed.rms_px.1 > 0.3, "{:?}", fixed.rms_px);
+}

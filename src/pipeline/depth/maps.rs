@@ -65,6 +65,7 @@ impl DepthSource for SensorDepth {
             max_depth: 10.0,
             reused: true,
             report: None,
+            camera: None,
         })
     }
 }

@@ -27,7 +27,7 @@ use triangulate::TriangulatedDepth;
 use super::input::RunInput;
 use super::PipelineError;
 use crate::geometry::depth::DepthUnit;
-use crate::geometry::DepthMap;
+use crate::geometry::{Camera, DepthMap};
 use crate::gpu::GpuContext;
 pub use crate::lift::FrameDepth;
 use crate::track::points::VisibleTracks;
@@ -196,6 +196,10 @@ pub struct DepthStageOutput {
     pub reused: bool,
     /// What the source reports for `report.json` (a triangulation's summary).
     pub report: Option<serde_json::Value>,
+    /// The camera the depth is in when the source refined the guessed
+    /// intrinsics (a triangulation's focal length); every later stage
+    /// uses it instead of the input's.
+    pub camera: Option<Camera>,
 }
 
 impl DepthStageOutput {
@@ -238,6 +242,7 @@ impl DepthStageOutput {
         max_depth: f64,
         reused: bool,
         report: Option<serde_json::Value>,
+        camera: Option<Camera>,
     ) -> Self {
         DepthStageOutput {
             maps: Maps::Observations(observations),
@@ -245,6 +250,7 @@ impl DepthStageOutput {
             max_depth,
             reused,
             report,
+            camera,
         }
     }
 
@@ -345,6 +351,7 @@ fn finish(files: Vec<MapFile>, relative: bool, max_depth: f64, reused: bool) -> 
         max_depth: if relative { 10.0 } else { max_depth },
         reused,
         report: None,
+        camera: None,
     }
 }
 

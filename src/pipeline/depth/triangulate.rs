@@ -2,13 +2,15 @@
 //! Depth-Anything's weights: structure from motion on the tracks
 //! ([`crate::sfm`]), each registered frame's depth at its kept
 //! observations. Lifting, SIM-Sync with its certificate and the final
-//! bundle adjustment then run on it as on any depth. Cached in the stage
-//! folder (`triangulated.npy`, `triangulated.json`), keyed by the tracks,
-//! the camera and the options.
+//! bundle adjustment then run on it as on any depth. With guessed
+//! intrinsics the focal length is refined on the way and every later stage
+//! uses the refined camera. Cached in the stage folder (`triangulated.npy`,
+//! `triangulated.json`), keyed by the tracks, the camera and the options.
 
 use std::path::Path;
 
 use super::{DepthInputs, DepthSource, DepthStageOutput};
+use crate::geometry::Camera;
 use crate::gpu::GpuContext;
 use crate::pipeline::{PipelineError, StageCache};
 use crate::seeded::fnv1a_bytes;
@@ -63,7 +65,10 @@ impl DepthSource for TriangulatedDepth {
         log: &mut dyn FnMut(&str),
     ) -> Result<DepthStageOutput, PipelineError> {
         let (tracks, camera) = (from.tracks, &from.input.camera);
-        let o = &self.options;
+        let o = &SfmOptions {
+            refine_focal: self.options.refine_focal || from.input.intrinsics_from == "guessed",
+            ..self.options
+        };
         let key = serde_json::json!({
             "tracks_fnv1a": tracks_hash(tracks),
             "camera": [camera.width, camera.height, camera.fx, camera.fy, camera.cx, camera.cy,
@@ -72,20 +77,36 @@ impl DepthSource for TriangulatedDepth {
             "max_error_px": o.max_error_px, "min_angle_deg": o.min_angle_deg,
             "min_inliers": o.min_inliers, "homography": o.max_homography_ratio,
             "ransac": o.ransac_iterations, "ba_growth": o.ba_growth, "seed": o.seed,
-            "version": 1,
+            "refine_focal": o.refine_focal, "version": 2,
         });
         let mut cache = StageCache::open(dir, "depth", &key).map_err(err)?;
         let t = tracks.frames.len();
-        if let Some(depths) = cache.read(DEPTHS).and_then(|b| decode(&b, tracks).ok()) {
-            let report = cache
-                .read(REPORT)
-                .and_then(|b| serde_json::from_slice(&b).ok());
+        let reused = cache.read(DEPTHS).and_then(|b| decode(&b, tracks).ok());
+        let report: Option<serde_json::Value> = cache
+            .read(REPORT)
+            .and_then(|b| serde_json::from_slice(&b).ok());
+        // The refined focal is part of the result: without it the depths
+        // are in a camera the later stages would not know.
+        let focal = report.as_ref().and_then(|r| r["focal_px"].as_f64());
+        if let (Some(depths), Some(focal)) = (reused, focal) {
             log("triangulate: reused the stage's reconstruction");
+            let refined = o.refine_focal.then(|| refined(camera, focal));
             return Ok(DepthStageOutput::at_observations(
-                depths, MAX_DEPTH, true, report,
+                depths, MAX_DEPTH, true, report, refined,
             ));
         }
         let sfm = reconstruct(tracks, camera, o, log).map_err(err)?;
+        if sfm.report.focal_refined {
+            log(&format!(
+                "triangulate: focal length refined from the guessed {:.1} px to {:.1} px \
+                 ({:.1}° horizontal field of view)",
+                camera.fx,
+                sfm.report.focal_px,
+                2.0 * (0.5 * camera.width as f64 / sfm.report.focal_px)
+                    .atan()
+                    .to_degrees()
+            ));
+        }
         let unregistered: Vec<usize> = (0..t).filter(|&f| sfm.views[f].is_none()).collect();
         if !unregistered.is_empty() {
             log(&format!(
@@ -108,7 +129,20 @@ impl DepthSource for TriangulatedDepth {
             MAX_DEPTH,
             false,
             Some(report_json(&sfm.report)),
+            sfm.report
+                .focal_refined
+                .then(|| refined(camera, sfm.report.focal_px)),
         ))
+    }
+}
+
+/// `camera` with focal length `fx` (and `fy` scaled alike).
+fn refined(camera: &Camera, fx: f64) -> Camera {
+    let s = fx / camera.fx;
+    Camera {
+        fx: camera.fx * s,
+        fy: camera.fy * s,
+        ..*camera
     }
 }
 
@@ -121,6 +155,8 @@ pub fn report_json(r: &SfmReport) -> serde_json::Value {
         "observations": r.observations,
         "reprojection_rms_px": r.rms_px,
         "bundle_adjustments": r.bundle_adjustments,
+        "focal_px": r.focal_px,
+        "focal_refined": r.focal_refined,
         "scale": SCALE_CONVENTION,
     })
 }
