@@ -21,7 +21,8 @@ struct Cli {
 enum Command {
     /// The whole pipeline, weight-free, on a synthetic room: tracks, poses, splats.
     Demo(cli::run::DemoArgs),
-    /// The method end to end on a TUM RGB-D folder (KLT, sensor depth, SIM-Sync, splats).
+    /// The method end to end on a video, a folder of frames, a TUM RGB-D folder or a KITTI
+    /// sequence: tracks, depth (sensor, Depth-Anything or triangulated), SIM-Sync poses, splats.
     Run(cli::run::RunArgs),
     /// Print the GPU adapter the engine picks, its limits and features.
     Info,

@@ -117,6 +117,11 @@ pub struct RunArgs {
     /// Seed of TAPIR's random query points.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Frames whose longer side exceeds this many pixels are tracked downscaled to it
+    /// (the tracks are scaled back: the camera, depth and splats keep the frames' size);
+    /// 0 tracks at the frames' size.
+    #[arg(long, default_value_t = splatting_tapir::pipeline::tracks::MAX_SIDE)]
+    track_max_side: u32,
     /// Last stage to run.
     #[arg(long, value_enum, default_value_t = UntilArg::Splats)]
     until: UntilArg,
@@ -256,6 +261,7 @@ impl RunArgs {
                 chunk: self.chunk as usize,
                 overlap: self.chunk_overlap,
                 seed: self.seed,
+                max_side: (self.track_max_side > 0).then_some(self.track_max_side),
             },
             depth,
             poses: PoseOptions {

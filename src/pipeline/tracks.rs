@@ -7,6 +7,13 @@
 //! across chunks, and fresh queries top the live tracks up to the budget.
 //! Every chunk's tracks are cached on their own (`stages/tracks/chunk-NNNN/`),
 //! so a killed run resumes at the chunk it was in.
+//!
+//! Large frames (4K video, a camera's photos) are tracked at a working
+//! resolution ([`TrackStageOptions::max_side`]) and the tracks scaled back
+//! to the frames' pixels, so every later stage (the camera, depth, splats)
+//! stays at the frames' own size: Lucas-Kanade's pyramid and corners cost
+//! grows with the pixels, while a track's error in the frames' pixels grows
+//! with the scale (TAPIR resizes to its own 256x256 in any case).
 
 use std::collections::HashSet;
 use std::ops::Range;
@@ -99,7 +106,15 @@ pub struct TrackStageOptions {
     pub overlap: usize,
     /// Seed of TAPIR's random queries.
     pub seed: u64,
+    /// Frames whose longer side exceeds this are tracked downscaled to it
+    /// (`None`: at the frames' size).
+    pub max_side: Option<u32>,
 }
+
+/// The working resolution's default longer side.
+/// 1080p phone video is tracked at its own size (on lavapipe KLT takes about
+/// a second a frame there), 4K at half, a 24 MP photo at about a third.
+pub const MAX_SIDE: u32 = 1920;
 
 impl Default for TrackStageOptions {
     fn default() -> Self {
@@ -110,7 +125,24 @@ impl Default for TrackStageOptions {
             chunk: 50,
             overlap: 5,
             seed: 0,
+            max_side: Some(MAX_SIDE),
         }
+    }
+}
+
+/// The size frames of `size` are tracked at under `max_side`: the aspect
+/// kept, each side rounded to whole pixels.
+pub fn working_size(size: (u32, u32), max_side: Option<u32>) -> (u32, u32) {
+    let (w, h) = size;
+    match max_side {
+        Some(m) if w.max(h) > m => {
+            let s = m as f64 / w.max(h) as f64;
+            (
+                ((w as f64 * s).round() as u32).max(1),
+                ((h as f64 * s).round() as u32).max(1),
+            )
+        }
+        _ => (w, h),
     }
 }
 
@@ -162,6 +194,20 @@ pub fn track_stage(
 ) -> Result<TrackStageOutput, PipelineError> {
     let t = input.len();
     let ranges = chunk_ranges(t, options.chunk, options.overlap);
+    let full = input.size();
+    let work = working_size(full, options.max_side);
+    // Working pixels to the frames' pixels (raster coordinates: a plain scale).
+    let (sx, sy) = (full.0 as f32 / work.0 as f32, full.1 as f32 / work.1 as f32);
+    if work != full {
+        log(&format!(
+            "tracks: {}x{} frames tracked at {}x{} (--track-max-side {}), the tracks scaled back",
+            full.0,
+            full.1,
+            work.0,
+            work.1,
+            work.0.max(work.1)
+        ));
+    }
     let tracker_key = match &options.tracker {
         TrackerChoice::Klt => serde_json::json!("klt"),
         TrackerChoice::Tapir { weights, variant } => {
@@ -189,6 +235,7 @@ pub fn track_stage(
             "frames_fnv1a": input.frames_hash, "tracker": tracker_key, "points": options.points,
             "query_every": options.query_every, "range": [range.start, range.end],
             "seed": options.seed, "carried_fnv1a": fnv1a_bytes(&carried_bytes), "version": 2,
+            "working_size": [work.0, work.1],
         });
         let mut cache =
             StageCache::open(&dir.join(format!("chunk-{c:04}")), "tracks", &key).map_err(err)?;
@@ -211,9 +258,27 @@ pub fn track_stage(
             None => {
                 reused = false;
                 // Read only for a chunk that is tracked, not for a cached one.
-                let clip = Clip::new(input.frames(range.clone())?).map_err(err)?;
-                let fresh = fresh_queries(ctx, &clip, options, c, &carried)?;
-                let mut queries: Vec<Query> = carried
+                let mut images = input.frames(range.clone())?;
+                if work != full {
+                    for image in &mut images {
+                        // Triangle: image's resize widens the filter by the
+                        // ratio, so the downscale is antialiased.
+                        *image = image::imageops::resize(
+                            image,
+                            work.0,
+                            work.1,
+                            image::imageops::FilterType::Triangle,
+                        );
+                    }
+                }
+                let clip = Clip::new(images).map_err(err)?;
+                // Carried points are in the frames' pixels, the clip in working ones.
+                let carried_work: Vec<(u32, [f32; 2])> = carried
+                    .iter()
+                    .map(|(id, p)| (*id, [p[0] / sx, p[1] / sy]))
+                    .collect();
+                let fresh = fresh_queries(ctx, &clip, options, c, &carried_work)?;
+                let mut queries: Vec<Query> = carried_work
                     .iter()
                     .map(|(_, p)| Query {
                         frame: 0,
@@ -235,11 +300,20 @@ pub fn track_stage(
                 if tracker.is_none() {
                     tracker = Some(options.tracker.open(ctx)?);
                 }
-                let tracks = tracker
+                let mut tracks = tracker
                     .as_ref()
                     .expect("opened above")
                     .track(ctx, &clip, &queries)
                     .map_err(err)?;
+                // Cached and handed on in the frames' pixels.
+                for xy in tracks.tracks.chunks_exact_mut(2) {
+                    xy[0] *= sx;
+                    xy[1] *= sy;
+                }
+                for q in &mut queries {
+                    q.x *= sx;
+                    q.y *= sy;
+                }
                 // Ids: the carried tracks keep theirs, fresh ones get the next.
                 let ids: Vec<u32> = carried
                     .iter()

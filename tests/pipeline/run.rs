@@ -428,3 +428,46 @@ fn a_video_is_decoded_tracked_and_posed() {
     }
     assert!(!out.join("stages/frames/frame_000012.png").exists());
 }
+
+/// Large frames are tracked at a working resolution and the tracks scaled
+/// back to the frames' pixels: a 320x240 room tracked at 160x120 is posed
+/// near the truth (the camera, depth and exports stay at 320x240). Tracks
+/// left at half scale, or moved by half a pixel, would lift every point
+/// wrong. The half resolution costs precision on frames this small (TAP-Vid
+/// position accuracy under 1 px: 0.52 at 320x240, 0.38 tracked at 160x120;
+/// a 160x120 rendering of the room itself poses at 0.35 %).
+#[test]
+fn large_frames_are_tracked_at_a_working_resolution() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = crate::common::textured_room(&dir.path().join("room"), 16, (320, 240), false).root;
+    let run = |side: &str| {
+        let out = dir.path().join(format!("out-{side}"));
+        let (_, stderr) = run_bin(&[
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--until",
+            "poses",
+            "--points",
+            "400",
+            "--track-max-side",
+            side,
+        ]);
+        let report = read_report(&out);
+        assert_eq!(report["posed_frames"], 16, "{report}");
+        assert_eq!(report["camera"]["width"], 320, "{report}");
+        (stderr, report["ate_percent_of_path"].as_f64().unwrap())
+    };
+    let (stderr, working) = run("160");
+    assert!(
+        stderr.contains("320x240 frames tracked at 160x120"),
+        "{stderr}"
+    );
+    let (stderr, native) = run("0");
+    assert!(!stderr.contains("tracked at"), "{stderr}");
+    eprintln!("ATE % of the path: tracked at 160x120 {working}, at 320x240 {native}");
+    // Measured (2026-12-23): 1.18 % tracked at 160x120, 0.090 % at
+    // 320x240; the bounds are 3x.
+    assert!(working < 3.5, "tracked at 160x120: ATE {working} %");
+    assert!(native < 0.27, "tracked at 320x240: ATE {native} %");
+}

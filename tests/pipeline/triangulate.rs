@@ -125,3 +125,66 @@ fn frames_alone_are_posed_by_triangulation() {
     assert!(stderr.contains("triangulate: reused"), "{stderr}");
     assert_eq!(read_report(&guessed)["camera"], report["camera"]);
 }
+
+/// A distorted lens through `run` (README's Freiburg 1 is one): a synthetic
+/// room rendered through a Brown–Conrady lens, its calibration.txt naming
+/// the coefficients, posed with the sensor's depth and with the depth
+/// withheld: every frame near the ground truth, and the lens carried into
+/// the report and the exported COLMAP model (OPENCV with the coefficients).
+/// (This lens is mild — its k1, k2, k3 nearly cancel at the corners — so at
+/// 160x120 the same frames given the lens without distortion pose about as
+/// well, measured: sensor 0.24 %, triangulated 0.29 %; BENCHMARKS.md has it
+/// at 640x480 beside COLMAP.)
+#[test]
+fn a_distorted_lens_goes_through_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let frames = 24;
+    let options = splatting_tapir::synth::SynthOptions {
+        scene: splatting_tapir::synth::SceneKind::TexturedRoom,
+        frames,
+        width: 160,
+        height: 120,
+        distortion: true,
+        corrupt_depth: false,
+    };
+    let data = splatting_tapir::synth::write_sequence(&dir.path().join("room"), &options)
+        .unwrap()
+        .root;
+    let camera = TumDataset::open(&data).unwrap().camera;
+    let d = camera.distortion;
+    assert!(!d.is_none(), "{camera:?}");
+    let run = |depth: &str| {
+        let out = dir.path().join(depth);
+        run_bin(&[
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--depth",
+            depth,
+            "--until",
+            "poses",
+            "--points",
+            "400",
+        ]);
+        let r = read_report(&out);
+        assert_eq!(r["posed_frames"], frames, "{r}");
+        assert_eq!(
+            r["camera"]["k1_k2_p1_p2_k3"],
+            serde_json::json!([d.k1, d.k2, d.p1, d.p2, d.k3]),
+            "{r}"
+        );
+        let cameras = std::fs::read_to_string(out.join("sparse/0/cameras.txt")).unwrap();
+        let line = cameras.lines().find(|l| !l.starts_with('#')).unwrap();
+        assert!(
+            line.contains(" OPENCV ") || line.contains(" FULL_OPENCV "),
+            "{line}"
+        );
+        assert!(line.contains(&format!(" {} ", d.k1)), "{line}");
+        r["ate_percent_of_path"].as_f64().unwrap()
+    };
+    let (sensor, triangulated) = (run("sensor"), run("triangulate"));
+    eprintln!("ATE % of the path: sensor {sensor}, triangulated {triangulated}");
+    // Measured (2026-12-23): sensor 0.118 %, triangulated 0.362 %; bounds about 3x.
+    assert!(sensor < 0.35, "sensor depth: ATE {sensor} %");
+    assert!(triangulated < 1.1, "triangulated: ATE {triangulated} %");
+}
