@@ -125,6 +125,10 @@ pub struct RunArgs {
     /// Last stage to run.
     #[arg(long, value_enum, default_value_t = UntilArg::Splats)]
     until: UntilArg,
+    /// Train splats on the frames downscaled this many times per side (default: as
+    /// needed to bring the longer side to 1600 px or below).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    splat_downscale: Option<u32>,
     /// Splat training steps.
     #[arg(long, default_value_t = 7000, value_parser = clap::value_parser!(u32).range(1..))]
     iterations: u32,
@@ -276,6 +280,7 @@ impl RunArgs {
                 depth_loss: self.depth_loss,
                 seed: self.seed,
                 checkpoint_every: self.checkpoint_every as usize,
+                downscale: self.splat_downscale.map(|d| d as usize),
                 ..SplatOptions::default()
             },
             until: self.until.into(),

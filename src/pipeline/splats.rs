@@ -38,6 +38,22 @@ pub struct SplatOptions {
     pub seed: u64,
     /// Steps between checkpoints (a killed run resumes from the last).
     pub checkpoint_every: usize,
+    /// Train on the frames downscaled this many times per side (`None`:
+    /// the smallest factor that brings the longer side to
+    /// [`MAX_TRAINING_SIDE`] or below, as INRIA's 3DGS caps at 1.6K).
+    pub downscale: Option<usize>,
+}
+
+/// The longest side splats train at unless told otherwise.
+pub const MAX_TRAINING_SIDE: u32 = 1600;
+
+impl SplatOptions {
+    /// The downscale factor for frames of `size`.
+    pub fn factor(&self, size: (u32, u32)) -> usize {
+        self.downscale
+            .unwrap_or_else(|| size.0.max(size.1).div_ceil(MAX_TRAINING_SIDE) as usize)
+            .max(1)
+    }
 }
 
 impl Default for SplatOptions {
@@ -49,6 +65,7 @@ impl Default for SplatOptions {
             depth_loss: 1.0,
             seed: 0,
             checkpoint_every: 500,
+            downscale: None,
         }
     }
 }
@@ -90,6 +107,16 @@ pub fn splat_stage(
     let fail = |x: String| err("splats")(x);
     let camera = inp.camera;
     let rec = &poses.rec;
+    let factor = options.factor(inp.size());
+    if factor > 1 {
+        let (w, h) = inp.size();
+        log(&format!(
+            "splats: training on the {w}x{h} frames downscaled {factor} times ({}x{}; \
+             --splat-downscale)",
+            w as usize / factor,
+            h as usize / factor
+        ));
+    }
     let mut views = Vec::new();
     let mut seeds = Vec::new();
     // Without dense depth the seeds are the fused track points, as COLMAP
@@ -118,7 +145,13 @@ pub fn splat_stage(
                     seeds.push((x, c.map(|v| v as f32 / 255.0)));
                 }
             }
-            views.push(make_view(inp.stems[f].clone(), frame, &camera, &pose, 1));
+            views.push(make_view(
+                inp.stems[f].clone(),
+                frame,
+                &camera,
+                &pose,
+                factor,
+            ));
             continue;
         }
         // A frame's depth is in its own units: Sim(3)'s scale maps them to the world's.
@@ -128,7 +161,7 @@ pub fn splat_stage(
         if f % 5 == 0 {
             seeds.extend(depth_points(&map, &frame, &camera, &pose, 4000));
         }
-        let view = make_view(inp.stems[f].clone(), frame, &camera, &pose, 1);
+        let view = make_view(inp.stems[f].clone(), frame, &camera, &pose, factor);
         views.push(if options.depth_loss > 0.0 {
             view.with_depth(&map, &camera)
         } else {
@@ -155,6 +188,7 @@ pub fn splat_stage(
         "scales_fnv1a": fnv1a_bytes(&scales), "depth": source.name(),
         "iterations": options.iterations, "sh": options.sh_degree, "seed": options.seed,
         "eval_every": options.eval_every, "depth_loss": options.depth_loss, "version": 4,
+        "downscale": factor,
     });
     let mut cache = StageCache::open(&dir, "splats", &key).map_err(|x| fail(x.to_string()))?;
     let cached = cache

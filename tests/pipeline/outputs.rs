@@ -47,6 +47,8 @@ fn the_library_run_writes_every_output_and_a_shorter_rerun_leaves_no_stale_one()
         splats: SplatOptions {
             iterations: 12,
             sh_degree: 0,
+            // Trained at 48x36: the held-out renders are too.
+            downscale: Some(2),
             ..SplatOptions::default()
         },
         ..RunOptions::default()
@@ -81,7 +83,16 @@ fn the_library_run_writes_every_output_and_a_shorter_rerun_leaves_no_stale_one()
     }
     assert_eq!(names(&out.join("images")).len(), posed);
     // Every 8th frame held out: frames 0 and 8.
-    assert_eq!(names(&out.join("renders/test")).len(), 2);
+    let renders = names(&out.join("renders/test"));
+    assert_eq!(renders.len(), 2);
+    let render = image::open(out.join("renders/test").join(&renders[0])).unwrap();
+    assert_eq!((render.width(), render.height()), (48, 36), "{renders:?}");
+    assert!(
+        lines
+            .iter()
+            .any(|l| l.contains("downscaled 2 times (48x36")),
+        "{lines:?}"
+    );
     let psnr = report.splat_quality.unwrap().0;
     // A black render scores about 9 dB against these frames.
     assert!(psnr > 12.0, "held-out PSNR {psnr}");
@@ -421,4 +432,22 @@ fn run_killed_while_training_splats_resumes_from_the_trainers_checkpoint() {
     assert!(out.join("splats.ply").exists());
     // The splats are cached; the checkpoint has done its work.
     assert!(!checkpoint.exists());
+}
+
+/// The splats' training size: frames with a longer side past 1600 px are
+/// downscaled by the smallest whole factor that brings them under, as
+/// INRIA's 3DGS caps its inputs; `--splat-downscale` overrides it.
+#[test]
+fn splats_train_at_most_1600_pixels_wide_unless_told() {
+    let auto = SplatOptions::default();
+    assert_eq!(auto.factor((1296, 720)), 1);
+    assert_eq!(auto.factor((1600, 900)), 1);
+    assert_eq!(auto.factor((1920, 1080)), 2);
+    assert_eq!(auto.factor((1080, 1920)), 2);
+    assert_eq!(auto.factor((3840, 2160)), 3);
+    let told = SplatOptions {
+        downscale: Some(4),
+        ..SplatOptions::default()
+    };
+    assert_eq!(told.factor((320, 240)), 4);
 }
