@@ -417,3 +417,50 @@ fn mcmc_noise_moves_faint_splats_and_leaves_opaque_ones() {
     );
     assert!(after.means.iter().flatten().all(|v| v.is_finite()));
 }
+
+/// The densification schedule scales with the run: INRIA's stops are for
+/// 30,000 steps, so a run of 60 with resets every 30 densifies until step
+/// 30 (half, as 15,000 of 30,000) and resets there only — not on its last
+/// step, which left every splat at opacity 0.01 (a black render: 5 dB held
+/// out on a real phone video trained 3,000 steps, resets every 3,000).
+#[test]
+fn a_short_run_does_not_end_on_an_opacity_reset() {
+    use splatting_tapir::splat::train::scaled_stop;
+    assert_eq!(scaled_stop(15_000, 30_000), 15_000);
+    assert_eq!(scaled_stop(15_000, 60_000), 15_000);
+    assert_eq!(scaled_stop(15_000, 7_000), 3_500);
+    assert_eq!(scaled_stop(15_000, 3_000), 1_500);
+    assert_eq!(scaled_stop(25_000, 3_000), 2_500);
+    let dir = tempfile::tempdir().unwrap();
+    let scene = synth_scene(dir.path(), 4);
+    let (train_ids, _) = scene.split(0);
+    let init = HostSplats::from_points(&scene.points, 0);
+    let config = TrainConfig {
+        iterations: 60,
+        strategy: Strategy::Default(DefaultStrategy {
+            refine_start: 10,
+            refine_every: 10,
+            reset_every: 30,
+            ..DefaultStrategy::default()
+        }),
+        ..TrainConfig::default()
+    };
+    let targets: Vec<Target> = train_ids
+        .iter()
+        .map(|&i| Target::upload(ctx(), &scene.views[i].image).unwrap())
+        .collect();
+    let mut trainer = Trainer::new(ctx(), &init, scene.extent, config).unwrap();
+    train(&mut trainer, &scene, &train_ids, &targets, 60);
+    let host = trainer.splats().download(ctx()).unwrap();
+    let opaque = host
+        .opacity_logits
+        .iter()
+        .filter(|&&l| 1.0 / (1.0 + (-l).exp()) > 0.02)
+        .count();
+    // After the reset at 30, thirty steps bring most splats back up.
+    assert!(
+        opaque * 2 > host.len(),
+        "{opaque} of {} splats above opacity 0.02",
+        host.len()
+    );
+}

@@ -259,12 +259,13 @@ impl Trainer {
     /// brush and gsplat keep them apart); returns the splats after it.
     pub fn refine(&mut self, ctx: &GpuContext) -> Result<usize> {
         let step = self.step;
+        let iterations = self.config.iterations;
         match self.config.strategy {
             Strategy::Default(d) => {
-                let refining = step >= d.refine_start
-                    && step <= d.refine_stop
-                    && step % d.refine_every.max(1) == 0;
-                let reset = d.reset_every > 0 && step % d.reset_every == 0 && step <= d.refine_stop;
+                let stop = scaled_stop(d.refine_stop, iterations);
+                let refining =
+                    step >= d.refine_start && step <= stop && step % d.refine_every.max(1) == 0;
+                let reset = d.reset_every > 0 && step % d.reset_every == 0 && step <= stop;
                 if refining {
                     self.densify_default(ctx, &d)?;
                 }
@@ -274,7 +275,7 @@ impl Trainer {
             }
             Strategy::Mcmc(m) => {
                 let refining = step >= m.refine_start
-                    && step <= m.refine_stop
+                    && step <= scaled_stop(m.refine_stop, iterations)
                     && step % m.refine_every.max(1) == 0;
                 if refining {
                     self.relocate_mcmc(ctx, &m)?;
@@ -496,4 +497,16 @@ pub struct TrainState {
     pub splats: HostSplats,
     /// Adam's (m, v) per parameter buffer, in [`Splats::params`] order.
     pub moments: Vec<(Vec<f32>, Vec<f32>)>,
+}
+
+/// The last densifying step of a run of `iterations` steps: the
+/// strategies' stops are INRIA's and gsplat's for 30,000 steps (densify
+/// until 15,000, relocate until 25,000), so a shorter run stops at the same
+/// share of its length, as gsplat's `steps_scaler` scales them. Without it
+/// a 3,000-step run ended on its opacity reset (every splat at 0.01: a
+/// black render, measured 5 dB held out on a phone video) and a 7,000-step
+/// run reset at 6,000 and densified to its last step.
+pub fn scaled_stop(stop: usize, iterations: usize) -> usize {
+    const INRIA_STEPS: usize = 30_000;
+    stop.min(stop * iterations / INRIA_STEPS)
 }
