@@ -22,6 +22,9 @@ arbitrary) and the ATE is read as % of the reference's path length:
     /work/venv-colmap/bin/python tools/colmap_real.py FRAMES --est OUT/trajectory.txt \
         --fps 10 [--model sparse/0] [--work DIR] [--bin target/release/splatting-tapir]
 
+COLMAP's model of a run here is <work>/colmap/sparse/0: give it as --model
+to score another run of ours on the same frames without mapping again.
+
 Pinned by tools/requirements-colmap.txt (pycolmap 4.2.1, CPU wheel).
 """
 import argparse
@@ -102,7 +105,7 @@ def path_length(traj: Path) -> float:
 
 
 def run_eval(binary: str, gt: Path, est: Path, delta: int, fps: float) -> dict:
-    report = est.with_name(f"{est.stem}.vs-colmap.d{delta}.json")
+    report = gt.with_name(f"ours.vs-colmap.d{delta}.json")
     cmd = [binary, "eval", "--gt", str(gt), "--est", str(est), "--align", "sim3", "--delta", str(delta),
            "--max-diff", str(0.25 / fps), "--json", str(report)]
     res = subprocess.run(cmd, capture_output=True, text=True)
@@ -117,19 +120,23 @@ def main() -> None:
     ap.add_argument("--est", type=Path, required=True, help="the project's trajectory.txt")
     ap.add_argument("--fps", type=float, default=30.0, help="as given to `run` (timestamps i / fps)")
     ap.add_argument("--model", type=Path, help="a COLMAP model shipped with the capture (else COLMAP runs here)")
-    ap.add_argument("--work", type=Path, help="COLMAP's database and model (default: <est dir>/colmap)")
+    ap.add_argument("--work", type=Path, help="COLMAP's database and model, the reference trajectory and the "
+                    "scores (default: target/colmap-real/<frames folder name>; never the run's output folder, "
+                    "which `run` owns)")
     ap.add_argument("--bin", default="target/release/splatting-tapir")
     ap.add_argument("--threads", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--delta", type=int, default=10, help="RPE frame distance (besides 1)")
     args = ap.parse_args()
 
+    work = args.work or Path("target/colmap-real") / args.frames.resolve().name
+    work.mkdir(parents=True, exist_ok=True)
     names = frame_names(args.frames)
     print(f"pycolmap {pycolmap.__version__}; {len(names)} frames in {args.frames}")
     if args.model:
         rec = pycolmap.Reconstruction(args.model)
         source = f"shipped model {args.model}"
     else:
-        rec = run_colmap(args.frames, names, args.work or args.est.parent / "colmap", args.threads)
+        rec = run_colmap(args.frames, names, work / "colmap", args.threads)
         source = "COLMAP run here (SIMPLE_RADIAL, refined)"
     cams = [c for c in rec.cameras.values()]
     focal = np.median([c.params[0] for c in cams])
@@ -137,7 +144,7 @@ def main() -> None:
     print(f"reference: {source}: {rec.num_reg_images()} of {len(names)} images posed, {rec.num_points3D()} "
           f"points, reprojection {rec.compute_mean_reprojection_error():.3f} px, {len(cams)} camera(s), "
           f"median focal {focal:.1f} px at width {width}")
-    ref = args.est.with_name("colmap_reference.txt")
+    ref = work / "colmap_reference.txt"
     posed = write_trajectory(rec, names, args.fps, ref)
     length = path_length(ref)
     r1 = run_eval(args.bin, ref, args.est, 1, args.fps)
