@@ -24,13 +24,7 @@ fn problem(frames: usize, seed: u64) -> Problem {
             translation: DVec3::new(0.05 * i as f64, 0.01 * (i as f64 * 0.1).sin(), 0.0),
         })
         .collect();
-    let mut obs: Vec<FrameObservations> = (0..frames)
-        .map(|_| FrameObservations {
-            points: Vec::new(),
-            tracks: Vec::new(),
-            weights: None,
-        })
-        .collect();
+    let mut obs: Vec<FrameObservations> = vec![FrameObservations::default(); frames];
     let mut points = Vec::new();
     let jitter =
         |rng: &mut StdRng, s: f64| (DVec3::new(rng.random(), rng.random(), rng.random()) - 0.5) * s;

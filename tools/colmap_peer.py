@@ -15,7 +15,8 @@ ground-truth path length is printed so the ATE can be read as % of path:
         [--out DIR] [--bin target/release/splatting-tapir] [--threads N] [--delta 10]
 
 <out> defaults to the sequence folder; the COLMAP database and sparse model go
-to <out>/colmap/ (rewritten on every run). Mapping uses random_seed 0.
+to <out>/colmap/ (rewritten on every run; a colmap/ folder
+this tool did not make is refused, not deleted). Mapping uses random_seed 0.
 
 Pinned by tools/requirements-colmap.txt (pycolmap 4.2.1, the CPU wheel from
 PyPI; COLMAP 4.2.1). Threads: all cores unless --threads, printed.
@@ -31,6 +32,58 @@ from pathlib import Path
 
 import numpy as np
 import pycolmap
+
+
+MARKER = "written-by-colmap-tools"
+
+
+def fresh_work(work: Path) -> None:
+    """Empties `work` for a new mapping, but only a folder these tools made
+    (it holds MARKER): anything else there is the user's and is refused."""
+    if work.exists():
+        if not (work / MARKER).exists():
+            sys.exit(f"{work}: exists and was not made by this tool; give another folder")
+        shutil.rmtree(work)
+    (work / "sparse").mkdir(parents=True)
+    (work / MARKER).write_text("COLMAP database and models; rewritten on every run\n")
+
+
+def map_images(images: Path, names: list[str], work: Path, threads: int,
+               reader: "pycolmap.ImageReaderOptions", refine: bool):
+    """SIFT on the CPU, exhaustive matching and incremental mapping (seed 0)
+    of `names` in `images`, one camera for all, into `work`; the intrinsics
+    refined or kept as `reader` gives them. Returns the reconstructions and
+    the seconds of each step."""
+    fresh_work(work)
+    db = work / "database.db"
+    extract = pycolmap.FeatureExtractionOptions()
+    extract.num_threads = threads
+    extract.use_gpu = False
+    t0 = time.perf_counter()
+    pycolmap.extract_features(db, images, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
+                              reader_options=reader, extraction_options=extract, device=pycolmap.Device.cpu)
+    t_extract = time.perf_counter() - t0
+    match = pycolmap.FeatureMatchingOptions()
+    match.num_threads = threads
+    match.use_gpu = False
+    t0 = time.perf_counter()
+    pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
+    t_match = time.perf_counter() - t0
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = threads
+    opts.random_seed = 0
+    opts.ba_use_gpu = False
+    opts.mapper.num_threads = threads
+    opts.mapper.random_seed = 0
+    if not refine:
+        opts.ba_refine_focal_length = False
+        opts.ba_refine_principal_point = False
+        opts.ba_refine_extra_params = False
+        opts.mapper.abs_pose_refine_focal_length = False
+        opts.mapper.abs_pose_refine_extra_params = False
+    t0 = time.perf_counter()
+    recs = pycolmap.incremental_mapping(db, images, work / "sparse", options=opts)
+    return recs, t_extract, t_match, time.perf_counter() - t0
 
 
 def read_calibration(path: Path) -> tuple[float, float, float, float, list[float]]:
@@ -85,10 +138,6 @@ def main() -> None:
 
     seq, out = args.seq, args.out or args.seq
     work = out / "colmap"
-    if work.exists():
-        shutil.rmtree(work)
-    (work / "sparse").mkdir(parents=True)
-    db = work / "database.db"
     fx, fy, cx, cy, dist = read_calibration(seq / "calibration.txt")
     # A distorted lens as COLMAP models it: OPENCV (k1 k2 p1 p2), or
     # FULL_OPENCV when k3 is set; the parameters are kept fixed too.
@@ -109,35 +158,7 @@ def main() -> None:
     # calibration.txt is OpenCV's convention (the top-left pixel's centre at
     # (0, 0)); COLMAP puts it at (0.5, 0.5).
     reader.camera_params = ",".join(str(v) for v in [fx, fy, cx + 0.5, cy + 0.5] + extra)
-    extract = pycolmap.FeatureExtractionOptions()
-    extract.num_threads = threads
-    extract.use_gpu = False
-    t0 = time.perf_counter()
-    pycolmap.extract_features(db, seq / "rgb", image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extract, device=pycolmap.Device.cpu)
-    t_extract = time.perf_counter() - t0
-
-    match = pycolmap.FeatureMatchingOptions()
-    match.num_threads = threads
-    match.use_gpu = False
-    t0 = time.perf_counter()
-    pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
-    t_match = time.perf_counter() - t0
-
-    opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = threads
-    opts.random_seed = 0
-    opts.ba_refine_focal_length = False
-    opts.ba_refine_principal_point = False
-    opts.ba_refine_extra_params = False
-    opts.ba_use_gpu = False
-    opts.mapper.abs_pose_refine_focal_length = False
-    opts.mapper.abs_pose_refine_extra_params = False
-    opts.mapper.num_threads = threads
-    opts.mapper.random_seed = 0
-    t0 = time.perf_counter()
-    recs = pycolmap.incremental_mapping(db, seq / "rgb", work / "sparse", options=opts)
-    t_map = time.perf_counter() - t0
+    recs, t_extract, t_match, t_map = map_images(seq / "rgb", names, work, threads, reader, refine=False)
     total = t_extract + t_match + t_map
     timing = (f"extraction {t_extract:.2f} s, matching {t_match:.2f} s, mapping {t_map:.2f} s, "
               f"total {total:.2f} s ({threads} threads)")

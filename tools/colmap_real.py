@@ -30,14 +30,14 @@ Pinned by tools/requirements-colmap.txt (pycolmap 4.2.1, CPU wheel).
 import argparse
 import json
 import os
-import shutil
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pycolmap
+
+from colmap_peer import map_images
 
 IMAGE_EXT = {".png", ".jpg", ".jpeg"}
 
@@ -47,34 +47,9 @@ def frame_names(folder: Path) -> list[str]:
 
 
 def run_colmap(frames: Path, names: list[str], work: Path, threads: int) -> pycolmap.Reconstruction:
-    if work.exists():
-        shutil.rmtree(work)
-    (work / "sparse").mkdir(parents=True)
-    db = work / "database.db"
     reader = pycolmap.ImageReaderOptions()
     reader.camera_model = "SIMPLE_RADIAL"
-    extract = pycolmap.FeatureExtractionOptions()
-    extract.num_threads = threads
-    extract.use_gpu = False
-    t0 = time.perf_counter()
-    pycolmap.extract_features(db, frames, image_names=names, camera_mode=pycolmap.CameraMode.SINGLE,
-                              reader_options=reader, extraction_options=extract, device=pycolmap.Device.cpu)
-    t_extract = time.perf_counter() - t0
-    match = pycolmap.FeatureMatchingOptions()
-    match.num_threads = threads
-    match.use_gpu = False
-    t0 = time.perf_counter()
-    pycolmap.match_exhaustive(db, matching_options=match, device=pycolmap.Device.cpu)
-    t_match = time.perf_counter() - t0
-    opts = pycolmap.IncrementalPipelineOptions()
-    opts.num_threads = threads
-    opts.random_seed = 0
-    opts.ba_use_gpu = False
-    opts.mapper.num_threads = threads
-    opts.mapper.random_seed = 0
-    t0 = time.perf_counter()
-    recs = pycolmap.incremental_mapping(db, frames, work / "sparse", options=opts)
-    t_map = time.perf_counter() - t0
+    recs, t_extract, t_match, t_map = map_images(frames, names, work, threads, reader, refine=True)
     print(f"COLMAP: extraction {t_extract:.1f} s, matching {t_match:.1f} s, mapping {t_map:.1f} s "
           f"({threads} threads)")
     if not recs:

@@ -162,7 +162,7 @@ pub struct RunInput {
     /// The camera of the frames.
     pub camera: Camera,
     /// Where the intrinsics came from (`calibration.txt`, `calib.txt`,
-    /// `--intrinsics`, or `guessed`).
+    /// `--intrinsics`, or [`GUESSED`]).
     pub intrinsics_from: &'static str,
     /// Ground truth of the input, if it has one (the report's only use).
     pub groundtruth: Option<Trajectory>,
@@ -171,6 +171,9 @@ pub struct RunInput {
     pub frames_hash: u64,
     tum: Option<TumDataset>,
 }
+
+/// [`RunInput::intrinsics_from`] of a camera nothing told.
+pub const GUESSED: &str = "guessed";
 
 impl RunInput {
     /// Opens `path` (see [`InputKind`] for what it may be), decoding every
@@ -322,7 +325,7 @@ impl RunInput {
                 camera: options
                     .intrinsics
                     .map_or_else(|| Camera::guess(w, h), |k| k.camera(w, h)),
-                intrinsics_from: "guessed",
+                intrinsics_from: GUESSED,
                 groundtruth: None,
                 frames_hash: 0,
                 tum: None,
@@ -385,6 +388,12 @@ impl RunInput {
     /// Frames `range`, read from their files.
     pub fn frames(&self, range: std::ops::Range<usize>) -> Result<Vec<RgbImage>, PipelineError> {
         range.map(|i| self.frame(i)).collect()
+    }
+
+    /// Whether nothing told the intrinsics: [`Camera::guess`]'s, which a
+    /// depth source may refine.
+    pub fn intrinsics_guessed(&self) -> bool {
+        self.intrinsics_from == GUESSED
     }
 
     /// Whether the input has a depth sensor's maps (a TUM folder with `depth.txt`).

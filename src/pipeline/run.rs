@@ -110,7 +110,7 @@ fn run_in(
     let mut report = RunReport::default();
     let t0 = Instant::now();
     let mut inp = RunInput::open(input, &options.input, &OutputLayout::stage(&out, "frames"))?;
-    let mut camera = inp.camera;
+    let camera = inp.camera;
     let t = inp.len();
     report.frames = t;
     report.camera = Some(camera);
@@ -212,13 +212,14 @@ fn run_in(
         // The guessed intrinsics, refined where the depth was made: the
         // depth is in this camera, so lifting, the exports and the splats
         // must be too.
-        camera = refined;
         inp.camera = refined;
         report.camera = Some(refined);
         if let Some(s) = report.sources.iter_mut().find(|s| s.0 == "intrinsics") {
             s.1 = format!("guessed, focal length refined to {:.1} px", refined.fx);
         }
     }
+    // From here on, the camera is the one the depth is in.
+    let camera = inp.camera;
     report
         .seconds
         .push(("depth", started.elapsed().as_secs_f64()));

@@ -23,13 +23,7 @@ fn bundle_adjustment_recovers_a_long_banded_video() {
         .collect();
     // Points in front of the path; point k is seen from frames anchor..anchor+20.
     let mut points = Vec::new();
-    let mut obs: Vec<FrameObservations> = (0..frames)
-        .map(|_| FrameObservations {
-            points: Vec::new(),
-            tracks: Vec::new(),
-            weights: None,
-        })
-        .collect();
+    let mut obs: Vec<FrameObservations> = vec![FrameObservations::default(); frames];
     for k in 0..2000u32 {
         let anchor = rng.random_range(0..=frames - 20);
         let x = truth[anchor].translation
@@ -137,13 +131,7 @@ fn bundle_adjustment_refines_a_guessed_focal_length() {
             }
         })
         .collect();
-    let mut obs: Vec<FrameObservations> = (0..frames)
-        .map(|_| FrameObservations {
-            points: Vec::new(),
-            tracks: Vec::new(),
-            weights: None,
-        })
-        .collect();
+    let mut obs: Vec<FrameObservations> = vec![FrameObservations::default(); frames];
     let mut points = Vec::new();
     for k in 0..600u32 {
         let x = DVec3::new(

@@ -66,7 +66,7 @@ impl DepthSource for TriangulatedDepth {
     ) -> Result<DepthStageOutput, PipelineError> {
         let (tracks, camera) = (from.tracks, &from.input.camera);
         let o = &SfmOptions {
-            refine_focal: self.options.refine_focal || from.input.intrinsics_from == "guessed",
+            refine_focal: self.options.refine_focal || from.input.intrinsics_guessed(),
             ..self.options
         };
         let key = serde_json::json!({
@@ -138,10 +138,9 @@ impl DepthSource for TriangulatedDepth {
 
 /// `camera` with focal length `fx` (and `fy` scaled alike).
 fn refined(camera: &Camera, fx: f64) -> Camera {
-    let s = fx / camera.fx;
     Camera {
-        fx: camera.fx * s,
-        fy: camera.fy * s,
+        fx,
+        fy: camera.fy * fx / camera.fx,
         ..*camera
     }
 }
