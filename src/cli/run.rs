@@ -17,6 +17,7 @@ use splatting_tapir::pipeline::run::{run as run_pipeline, RunOptions, Until};
 use splatting_tapir::pipeline::splats::SplatOptions;
 use splatting_tapir::pipeline::tracks::{TrackStageOptions, TrackerChoice};
 use splatting_tapir::synth::{write_sequence_in, SceneKind, SynthOptions};
+use splatting_tapir::track::klt::anchor::AnchorOptions;
 use splatting_tapir::track::TapirVariant;
 
 /// Where a run stops, as the command line names it.
@@ -111,7 +112,8 @@ pub struct RunArgs {
     /// frame are queried again there, which links them.
     #[arg(long, default_value_t = 5)]
     chunk_overlap: usize,
-    /// Fresh queries on every this many frames of a chunk.
+    /// Fresh queries on frames of a chunk at most this many apart (its first and last
+    /// frames included).
     #[arg(long, default_value_t = 20)]
     query_every: usize,
     /// Seed of TAPIR's random query points.
@@ -122,6 +124,11 @@ pub struct RunArgs {
     /// 0 tracks at the frames' size.
     #[arg(long, default_value_t = splatting_tapir::pipeline::tracks::MAX_SIDE)]
     track_max_side: u32,
+    /// KLT's drift correction: every observation re-aligned against its query frame
+    /// (an affine warp with gain and bias), ending tracks no warp explains; false
+    /// tracks as OpenCV's calcOpticalFlowPyrLK alone.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    klt_anchor: bool,
     /// Last stage to run.
     #[arg(long, value_enum, default_value_t = UntilArg::Splats)]
     until: UntilArg,
@@ -266,6 +273,7 @@ impl RunArgs {
                 overlap: self.chunk_overlap,
                 seed: self.seed,
                 max_side: (self.track_max_side > 0).then_some(self.track_max_side),
+                anchor: self.klt_anchor.then(AnchorOptions::default),
             },
             depth,
             poses: PoseOptions {

@@ -214,9 +214,12 @@ impl Drop for OutputFolder {
             return;
         }
         release_lock(&self.path);
-        if self.created && self.current.is_empty() {
-            // Nothing was written: the folder goes as it came. remove_dir
-            // fails, as it should, when it holds anything else.
+        // Nothing was written: the folder goes as it came. Stage caches are
+        // written without a claim, so emptiness is what the folder holds,
+        // not what was claimed: a run that failed after caching its tracks
+        // keeps its journal, and the re-run recognises its own folder.
+        let own = |n: &String| n.starts_with(".splatting-tapir") || n.starts_with(".write-test-");
+        if self.created && self.current.is_empty() && entries(&self.path).iter().all(own) {
             let _ = std::fs::remove_file(self.path.join(JOURNAL));
             let _ = std::fs::remove_dir(&self.path);
         }

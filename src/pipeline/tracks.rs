@@ -25,7 +25,8 @@ use super::{file_identity, StageCache};
 use crate::gpu::GpuContext;
 use crate::npy;
 use crate::seeded::fnv1a_bytes;
-use crate::track::klt::{corner_queries, corners_away_from, CornerOptions, Klt};
+use crate::track::klt::anchor::AnchorOptions;
+use crate::track::klt::{corner_queries, corners_away_from, CornerOptions, Klt, KltOptions};
 use crate::track::{
     encode_queries, files, Clip, Observation, PointTracker, Query, QuerySpec, Tapir, TapirVariant,
     Temporal, VisibleTracks,
@@ -65,10 +66,20 @@ impl TrackerChoice {
 }
 
 impl TrackerChoice {
-    /// The tracker, ready to track (TAPIR's weights loaded).
-    pub fn open(&self, ctx: &GpuContext) -> Result<Box<dyn PointTracker>, PipelineError> {
+    /// The tracker, ready to track (TAPIR's weights loaded; KLT with the
+    /// drift correction `anchor`).
+    pub fn open(
+        &self,
+        ctx: &GpuContext,
+        anchor: Option<AnchorOptions>,
+    ) -> Result<Box<dyn PointTracker>, PipelineError> {
         Ok(match self {
-            TrackerChoice::Klt => Box::new(Klt::default()),
+            TrackerChoice::Klt => Box::new(Klt {
+                options: KltOptions {
+                    anchor,
+                    ..KltOptions::default()
+                },
+            }),
             TrackerChoice::Tapir { weights, variant } => {
                 Box::new(Tapir::load(ctx, weights, *variant, Temporal::Offline).map_err(err)?)
             }
@@ -97,8 +108,9 @@ pub struct TrackStageOptions {
     pub tracker: TrackerChoice,
     /// Query points per chunk (live linked tracks count towards it).
     pub points: usize,
-    /// Fresh queries on a chunk's frames 0, k, 2k, ... (KLT's tracks end at
-    /// occlusions, so they are re-seeded more often than once a chunk).
+    /// Fresh queries on a chunk's frames at most this far apart, its first
+    /// and last included ([`query_frames`]; KLT's tracks end at occlusions,
+    /// so they are re-seeded more often than once a chunk).
     pub query_every: usize,
     /// Frames per chunk.
     pub chunk: usize,
@@ -109,6 +121,10 @@ pub struct TrackStageOptions {
     /// Frames whose longer side exceeds this are tracked downscaled to it
     /// (`None`: at the frames' size).
     pub max_side: Option<u32>,
+    /// KLT's drift correction ([`crate::track::klt::anchor`]); `None` is
+    /// OpenCV's tracker as it is. TAPIR matches every frame against its
+    /// query's features already and ignores this.
+    pub anchor: Option<AnchorOptions>,
 }
 
 /// The working resolution's default longer side.
@@ -126,6 +142,7 @@ impl Default for TrackStageOptions {
             overlap: 5,
             seed: 0,
             max_side: Some(MAX_SIDE),
+            anchor: Some(AnchorOptions::default()),
         }
     }
 }
@@ -209,7 +226,12 @@ pub fn track_stage(
         ));
     }
     let tracker_key = match &options.tracker {
-        TrackerChoice::Klt => serde_json::json!("klt"),
+        TrackerChoice::Klt => match &options.anchor {
+            None => serde_json::json!("klt"),
+            Some(a) => serde_json::json!({"klt": {"anchor": [a.window, a.iterations, a.epsilon,
+                                                              a.min_ncc, a.max_step_px],
+                                                   "reanchor": a.reanchor_min_ncc}}),
+        },
         TrackerChoice::Tapir { weights, variant } => {
             options.tracker.check()?;
             // "conventions" 2: frames resized with JAX's antialiasing and BootsTAPIR at its
@@ -234,7 +256,7 @@ pub fn track_stage(
         let key = serde_json::json!({
             "frames_fnv1a": input.frames_hash, "tracker": tracker_key, "points": options.points,
             "query_every": options.query_every, "range": [range.start, range.end],
-            "seed": options.seed, "carried_fnv1a": fnv1a_bytes(&carried_bytes), "version": 2,
+            "seed": options.seed, "carried_fnv1a": fnv1a_bytes(&carried_bytes), "version": 3,
             "working_size": [work.0, work.1],
         });
         let mut cache =
@@ -298,7 +320,7 @@ pub fn track_stage(
                     )));
                 }
                 if tracker.is_none() {
-                    tracker = Some(options.tracker.open(ctx)?);
+                    tracker = Some(options.tracker.open(ctx, options.anchor)?);
                 }
                 let mut tracks = tracker
                     .as_ref()
@@ -400,9 +422,27 @@ pub fn track_stage(
 /// below 2^24 tracks), so every stage file is a plain `.npy`.
 pub const IDS: &str = "ids.npy";
 
+/// The frames of a chunk of `len` frames that get fresh queries: spread
+/// evenly at most `every` apart, the first and the last included, so the
+/// chunk's end is seeded as its start is (tracks run both ways from their
+/// query, and KLT's anchored tracks end where no warp explains the query's
+/// window: a short clip queried on its first frame alone would see its
+/// last frames through few tracks).
+pub fn query_frames(len: usize, every: usize) -> Vec<usize> {
+    if len <= 1 {
+        return vec![0];
+    }
+    let gaps = (len - 1).div_ceil(every.max(1));
+    let mut frames: Vec<usize> = (0..=gaps)
+        .map(|k| ((k * (len - 1)) as f64 / gaps as f64).round() as usize)
+        .collect();
+    frames.dedup();
+    frames
+}
+
 /// A chunk's fresh queries (local frame indices): KLT corners away from the
-/// carried points on the chunk's first frame and corners on every
-/// `query_every`-th frame after it; TAPIR's random points on the same frames.
+/// carried points on the chunk's first frame and corners on the other
+/// [`query_frames`]; TAPIR's random points on the same frames.
 fn fresh_queries(
     ctx: &GpuContext,
     clip: &Clip,
@@ -410,10 +450,8 @@ fn fresh_queries(
     chunk: usize,
     carried: &[(u32, [f32; 2])],
 ) -> Result<Vec<Query>, PipelineError> {
-    let every = options.query_every.max(1);
-    let query_frames: Vec<usize> = (0..clip.len()).step_by(every).collect();
-    let per_chunk = options.chunk.max(1).div_ceil(every);
-    let per = options.points.div_ceil(per_chunk.max(1));
+    let query_frames = query_frames(clip.len(), options.query_every);
+    let per = options.points.div_ceil(query_frames.len());
     let first = per.saturating_sub(carried.len());
     match &options.tracker {
         TrackerChoice::Klt => {

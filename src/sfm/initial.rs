@@ -44,7 +44,14 @@ impl Builder<'_> {
             let step = (t / 16).max(1);
             (0..t).step_by(step).collect()
         };
+        // Pairs a homography explains nearly as well are kept apart: taken
+        // only when no other pair qualifies. A plane seen with parallax
+        // (a countertop under an object, precise tracks) is such a pair and
+        // poses well; a pure rotation is too, but its triangulation angles
+        // fail the score below. COLMAP likewise initialises from a planar
+        // pair when the angles allow, and refuses only the panoramic one.
         let mut best: Option<Candidate> = None;
+        let mut best_deferred: Option<Candidate> = None;
         let (mut tried, mut deferred) = (0, 0);
         for &i in &firsts {
             let mut gap = 1;
@@ -66,10 +73,8 @@ impl Builder<'_> {
                     continue;
                 }
                 let h = homography::homography_inliers(&a, &bb, &ransac);
-                if h as f64 > self.options.max_homography_ratio * fit.count as f64 {
-                    deferred += 1;
-                    continue;
-                }
+                let planar = h as f64 > self.options.max_homography_ratio * fit.count as f64;
+                deferred += usize::from(planar);
                 let Some((r, tr, front)) = two_view::relative_pose(&fit.e, &a, &bb, &fit.inliers)
                 else {
                     continue;
@@ -93,8 +98,13 @@ impl Builder<'_> {
                         good[k] = true;
                     }
                 }
-                if best.as_ref().is_none_or(|b| score > b.score) {
-                    best = Some(Candidate {
+                let slot = if planar {
+                    &mut best_deferred
+                } else {
+                    &mut best
+                };
+                if slot.as_ref().is_none_or(|b| score > b.score) {
+                    *slot = Some(Candidate {
                         score,
                         pair: (i, j),
                         r,
@@ -112,7 +122,9 @@ impl Builder<'_> {
             shared,
             good,
             ..
-        }) = best.filter(|b| b.good.iter().filter(|&&g| g).count() >= min_shared)
+        }) = best
+            .filter(|b| qualifies(b, min_shared))
+            .or(best_deferred.filter(|b| qualifies(b, min_shared)))
         else {
             return Err(SfmError::NoInitialPair(format!(
                 "{tried} pairs tried, {deferred} explained by a homography"
@@ -130,4 +142,9 @@ impl Builder<'_> {
         }
         Ok((i, j))
     }
+}
+
+/// Enough of the pair's shared tracks triangulate under a good angle.
+fn qualifies(c: &Candidate, min_shared: usize) -> bool {
+    c.good.iter().filter(|&&g| g).count() >= min_shared
 }

@@ -5,8 +5,9 @@
 //! Built as a good incremental SfM is (COLMAP's mapper is the model):
 //! - initialise on a well-conditioned frame pair: five-point RANSAC on
 //!   undistorted normalised points, pairs that a homography explains
-//!   nearly as well deferred (a plane or a pure rotation: no parallax),
-//!   scored by how many inliers triangulate under a good angle;
+//!   nearly as well deferred (a pure rotation, or a dominant plane) and
+//!   taken only when no other pair qualifies, scored by how many inliers
+//!   triangulate under a good angle (which a pure rotation fails);
 //! - register the frame that sees the most triangulated points by P3P
 //!   RANSAC and Gauss-Newton refinement; triangulate the tracks it adds
 //!   (angle, cheirality and reprojection checks); retry frames that failed
@@ -99,7 +100,8 @@ pub struct SfmOptions {
     /// A frame is registered with at least this many PnP inliers.
     pub min_inliers: usize,
     /// An initial pair whose homography explains this share of its
-    /// essential inliers is deferred.
+    /// essential inliers is deferred: taken only when no other pair
+    /// qualifies (and, as every pair, only with enough triangulation angle).
     pub max_homography_ratio: f64,
     /// RANSAC samples at most.
     pub ransac_iterations: usize,

@@ -265,6 +265,21 @@ fn the_output_journal_lists_claims_before_writing_and_refuses_files_in_the_way()
     assert!(e.contains("b.txt") && e.contains("--overwrite"), "{e}");
     // A journal line that climbs out of the folder is never followed.
     drop(folder);
+    // A run that fails after caching a stage (nothing claimed) keeps its
+    // journal, so the re-run takes the folder as its own; a folder it made
+    // and left empty goes.
+    let failed = tmp.path().join("failed");
+    let folder = OutputFolder::open(&failed, None, "test", false).unwrap();
+    std::fs::create_dir_all(failed.join("stages/tracks")).unwrap();
+    std::fs::write(failed.join("stages/tracks/cached.npy"), "x").unwrap();
+    drop(folder);
+    OutputFolder::open(&failed, None, "test", false)
+        .expect("the re-run of a failed run is refused its own folder")
+        .finish()
+        .unwrap();
+    let empty = tmp.path().join("empty");
+    drop(OutputFolder::open(&empty, None, "test", false).unwrap());
+    assert!(!empty.exists(), "a folder made and left empty stays");
     let outside = tmp.path().join("outside.txt");
     std::fs::write(&outside, "keep").unwrap();
     std::fs::write(out.join(JOURNAL), "# test\n../outside.txt\n/etc/hostname\n").unwrap();

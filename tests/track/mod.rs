@@ -2,6 +2,7 @@
 //! (tensor lists written by tools/tapir_fixtures.py), parity, kernels,
 //! queries, the online tracker and the `track` command. Shared helpers here.
 
+mod anchor;
 mod cli;
 mod config;
 mod kernels;

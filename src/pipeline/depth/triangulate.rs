@@ -77,7 +77,7 @@ impl DepthSource for TriangulatedDepth {
             "max_error_px": o.max_error_px, "min_angle_deg": o.min_angle_deg,
             "min_inliers": o.min_inliers, "homography": o.max_homography_ratio,
             "ransac": o.ransac_iterations, "ba_growth": o.ba_growth, "seed": o.seed,
-            "refine_focal": o.refine_focal, "version": 2,
+            "refine_focal": o.refine_focal, "version": 3,
         });
         let mut cache = StageCache::open(dir, "depth", &key).map_err(err)?;
         let t = tracks.frames.len();

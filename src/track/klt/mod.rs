@@ -13,6 +13,7 @@
 //! them in f32 in SIMD order, this in another, so positions agree to about
 //! 1e-3 px rather than bit for bit.
 
+pub mod anchor;
 mod corners;
 
 pub use corners::{
@@ -98,6 +99,11 @@ pub struct KltOptions {
     pub forward_backward: Option<f32>,
     /// Which kernel runs the solve (a kernel choice: both compute the same).
     pub kernel: KltKernel,
+    /// Re-align every observation against its query frame after tracking
+    /// ([`anchor`]: an affine warp with gain and bias, on the CPU), so the
+    /// frame-to-frame errors do not add up along a track. `None` is
+    /// OpenCV's tracker as it is.
+    pub anchor: Option<anchor::AnchorOptions>,
 }
 
 /// The kernel that runs the iterative solve. Both compute the same thing
@@ -128,6 +134,7 @@ impl Default for KltOptions {
             min_eigen: 1e-4,
             forward_backward: Some(1.0),
             kernel: KltKernel::Auto,
+            anchor: None,
         }
     }
 }
@@ -592,6 +599,18 @@ impl PointTracker for Klt {
                 done += 1;
                 progress(done, total);
             }
+        }
+        if let Some(a) = &o.anchor {
+            let grey: Vec<anchor::Grey> = clip.frames().iter().map(anchor::Grey::of).collect();
+            let query_frames: Vec<usize> = queries.iter().map(|q| q.frame).collect();
+            let r = anchor::refine_to_anchors(&grey, &query_frames, &mut pos, &mut vis, a);
+            log::debug!(
+                "KLT anchored: {} observations aligned, {} lost, {} re-anchored, median shift {:.3} px",
+                r.aligned,
+                r.lost,
+                r.reanchored,
+                r.median_shift_px
+            );
         }
         let logit: Vec<f32> = vis
             .iter()
