@@ -43,11 +43,12 @@ fn frames_alone_are_posed_by_triangulation() {
     let ate = report["ate_percent_of_path"].as_f64().unwrap();
     let rpe = report["poses"]["rpe10_rotation_deg"].as_f64().unwrap();
     let reprojection = report["depth"]["reprojection_rms_px"].as_f64().unwrap();
-    // Measured (lavapipe, 2026-12-23): ATE 0.58 % of the path, RPE-rot@10
-    // 1.06°, SfM reprojection RMS 0.58 px at 160×120; the bounds are 3×.
-    assert!(ate < 1.75, "ATE {ate} % of the path");
-    assert!(rpe < 3.2, "RPE rotation over 10 frames {rpe}°");
-    assert!(reprojection < 1.75, "reprojection RMS {reprojection} px");
+    // Measured (lavapipe, 2026-12-24, KLT's drift correction on): ATE
+    // 0.373 % of the path, RPE-rot@10 0.507°, SfM reprojection RMS 0.336 px
+    // at 160×120 (0.58 %, 1.06° and 0.58 px before it); the bounds are 3×.
+    assert!(ate < 1.1, "ATE {ate} % of the path");
+    assert!(rpe < 1.5, "RPE rotation over 10 frames {rpe}°");
+    assert!(reprojection < 1.0, "reprojection RMS {reprojection} px");
 
     // The frames alone, with the calibration: triangulation by default.
     let plain = dir.path().join("plain");
@@ -187,4 +188,67 @@ fn a_distorted_lens_goes_through_run() {
     // Measured (2026-12-23): sensor 0.118 %, triangulated 0.362 %; bounds about 3x.
     assert!(sensor < 0.35, "sensor depth: ATE {sensor} %");
     assert!(triangulated < 1.1, "triangulated: ATE {triangulated} %");
+}
+
+/// The orbit, where sequential tracks see each surface from far around:
+/// with KLT's drift correction (the default) the poses from the tracks
+/// alone are as good as with exact sensor depth, and far better than the
+/// same tracks uncorrected.
+#[test]
+fn an_orbit_is_posed_from_drift_free_tracks_with_and_without_depth() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("orbit");
+    splatting_tapir::synth::write_sequence(
+        &data,
+        &splatting_tapir::synth::SynthOptions {
+            scene: splatting_tapir::synth::SceneKind::Orbit,
+            frames: 40,
+            width: 320,
+            height: 240,
+            distortion: false,
+            corrupt_depth: false,
+        },
+    )
+    .unwrap();
+    let pose = |depth: &str, anchor: &str| {
+        let out = dir.path().join(format!("{depth}-{anchor}"));
+        run_bin(&[
+            data.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--depth",
+            depth,
+            "--klt-anchor",
+            anchor,
+            "--until",
+            "poses",
+            "--points",
+            "2000",
+        ]);
+        let r = read_report(&out);
+        assert_eq!(r["posed_frames"], 40, "{r}");
+        assert_eq!(r["certificate"]["certified"], true, "{r}");
+        let ate = r["ate_percent_of_path"].as_f64().unwrap();
+        let rpe = r["poses"]["rpe10_rotation_deg"].as_f64().unwrap();
+        eprintln!("{depth}, anchor {anchor}: ATE {ate:.4} % of the path, RPE-rot@10 {rpe:.4}°");
+        (ate, rpe)
+    };
+    let (tri, tri_rpe) = pose("triangulate", "true");
+    let (sensor, sensor_rpe) = pose("sensor", "true");
+    let (plain, plain_rpe) = pose("triangulate", "false");
+    // Measured (lavapipe, 2026-12-24): triangulated 0.0185 % / 0.038°,
+    // sensor 0.0284 % / 0.070°, uncorrected 0.177 % / 0.591°; the bounds
+    // are about 3x, and the uncorrected run at least 4x worse (9.6x / 16x).
+    assert!(
+        tri < 0.06 && tri_rpe < 0.12,
+        "triangulated: {tri} % / {tri_rpe}°"
+    );
+    assert!(
+        sensor < 0.09 && sensor_rpe < 0.21,
+        "sensor: {sensor} % / {sensor_rpe}°"
+    );
+    assert!(
+        plain > 4.0 * tri && plain_rpe > 4.0 * tri_rpe,
+        "uncorrected {plain} % / {plain_rpe}° against corrected {tri} % / {tri_rpe}°"
+    );
 }
