@@ -12,6 +12,7 @@ use splatting_tapir::frames::{FrameSource, VideoTools};
 use splatting_tapir::gpu::GpuContext;
 use splatting_tapir::pipeline::{file_identity, StageCache};
 use splatting_tapir::seeded::fnv1a_bytes;
+use splatting_tapir::track::klt::anchor::AnchorOptions;
 use splatting_tapir::track::klt::{Klt, KltOptions};
 use splatting_tapir::track::overlay::{self, OverlayStyle};
 use splatting_tapir::track::PointTracker;
@@ -67,6 +68,11 @@ pub struct TrackArgs {
     /// KLT: the forward-backward check's limit in pixels (0 turns it off).
     #[arg(long, default_value_t = 1.0)]
     fb_threshold: f32,
+    /// KLT: re-align every observation against its query frame (an affine warp with
+    /// gain and bias), ending tracks no warp explains, as `run` does; false tracks as
+    /// OpenCV's calcOpticalFlowPyrLK alone.
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    klt_anchor: bool,
     /// Refuse the file unless it is this variant.
     #[arg(long, value_enum)]
     variant: Option<Variant>,
@@ -185,6 +191,7 @@ fn run_in(ctx: &GpuContext, a: TrackArgs, folder: &mut OutputFolder) -> anyhow::
     // A re-run with the same weights, frames and settings reuses the outputs.
     let inputs = serde_json::json!({
         "method": format!("{method:?}"), "fb_threshold": a.fb_threshold,
+        "klt_anchor": a.klt_anchor,
         "weights": a.weights.as_deref().map(file_identity),
         "input": a.input.canonicalize().unwrap_or(a.input.clone()),
         "frames": t, "height": size.height, "width": size.width,
@@ -271,12 +278,18 @@ fn compute_klt(
     let klt = Klt {
         options: KltOptions {
             forward_backward: (a.fb_threshold > 0.0).then_some(a.fb_threshold),
+            anchor: a.klt_anchor.then(AnchorOptions::default),
             ..KltOptions::default()
         },
     };
     eprintln!(
-        "KLT (pyramidal Lucas-Kanade, {} levels, 21x21 window): {} queries, {} frames of {}",
+        "KLT (pyramidal Lucas-Kanade, {} levels, 21x21 window{}): {} queries, {} frames of {}",
         klt.level_count(clip.size()),
+        if a.klt_anchor {
+            ", drift-corrected against the query frames"
+        } else {
+            ""
+        },
         queries.len(),
         clip.len(),
         clip.size()

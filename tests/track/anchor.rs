@@ -68,7 +68,8 @@ fn an_affine_warp_with_gain_and_bias_is_recovered_from_where_lk_left_it() {
     eprintln!("recovered to {err:.4} px; {r:?}");
     assert!(vis[1], "the warped frame must stay tracked");
     assert!(err < 0.05, "the warped point is {err} px off");
-    // The third frame is noise: lost, and kept at the last good place.
+    // The third frame is noise: lost, its position moved on as LK moved it
+    // (here not at all) from the corrected one.
     assert!(!vis[2], "a window with nothing in common must be lost");
     assert_eq!(pos[2], pos[1]);
     assert_eq!((r.aligned, r.lost), (1, 1));

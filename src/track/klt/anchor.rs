@@ -24,7 +24,16 @@
 //! farther from its start than one frame's error allows, is lost — and,
 //! as in KLT, a point once lost stays lost: it is an occlusion edge, a
 //! reflection or a window no affine map explains, whose LK track was
-//! drifting.
+//! drifting. Its positions from there on go on as LK moved them (marked
+//! not visible).
+//!
+//! What it gives (TAP-Vid's metrics on 60 frames of 640×480, 600
+//! corners, against OpenCV's tracker alone): δ_avg up on every scene
+//! (textured room 0.839 → 0.848, orbit 0.513 → 0.554, textureless room
+//! 0.773 → 0.806), occlusion accuracy down (0.849 → 0.771 on the room: the
+//! drifting points it ends are visible in the ground truth), average
+//! Jaccard within ±0.015; and the poses, which need sub-pixel tracks, 2–20×
+//! better (BENCHMARKS.md).
 //!
 //! CPU code: it runs after the GPU's tracking on each chunk, on the
 //! frames already in memory, one thread per core.
@@ -81,7 +90,7 @@ pub struct AnchorReport {
     /// Tracks anchored again on the frame before, where the query window
     /// no longer matched.
     pub reanchored: usize,
-    /// Median move from LK's position, pixels.
+    /// Median move from where LK's motion over one frame put the point, pixels.
     pub median_shift_px: f32,
 }
 
@@ -329,19 +338,20 @@ fn refine_track(
 ) {
     let half = (o.window / 2) as i32;
     let t = frames.len();
+    // LK's own positions: its frame-to-frame motion seeds each alignment.
+    let raw = pos.to_vec();
     for dir in [1isize, -1] {
-        let Some(mut template) = Template::new(&frames[q], pos[q], half) else {
+        let Some(mut template) = Template::new(&frames[q], raw[q], half) else {
             return;
         };
-        let mut warp = Warp::at(pos[q]);
+        let mut warp = Warp::at(raw[q]);
         let mut f = q as isize + dir;
         while (0..t as isize).contains(&f) {
             let (cur, prev) = (f as usize, (f - dir) as usize);
             if !vis[cur] {
                 break;
             }
-            // LK's motion over one frame moves the warp.
-            let motion = [pos[cur][0] - pos[prev][0], pos[cur][1] - pos[prev][1]];
+            let motion = [raw[cur][0] - raw[prev][0], raw[cur][1] - raw[prev][1]];
             let start = Warp {
                 c: [warp.c[0] + motion[0], warp.c[1] + motion[1]],
                 ..warp
@@ -358,11 +368,9 @@ fn refine_track(
             if let (None, Some(min_ncc)) = (&result, o.reanchor_min_ncc) {
                 // The query window no longer explains this one (it is seen
                 // too obliquely, or lit otherwise): anchor on the frame
-                // before, as LK would, and go on from there. The error
-                // then grows by one alignment's at each new anchor, not at
-                // every frame.
+                // before, as LK would, and go on from there.
                 let fresh = Template::new(&frames[prev], pos[prev], half);
-                let from = Warp::at([pos[prev][0] + motion[0], pos[prev][1] + motion[1]]);
+                let from = Warp::at(start.c);
                 if let Some((fresh, r)) = fresh.and_then(|fr| {
                     let r = fr
                         .align(&frames[cur], from, o)
@@ -374,35 +382,28 @@ fn refine_track(
                     tally.reanchored += 1;
                 }
             }
-            match result {
-                Some((w, _)) => {
-                    tally
-                        .shifts
-                        .push((w.c[0] - pos[cur][0]).hypot(w.c[1] - pos[cur][1]));
-                    warp = w;
-                    // The next frame's motion is LK's from its own position.
-                    let lk = pos[cur];
-                    pos[cur] = w.c;
-                    tally.aligned += 1;
-                    let next = f + dir;
-                    if (0..t as isize).contains(&next) && vis[next as usize] {
-                        let n = next as usize;
-                        // Keep LK's next step relative to the corrected point.
-                        pos[n] = [pos[n][0] - lk[0] + w.c[0], pos[n][1] - lk[1] + w.c[1]];
-                    }
+            let Some((w, _)) = result else {
+                // Not visible from here outwards. The positions go on as LK
+                // moved them, from the last aligned one, so a reader of
+                // the tracks that ignores visibility still sees the point
+                // where LK followed it.
+                let offset = [pos[prev][0] - raw[prev][0], pos[prev][1] - raw[prev][1]];
+                let mut g = f;
+                while (0..t as isize).contains(&g) && vis[g as usize] {
+                    let k = g as usize;
+                    vis[k] = false;
+                    pos[k] = [raw[k][0] + offset[0], raw[k][1] + offset[1]];
+                    tally.lost += 1;
+                    g += dir;
                 }
-                None => {
-                    // Lost from here outwards, keeping the last good place.
-                    let mut g = f;
-                    while (0..t as isize).contains(&g) && vis[g as usize] {
-                        vis[g as usize] = false;
-                        pos[g as usize] = pos[(g - dir) as usize];
-                        tally.lost += 1;
-                        g += dir;
-                    }
-                    break;
-                }
-            }
+                break;
+            };
+            tally
+                .shifts
+                .push((w.c[0] - start.c[0]).hypot(w.c[1] - start.c[1]));
+            warp = w;
+            pos[cur] = w.c;
+            tally.aligned += 1;
             f += dir;
         }
     }
