@@ -1,7 +1,8 @@
 //! KLT's drift correction (`track::klt::anchor`): an affine warp with a
 //! gain and bias recovered exactly from a start LK left off, a window with
 //! nothing in common lost, and on a synthetic orbit the tracks' error
-//! against the ground truth held where plain LK's grows with every frame.
+//! against the ground truth held where plain LK's grows with every frame,
+//! also while the exposure swings.
 
 use splatting_tapir::eval::tracks::ground_truth;
 use splatting_tapir::geometry::DepthMap;
@@ -135,6 +136,23 @@ fn anchored_tracks_do_not_drift_along_an_orbit() {
         .iter()
         .map(|p| synth::render(&scene, &rays, p))
         .unzip();
+    // The same frames as an auto-exposed camera gives them: a gain swinging
+    // by ±20 % and a bias by ∓12 levels over 20 frames (3–6 % a frame).
+    let exposed: Vec<image::RgbImage> = frames
+        .iter()
+        .enumerate()
+        .map(|(f, im)| {
+            let phase = (std::f32::consts::TAU * f as f32 / 20.0).sin();
+            let (gain, bias) = (1.0 + 0.2 * phase, -12.0 * phase);
+            let mut out = im.clone();
+            for p in out.pixels_mut() {
+                for c in &mut p.0 {
+                    *c = (gain * *c as f32 + bias).round().clamp(0.0, 255.0) as u8;
+                }
+            }
+            out
+        })
+        .collect();
     let clip = Clip::new(frames).unwrap();
     let plain = Klt::default();
     let queries = corner_queries(ctx(), &clip, &[0, 20], 300, &CornerOptions::default()).unwrap();
@@ -154,13 +172,19 @@ fn anchored_tracks_do_not_drift_along_an_orbit() {
             "{age}+ frames from the query: plain {ep:.3} px over {np}, anchored {ea:.3} px over {na}"
         );
     }
+    let e = anchored
+        .track(ctx(), &Clip::new(exposed).unwrap(), &queries)
+        .unwrap();
+    let (ee, ne) = median_error(&e, &truth, &queries, 10);
+    eprintln!("exposure changing: anchored {ee:.3} px over {ne}, 10+ frames on");
     let (ep, _) = median_error(&p, &truth, &queries, 10);
     let (ea, na) = median_error(&a, &truth, &queries, 10);
     let (e1, _) = median_error(&a, &truth, &queries, 1);
     // Measured (lavapipe, 2026-12-24): plain 1.42 / 2.43 / 3.62 px at 1+ /
-    // 5+ / 10+ frames, anchored 0.209 / 0.280 / 0.323 px; 497 anchored
+    // 5+ / 10+ frames, anchored 0.220 / 0.312 / 0.361 px; 599 anchored
     // observations 10+ frames on, where plain keeps 1,264 (most of them
-    // drifted: the affine check ends a track where no warp explains it).
+    // drifted: the affine check ends a track where no warp explains it);
+    // with the exposure swinging, 0.336 px over 484.
     assert!(
         ea < 0.6 && ep > 5.0 * ea,
         "anchored {ea} px against plain {ep} px, 10+ frames on"
@@ -172,5 +196,12 @@ fn anchored_tracks_do_not_drift_along_an_orbit() {
     assert!(
         na > 300,
         "only {na} anchored observations 10+ frames from their query"
+    );
+    // The gain and bias keep an exposure change from ending tracks or
+    // pulling them off (LK's frame-to-frame step itself assumes constant
+    // brightness, and copes with these 3–6 % steps).
+    assert!(
+        ee < 0.6 && ne * 10 > na * 6,
+        "exposure changing: {ee} px over {ne} observations (steady: {ea} px over {na})"
     );
 }
