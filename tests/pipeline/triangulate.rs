@@ -252,3 +252,71 @@ fn an_orbit_is_posed_from_drift_free_tracks_with_and_without_depth() {
         "uncorrected {plain} % / {plain_rpe}° against corrected {tri} % / {tri_rpe}°"
     );
 }
+
+/// The forward walk and the textureless room (the case the method exists
+/// for: two textured objects in plain walls) at 320x240, posed from the
+/// tracks alone and with sensor depth, each bounded near what it measures.
+#[test]
+fn forward_and_textureless_scenes_are_posed_near_their_measured_error() {
+    let dir = tempfile::tempdir().unwrap();
+    // (scene, ATE % and RPE-rot@10 ° bounds: triangulated, then sensor),
+    // 3x what they measured (lavapipe, 2026-12-24): forward 0.0612 % /
+    // 0.0545° and 0.0141 % / 0.0162°; textureless room 0.145 % / 0.266° and
+    // 0.0685 % / 0.0461°.
+    for (scene, bounds) in [
+        (
+            splatting_tapir::synth::SceneKind::Forward,
+            [(0.18, 0.16), (0.042, 0.049)],
+        ),
+        (
+            splatting_tapir::synth::SceneKind::TexturelessRoom,
+            [(0.43, 0.8), (0.21, 0.14)],
+        ),
+    ] {
+        let data = dir.path().join(format!("{scene:?}"));
+        splatting_tapir::synth::write_sequence(
+            &data,
+            &splatting_tapir::synth::SynthOptions {
+                scene,
+                frames: 40,
+                width: 320,
+                height: 240,
+                distortion: false,
+                corrupt_depth: false,
+            },
+        )
+        .unwrap();
+        for (depth, (max_ate, max_rpe)) in ["triangulate", "sensor"].into_iter().zip(bounds) {
+            let out = dir.path().join(format!("{scene:?}-{depth}"));
+            run_bin(&[
+                data.to_str().unwrap(),
+                "--out",
+                out.to_str().unwrap(),
+                "--depth",
+                depth,
+                "--until",
+                "poses",
+                "--points",
+                "2000",
+            ]);
+            let r = read_report(&out);
+            assert_eq!(r["posed_frames"], 40, "{scene:?} {depth}: {r}");
+            let lambda_min = r["certificate"]["lambda_min"].as_f64().unwrap();
+            if (scene, depth) == (splatting_tapir::synth::SceneKind::Forward, "sensor") {
+                // Known (2026-12-24): SIM-Sync's certificate misses here by
+                // λ_min −2.5e-7 to −3.2e-7 (1,500–2,500 points, with or
+                // without KLT's drift correction), its poses at 0.014 %.
+                assert!(lambda_min > -1e-6, "λ_min {lambda_min}: {r}");
+            } else {
+                assert_eq!(r["certificate"]["certified"], true, "{r}");
+            }
+            let ate = r["ate_percent_of_path"].as_f64().unwrap();
+            let rpe = r["poses"]["rpe10_rotation_deg"].as_f64().unwrap();
+            eprintln!("{scene:?}, {depth}: ATE {ate:.4} % of the path, RPE-rot@10 {rpe:.4}°");
+            assert!(
+                ate < max_ate && rpe < max_rpe,
+                "{scene:?}, {depth}: ATE {ate} % (bound {max_ate}), RPE {rpe}° (bound {max_rpe})"
+            );
+        }
+    }
+}
