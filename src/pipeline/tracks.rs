@@ -228,9 +228,8 @@ pub fn track_stage(
     let tracker_key = match &options.tracker {
         TrackerChoice::Klt => match &options.anchor {
             None => serde_json::json!("klt"),
-            Some(a) => serde_json::json!({"klt": {"anchor": [a.window, a.iterations, a.epsilon,
-                                                              a.min_ncc, a.max_step_px],
-                                                   "reanchor": a.reanchor_min_ncc}}),
+            // Every setting of the correction, whatever fields it grows.
+            Some(a) => serde_json::json!({"klt": {"anchor": format!("{a:?}")}}),
         },
         TrackerChoice::Tapir { weights, variant } => {
             options.tracker.check()?;

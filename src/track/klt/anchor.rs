@@ -25,7 +25,11 @@
 //! as in KLT, a point once lost stays lost: it is an occlusion edge, a
 //! reflection or a window no affine map explains, whose LK track was
 //! drifting. Its positions from there on go on as LK moved them (marked
-//! not visible).
+//! not visible). Tried and dropped: anchoring such a track again on the
+//! frame before (at a correlation of 0.7 or 0.95) kept 10 % more
+//! observations and made every trajectory measured worse (synthetic orbit
+//! ATE 0.006 % -> 0.010 %, RPE 0.018° -> 0.031°; the textureless room and
+//! the phone video alike).
 //!
 //! What it gives (TAP-Vid's metrics on 60 frames of 640×480, 600
 //! corners, against OpenCV's tracker alone): δ_avg up on every scene
@@ -57,10 +61,6 @@ pub struct AnchorOptions {
     /// Lost when the alignment moves the point farther than this from
     /// where LK's motion put it, pixels.
     pub max_step_px: f32,
-    /// Where the query window no longer matches, the track is anchored
-    /// again on the frame before when that window matches with at least
-    /// this correlation; `None` ends the track there.
-    pub reanchor_min_ncc: Option<f32>,
 }
 
 impl Default for AnchorOptions {
@@ -71,11 +71,6 @@ impl Default for AnchorOptions {
             epsilon: 0.02,
             min_ncc: 0.7,
             max_step_px: 3.0,
-            // Measured on the synthetic orbit and textureless room, and the
-            // phone video: anchoring again (at a correlation of 0.7 or 0.95)
-            // kept 10 % more observations and made every trajectory worse
-            // (orbit ATE 0.006 % -> 0.010 %, RPE 0.018° -> 0.031°).
-            reanchor_min_ncc: None,
         }
     }
 }
@@ -87,9 +82,6 @@ pub struct AnchorReport {
     pub aligned: usize,
     /// Observations lost by the checks (and those after them on the track).
     pub lost: usize,
-    /// Tracks anchored again on the frame before, where the query window
-    /// no longer matched.
-    pub reanchored: usize,
     /// Median move from where LK's motion over one frame put the point, pixels.
     pub median_shift_px: f32,
 }
@@ -102,13 +94,14 @@ pub struct Grey {
 }
 
 impl Grey {
-    /// OpenCV's `COLOR_RGB2GRAY` (fixed-point weights, rounded).
+    /// OpenCV's `COLOR_RGB2GRAY` with the 15-bit weights of LK's `grey`
+    /// kernel (`shaders/track/klt.wgsl`), so both see the same intensities.
     pub fn of(image: &RgbImage) -> Self {
         let data = image
             .pixels()
             .map(|p| {
-                let v = p[0] as u32 * 4899 + p[1] as u32 * 9617 + p[2] as u32 * 1868 + 8192;
-                (v >> 14) as f32
+                let v = p[0] as u32 * 9798 + p[1] as u32 * 19235 + p[2] as u32 * 3735 + 16384;
+                (v >> 15) as f32
             })
             .collect();
         Self {
@@ -340,10 +333,10 @@ fn refine_track(
     let t = frames.len();
     // LK's own positions: its frame-to-frame motion seeds each alignment.
     let raw = pos.to_vec();
+    let Some(template) = Template::new(&frames[q], raw[q], half) else {
+        return;
+    };
     for dir in [1isize, -1] {
-        let Some(mut template) = Template::new(&frames[q], raw[q], half) else {
-            return;
-        };
         let mut warp = Warp::at(raw[q]);
         let mut f = q as isize + dir;
         while (0..t as isize).contains(&f) {
@@ -356,32 +349,11 @@ fn refine_track(
                 c: [warp.c[0] + motion[0], warp.c[1] + motion[1]],
                 ..warp
             };
-            let accept = |start: &Warp, r: &(Warp, f32), min_ncc: f32| {
-                let (w, ncc) = r;
+            let result = template.align(&frames[cur], start, o).filter(|(w, ncc)| {
                 frames[cur].contains(w.c[0], w.c[1])
-                    && *ncc >= min_ncc
+                    && *ncc >= o.min_ncc
                     && (w.c[0] - start.c[0]).hypot(w.c[1] - start.c[1]) <= o.max_step_px
-            };
-            let mut result = template
-                .align(&frames[cur], start, o)
-                .filter(|r| accept(&start, r, o.min_ncc));
-            if let (None, Some(min_ncc)) = (&result, o.reanchor_min_ncc) {
-                // The query window no longer explains this one (it is seen
-                // too obliquely, or lit otherwise): anchor on the frame
-                // before, as LK would, and go on from there.
-                let fresh = Template::new(&frames[prev], pos[prev], half);
-                let from = Warp::at(start.c);
-                if let Some((fresh, r)) = fresh.and_then(|fr| {
-                    let r = fr
-                        .align(&frames[cur], from, o)
-                        .filter(|r| accept(&from, r, min_ncc))?;
-                    Some((fr, r))
-                }) {
-                    template = fresh;
-                    result = Some(r);
-                    tally.reanchored += 1;
-                }
-            }
+            });
             let Some((w, _)) = result else {
                 // Not visible from here outwards. The positions go on as LK
                 // moved them, from the last aligned one, so a reader of
@@ -414,7 +386,6 @@ fn refine_track(
 struct Tally {
     aligned: usize,
     lost: usize,
-    reanchored: usize,
     shifts: Vec<f32>,
 }
 
@@ -470,7 +441,6 @@ pub fn refine_to_anchors(
     for r in results {
         report.aligned += r.aligned;
         report.lost += r.lost;
-        report.reanchored += r.reanchored;
         shifts.extend(r.shifts);
     }
     if !shifts.is_empty() {

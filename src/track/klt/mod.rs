@@ -605,10 +605,9 @@ impl PointTracker for Klt {
             let query_frames: Vec<usize> = queries.iter().map(|q| q.frame).collect();
             let r = anchor::refine_to_anchors(&grey, &query_frames, &mut pos, &mut vis, a);
             log::debug!(
-                "KLT anchored: {} observations aligned, {} lost, {} re-anchored, median shift {:.3} px",
+                "KLT anchored: {} observations aligned, {} lost, median shift {:.3} px",
                 r.aligned,
                 r.lost,
-                r.reanchored,
                 r.median_shift_px
             );
         }
