@@ -7,6 +7,47 @@ use super::run::{ate_in_frame_order, intrinsics_arg, read_report, run_bin};
 use splatting_tapir::datasets::TumDataset;
 use splatting_tapir::geometry::Camera;
 use splatting_tapir::sfm::SCALE_CONVENTION;
+use splatting_tapir::synth::{write_sequence, SceneKind, SynthOptions};
+use std::path::{Path, PathBuf};
+
+/// `run DATA --out OUT --depth DEPTH --until poses --points POINTS EXTRA…`:
+/// its (stdout, stderr) and `report.json`.
+fn poses(
+    data: &Path,
+    out: &Path,
+    depth: &str,
+    points: usize,
+    extra: &[&str],
+) -> ((String, String), serde_json::Value) {
+    let points = points.to_string();
+    let mut args = vec![
+        data.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--depth",
+        depth,
+        "--until",
+        "poses",
+        "--points",
+        &points,
+    ];
+    args.extend(extra);
+    let printed = run_bin(&args);
+    (printed, read_report(out))
+}
+
+/// A synthetic scene of 40 frames of 320x240 at `path` (its TUM folder).
+fn scene_320x240(path: &Path, scene: SceneKind) -> PathBuf {
+    let options = SynthOptions {
+        scene,
+        frames: 40,
+        width: 320,
+        height: 240,
+        distortion: false,
+        corrupt_depth: false,
+    };
+    write_sequence(path, &options).unwrap().root
+}
 
 /// A TUM folder with its depth withheld (`--depth triangulate`): every
 /// frame posed, near the ground truth, certified; the report says the
@@ -19,22 +60,11 @@ fn frames_alone_are_posed_by_triangulation() {
     let data =
         crate::common::textured_room(&dir.path().join("room"), frames, (160, 120), false).root;
     let out = dir.path().join("out");
-    let (stdout, stderr) = run_bin(&[
-        data.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--depth",
-        "triangulate",
-        "--until",
-        "poses",
-        "--points",
-        "400",
-    ]);
+    let ((stdout, stderr), report) = poses(&data, &out, "triangulate", 400, &[]);
     assert!(
         stderr.contains("triangulate: started from frames"),
         "{stderr}"
     );
-    let report = read_report(&out);
     eprintln!("{stdout}\n{report:#}");
     assert_eq!(report["posed_frames"], frames, "{report}");
     assert_eq!(report["depth"]["registered"], frames, "{report}");
@@ -140,15 +170,15 @@ fn frames_alone_are_posed_by_triangulation() {
 fn a_distorted_lens_goes_through_run() {
     let dir = tempfile::tempdir().unwrap();
     let frames = 24;
-    let options = splatting_tapir::synth::SynthOptions {
-        scene: splatting_tapir::synth::SceneKind::TexturedRoom,
+    let options = SynthOptions {
+        scene: SceneKind::TexturedRoom,
         frames,
         width: 160,
         height: 120,
         distortion: true,
         corrupt_depth: false,
     };
-    let data = splatting_tapir::synth::write_sequence(&dir.path().join("room"), &options)
+    let data = write_sequence(&dir.path().join("room"), &options)
         .unwrap()
         .root;
     let camera = TumDataset::open(&data).unwrap().camera;
@@ -156,18 +186,7 @@ fn a_distorted_lens_goes_through_run() {
     assert!(!d.is_none(), "{camera:?}");
     let run = |depth: &str| {
         let out = dir.path().join(depth);
-        run_bin(&[
-            data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--depth",
-            depth,
-            "--until",
-            "poses",
-            "--points",
-            "400",
-        ]);
-        let r = read_report(&out);
+        let (_, r) = poses(&data, &out, depth, 400, &[]);
         assert_eq!(r["posed_frames"], frames, "{r}");
         assert_eq!(
             r["camera"]["k1_k2_p1_p2_k3"],
@@ -197,35 +216,10 @@ fn a_distorted_lens_goes_through_run() {
 #[test]
 fn an_orbit_is_posed_from_drift_free_tracks_with_and_without_depth() {
     let dir = tempfile::tempdir().unwrap();
-    let data = dir.path().join("orbit");
-    splatting_tapir::synth::write_sequence(
-        &data,
-        &splatting_tapir::synth::SynthOptions {
-            scene: splatting_tapir::synth::SceneKind::Orbit,
-            frames: 40,
-            width: 320,
-            height: 240,
-            distortion: false,
-            corrupt_depth: false,
-        },
-    )
-    .unwrap();
+    let data = scene_320x240(&dir.path().join("orbit"), SceneKind::Orbit);
     let pose = |depth: &str, anchor: &str| {
         let out = dir.path().join(format!("{depth}-{anchor}"));
-        run_bin(&[
-            data.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-            "--depth",
-            depth,
-            "--klt-anchor",
-            anchor,
-            "--until",
-            "poses",
-            "--points",
-            "2000",
-        ]);
-        let r = read_report(&out);
+        let (_, r) = poses(&data, &out, depth, 2000, &["--klt-anchor", anchor]);
         assert_eq!(r["posed_frames"], 40, "{r}");
         assert_eq!(r["certificate"]["certified"], true, "{r}");
         let ate = r["ate_percent_of_path"].as_f64().unwrap();
@@ -236,15 +230,18 @@ fn an_orbit_is_posed_from_drift_free_tracks_with_and_without_depth() {
     let (tri, tri_rpe) = pose("triangulate", "true");
     let (sensor, sensor_rpe) = pose("sensor", "true");
     let (plain, plain_rpe) = pose("triangulate", "false");
-    // Measured (lavapipe, 2026-12-24): triangulated 0.0185 % / 0.038°,
-    // sensor 0.0284 % / 0.070°, uncorrected 0.177 % / 0.591°; the bounds
-    // are about 3x, and the uncorrected run at least 4x worse (9.6x / 16x).
+    // Measured (lavapipe, 2026-12-24): triangulated 0.0223 % / 0.060°,
+    // sensor 0.0240 % / 0.061°, uncorrected 0.177 % / 0.591° (with the
+    // grey rounding of the 15-bit weights; with 14-bit ones the corrected
+    // runs gave 0.0185 % / 0.038° and 0.0284 % / 0.070°: this is their
+    // noise). The bounds are about 3x, and the uncorrected run at least 4x
+    // worse (7.9x / 9.8x).
     assert!(
-        tri < 0.06 && tri_rpe < 0.12,
+        tri < 0.07 && tri_rpe < 0.18,
         "triangulated: {tri} % / {tri_rpe}°"
     );
     assert!(
-        sensor < 0.09 && sensor_rpe < 0.21,
+        sensor < 0.075 && sensor_rpe < 0.18,
         "sensor: {sensor} % / {sensor_rpe}°"
     );
     assert!(
@@ -264,45 +261,16 @@ fn forward_and_textureless_scenes_are_posed_near_their_measured_error() {
     // 0.0545° and 0.0141 % / 0.0162°; textureless room 0.145 % / 0.266° and
     // 0.0685 % / 0.0461°.
     for (scene, bounds) in [
-        (
-            splatting_tapir::synth::SceneKind::Forward,
-            [(0.18, 0.16), (0.042, 0.049)],
-        ),
-        (
-            splatting_tapir::synth::SceneKind::TexturelessRoom,
-            [(0.43, 0.8), (0.21, 0.14)],
-        ),
+        (SceneKind::Forward, [(0.18, 0.16), (0.042, 0.049)]),
+        (SceneKind::TexturelessRoom, [(0.43, 0.8), (0.21, 0.14)]),
     ] {
-        let data = dir.path().join(format!("{scene:?}"));
-        splatting_tapir::synth::write_sequence(
-            &data,
-            &splatting_tapir::synth::SynthOptions {
-                scene,
-                frames: 40,
-                width: 320,
-                height: 240,
-                distortion: false,
-                corrupt_depth: false,
-            },
-        )
-        .unwrap();
+        let data = scene_320x240(&dir.path().join(format!("{scene:?}")), scene);
         for (depth, (max_ate, max_rpe)) in ["triangulate", "sensor"].into_iter().zip(bounds) {
             let out = dir.path().join(format!("{scene:?}-{depth}"));
-            run_bin(&[
-                data.to_str().unwrap(),
-                "--out",
-                out.to_str().unwrap(),
-                "--depth",
-                depth,
-                "--until",
-                "poses",
-                "--points",
-                "2000",
-            ]);
-            let r = read_report(&out);
+            let (_, r) = poses(&data, &out, depth, 2000, &[]);
             assert_eq!(r["posed_frames"], 40, "{scene:?} {depth}: {r}");
             let lambda_min = r["certificate"]["lambda_min"].as_f64().unwrap();
-            if (scene, depth) == (splatting_tapir::synth::SceneKind::Forward, "sensor") {
+            if (scene, depth) == (SceneKind::Forward, "sensor") {
                 // Known (2026-12-24): SIM-Sync's certificate misses here by
                 // λ_min −2.5e-7 to −3.2e-7 (1,500–2,500 points, with or
                 // without KLT's drift correction), its poses at 0.014 %.

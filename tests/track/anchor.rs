@@ -68,7 +68,9 @@ fn an_affine_warp_with_gain_and_bias_is_recovered_from_where_lk_left_it() {
     let err = ((pos[1][0] as f64 - c1[0]).hypot(pos[1][1] as f64 - c1[1])) as f32;
     eprintln!("recovered to {err:.4} px; {r:?}");
     assert!(vis[1], "the warped frame must stay tracked");
-    assert!(err < 0.05, "the warped point is {err} px off");
+    // Measured 0.034 px (u8 rounding of the warped frame); a translation-only
+    // or gain-free alignment lands 0.15-0.16 px off.
+    assert!(err < 0.1, "the warped point is {err} px off");
     // The third frame is noise: lost, its position moved on as LK moved it
     // (here not at all) from the corrected one.
     assert!(!vis[2], "a window with nothing in common must be lost");
@@ -184,9 +186,11 @@ fn anchored_tracks_do_not_drift_along_an_orbit() {
     // 5+ / 10+ frames, anchored 0.220 / 0.312 / 0.361 px; 599 anchored
     // observations 10+ frames on, where plain keeps 1,264 (most of them
     // drifted: the affine check ends a track where no warp explains it);
-    // with the exposure swinging, 0.336 px over 484.
+    // with the exposure swinging, 0.336 px over 484. The bounds are about
+    // 3x those errors; a translation-only alignment measured 1.99 px, one
+    // without gain and bias kept 11 observations under the exposure swing.
     assert!(
-        ea < 0.6 && ep > 5.0 * ea,
+        ea < 1.1 && ep > 5.0 * ea,
         "anchored {ea} px against plain {ep} px, 10+ frames on"
     );
     assert!(
@@ -201,7 +205,7 @@ fn anchored_tracks_do_not_drift_along_an_orbit() {
     // pulling them off (LK's frame-to-frame step itself assumes constant
     // brightness, and copes with these 3–6 % steps).
     assert!(
-        ee < 0.6 && ne * 10 > na * 6,
+        ee < 1.0 && ne * 10 > na * 6,
         "exposure changing: {ee} px over {ne} observations (steady: {ea} px over {na})"
     );
 }
