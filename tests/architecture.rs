@@ -271,7 +271,17 @@ fn rooms_have_no_circles_and_only_the_engine_dispatches() {
             );
         }
         if rel.starts_with("cli") {
-            for word in ["Trainer::", "Trainer {", ".spec()"] {
+            // The stage cache, the trainer and the trackers' own loops are
+            // the library's: a command that opens one has copied a stage.
+            for word in [
+                "Trainer::",
+                "Trainer {",
+                ".spec()",
+                "StageCache",
+                "track_with_progress",
+                "estimate_into",
+                "fit(",
+            ] {
                 assert!(
                     !text.contains(word),
                     "{}: the command line reaches '{word}' (call the library's stage functions)",
@@ -280,4 +290,31 @@ fn rooms_have_no_circles_and_only_the_engine_dispatches() {
             }
         }
     }
+}
+
+/// Issue 26: the command line stays thin (under 1,300 lines: argument
+/// definitions and calls) and no file of the library grows past 600 lines,
+/// the size past which the review found files mixing concerns.
+#[test]
+fn the_command_line_is_thin_and_files_stay_small() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut files = Vec::new();
+    rust_files(&src, &mut files);
+    let lines = |p: &Path| std::fs::read_to_string(p).unwrap().lines().count();
+    let cli: usize = files
+        .iter()
+        .filter(|p| p.strip_prefix(&src).unwrap().starts_with("cli"))
+        .map(|p| lines(p))
+        .sum();
+    assert!(cli < 1300, "src/cli/ has {cli} lines (at most 1,299)");
+    assert!(
+        cli > 500,
+        "src/cli/ has {cli} lines: are the commands there?"
+    );
+    let large: Vec<String> = files
+        .iter()
+        .filter(|p| lines(p) > 600)
+        .map(|p| format!("{} ({} lines)", p.display(), lines(p)))
+        .collect();
+    assert!(large.is_empty(), "files over 600 lines: {large:#?}");
 }

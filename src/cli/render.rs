@@ -3,17 +3,13 @@
 //! written as `<out>/<the camera's image name>`, and optionally a smooth
 //! fly-through video through them (ffmpeg).
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::{bail, Context};
+use anyhow::bail;
 
-use splatting_tapir::fileio::{write_png, OutputFolder};
-use splatting_tapir::geometry::Pose;
+use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::gpu::GpuContext;
-use splatting_tapir::splat::cameras::load_cameras;
-use splatting_tapir::splat::path::fly_through;
-use splatting_tapir::splat::video::write_video;
-use splatting_tapir::splat::{ply, Rasterizer, RenderOptions, SplatCamera, Splats};
+use splatting_tapir::pipeline::render::{render_views, RenderViewsOptions};
 
 /// Options of the `render` command.
 #[derive(clap::Args)]
@@ -75,86 +71,25 @@ pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
         }
     }
     let mut folder = OutputFolder::open(&a.out, None, "render", a.overwrite)?;
-    run_in(ctx, &a, &mut folder)?;
+    let options = RenderViewsOptions {
+        cameras: a.cameras.clone(),
+        intrinsics: a.intrinsics.clone(),
+        size: a.size,
+        background: a.background,
+        video: a.video.clone().map(|v| (v, a.video_frames as usize)),
+    };
+    let done = render_views(ctx, &a.splats, &options, &mut folder, &mut |w| {
+        eprintln!("warning: {w}")
+    })?;
     folder.finish()?;
-    Ok(())
-}
-
-fn run_in(ctx: &GpuContext, a: &RenderArgs, folder: &mut OutputFolder) -> anyhow::Result<()> {
-    let host = ply::read_ply(&a.splats)?;
-    let broken = (0..host.len())
-        .filter(|&i| {
-            !(host.means[i]
-                .iter()
-                .chain(&host.log_scales[i])
-                .chain(&host.quats[i]))
-            .chain(std::iter::once(&host.opacity_logits[i]))
-            .all(|v| v.is_finite())
-        })
-        .count();
-    if host.is_empty() {
-        eprintln!(
-            "warning: {} holds no splats: every render is the background",
-            a.splats.display()
-        );
-    } else if broken > 0 {
-        eprintln!(
-            "warning: {} of the {} splats in {} have a non-finite value (NaN or infinity): \
-             they cannot render correctly; the file is damaged or came from a diverged training run",
-            broken,
-            host.len(),
-            a.splats.display()
-        );
-    }
-    let views = load_cameras(&a.cameras, a.intrinsics.as_deref(), a.size)?;
-    if views.is_empty() {
-        bail!("{}: no cameras", a.cameras.display());
-    }
-    let splats = Splats::upload(ctx, &host)?;
-    let rast = Rasterizer::new(
-        ctx,
-        RenderOptions {
-            background: a.background,
-            ..RenderOptions::default()
-        },
-    );
-    for (name, camera, pose) in &views {
-        if !camera.distortion.is_none() {
-            log::warn!(
-                "{name}: the camera's distortion is ignored (splats render through a pinhole)"
-            );
-        }
-        let (_, img) = rast
-            .render_image(
-                ctx,
-                &splats,
-                &SplatCamera::from_camera(&camera.pinhole(), pose),
-            )
-            .with_context(|| {
-                format!(
-                    "rendering {name} at {}x{} (a smaller image fits the device)",
-                    camera.width, camera.height
-                )
-            })?;
-        let file = Path::new(name)
-            .file_name()
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from(name));
-        let file = file.with_extension("png");
-        write_png(&folder.claim(&file.to_string_lossy())?, &img)?;
-    }
     say!(
         "{} views of {} splats rendered to {}",
-        views.len(),
-        host.len(),
+        done.views,
+        done.splats,
         a.out.display()
     );
-    if let Some(video) = &a.video {
-        let camera = views[0].1.pinhole();
-        let keys: Vec<Pose> = views.iter().map(|v| v.2).collect();
-        let path = fly_through(&keys, a.video_frames as usize);
-        write_video(ctx, &rast, &splats, &camera, &path, video, &mut |_| {})?;
-        say!("fly-through of {} frames: {}", path.len(), video.display());
+    if let (Some(frames), Some(video)) = (done.video_frames, &a.video) {
+        say!("fly-through of {frames} frames: {}", video.display());
     }
     Ok(())
 }

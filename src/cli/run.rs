@@ -3,46 +3,18 @@
 //! SIM-Sync, splats), and `splatting-tapir demo`: the same, weight-free, on
 //! a synthetic room rendered first.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
-use anyhow::Context;
-
-use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::gpu::GpuContext;
+use splatting_tapir::pipeline::demo::demo as run_demo;
 use splatting_tapir::pipeline::depth::DepthChoice;
 use splatting_tapir::pipeline::input::{InputOptions, Intrinsics};
 use splatting_tapir::pipeline::poses::PoseOptions;
-use splatting_tapir::pipeline::report::{PoseAccuracy, RunReport};
 use splatting_tapir::pipeline::run::{run as run_pipeline, RunOptions, Until};
 use splatting_tapir::pipeline::splats::SplatOptions;
 use splatting_tapir::pipeline::tracks::{TrackStageOptions, TrackerChoice};
-use splatting_tapir::synth::{write_sequence_in, SceneKind, SynthOptions};
 use splatting_tapir::track::klt::anchor::AnchorOptions;
 use splatting_tapir::track::TapirVariant;
-
-/// Where a run stops, as the command line names it.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum UntilArg {
-    /// After the tracks.
-    Tracks,
-    /// After the depth maps.
-    Depth,
-    /// After the poses and the point cloud.
-    Poses,
-    /// Everything, splats included.
-    Splats,
-}
-
-impl From<UntilArg> for Until {
-    fn from(u: UntilArg) -> Self {
-        match u {
-            UntilArg::Tracks => Until::Tracks,
-            UntilArg::Depth => Until::Depth,
-            UntilArg::Poses => Until::Poses,
-            UntilArg::Splats => Until::Splats,
-        }
-    }
-}
 
 /// The trackers, as the command line names them.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -130,8 +102,8 @@ pub struct RunArgs {
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     klt_anchor: bool,
     /// Last stage to run.
-    #[arg(long, value_enum, default_value_t = UntilArg::Splats)]
-    until: UntilArg,
+    #[arg(long, value_enum, default_value_t = Until::Splats)]
+    until: Until,
     /// Train splats on the frames downscaled this many times per side (default: as
     /// needed to bring the longer side to 1600 px or below).
     #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
@@ -291,72 +263,19 @@ impl RunArgs {
                 downscale: self.splat_downscale.map(|d| d as usize),
                 ..SplatOptions::default()
             },
-            until: self.until.into(),
+            until: self.until,
             video: !self.no_video,
             overwrite: self.overwrite,
         })
     }
 }
 
-fn print_report(report: &RunReport, out: &Path) {
-    say!("\n{} frames, {} posed", report.frames, report.posed);
-    let errors = |name: &str, e: &Option<PoseAccuracy>| {
-        if let Some(e) = e {
-            say!(
-                "{name}: ATE (Sim(3)-aligned) {:.4} m = {:.3} % of the {:.2} m path{}",
-                e.ate,
-                100.0 * e.ate / e.path,
-                e.path,
-                e.rpe10
-                    .map(|(r, t)| format!(
-                        "; RPE over 10 frames: rotation {r:.4} deg, translation {t:.4} m"
-                    ))
-                    .unwrap_or_default()
-            );
-        }
-    };
-    errors("poses", &report.errors);
-    errors("chain of pairwise alignments (baseline)", &report.chain);
-    if let Some((lm, _, c)) = report.certificate {
-        say!(
-            "SIM-Sync certificate: λ_min {lm:.3e}, {}",
-            if c {
-                "certified optimal"
-            } else {
-                "not certified"
-            }
-        );
-    }
-    if let Some((p, s)) = report.splat_quality {
-        say!(
-            "splats: {}, held-out PSNR {p:.2} dB, SSIM {s:.4}",
-            report.splats
-        );
-    }
-    for (stage, s) in &report.seconds {
-        say!("  {stage:<10} {s:8.1} s");
-    }
-    // The top-level outputs this run wrote (a folder's files counted once).
-    let mut shown: Vec<String> = Vec::new();
-    for rel in &report.outputs {
-        let top = match rel.split_once('/') {
-            Some((dir, _)) => format!("{dir}/"),
-            None => rel.clone(),
-        };
-        if !shown.contains(&top) {
-            shown.push(top);
-        }
-    }
-    say!("outputs in {}: {}", out.display(), shown.join(", "));
-}
-
-/// Runs the `run` command.
 pub fn run(ctx: &GpuContext, a: RunArgs) -> anyhow::Result<()> {
     let options = a.options()?;
     let report = run_pipeline(ctx, &a.input, &a.out, &options, &mut |line| {
         eprintln!("{line}")
     })?;
-    print_report(&report, &a.out);
+    say!("{}", report.summary(&a.out));
     Ok(())
 }
 
@@ -375,58 +294,10 @@ pub struct DemoArgs {
 /// Runs the `demo` command: a synthetic textured room with known poses and
 /// exact depth, through the whole weight-free pipeline.
 pub fn demo(ctx: &GpuContext, a: DemoArgs) -> anyhow::Result<()> {
-    // The demo's folder holds its two own: the rendered input and the results.
-    let top = OutputFolder::open(&a.out, None, "demo", a.overwrite)?;
-    let data = a.out.join("input");
-    let synth = SynthOptions {
-        scene: SceneKind::TexturedRoom,
-        frames: 40,
-        width: 160,
-        height: 120,
-        distortion: false,
-        corrupt_depth: false,
-    };
-    say!(
-        "rendering a synthetic room ({} frames, {}x{}) into {}",
-        synth.frames,
-        synth.width,
-        synth.height,
-        data.display()
-    );
-    let mut input = OutputFolder::open(&data, None, "synth", a.overwrite)?;
-    write_sequence_in(&mut input, &synth).context("rendering the demo scene")?;
-    input.finish()?;
-    let options = RunOptions {
-        tracks: TrackStageOptions {
-            points: 600,
-            ..TrackStageOptions::default()
-        },
-        splats: SplatOptions {
-            iterations: 300,
-            sh_degree: 1,
-            ..SplatOptions::default()
-        },
-        overwrite: a.overwrite,
-        ..RunOptions::default()
-    };
-    let results = a.out.join("results");
-    let report = run_pipeline(ctx, &data, &results, &options, &mut |line| {
-        eprintln!("{line}")
-    })?;
-    // The same frames posed without their depth, as footage with neither a
-    // depth sensor nor Depth-Anything's weights is: triangulated from the
-    // tracks (the scale is then arbitrary, so ATE is Sim(3)-aligned).
-    let without = a.out.join("results-without-depth");
-    say!("\nthe same frames, their depth withheld (--depth triangulate --until poses):");
-    let bare = RunOptions {
-        depth: Some(DepthChoice::Triangulate),
-        until: Until::Poses,
-        ..options.clone()
-    };
-    let report_bare = run_pipeline(ctx, &data, &without, &bare, &mut |line| eprintln!("{line}"))?;
-    print_report(&report, &results);
+    let done = run_demo(ctx, &a.out, a.overwrite, &mut |line| eprintln!("{line}"))?;
+    let ((results, report), (without, bare)) = (done.with_depth, done.without_depth);
+    say!("{}", report.summary(&results));
     say!("\nwithout the depth (triangulated from the tracks):");
-    print_report(&report_bare, &without);
-    top.finish()?;
+    say!("{}", bare.summary(&without));
     Ok(())
 }

@@ -5,17 +5,11 @@
 
 use std::path::PathBuf;
 
-use anyhow::bail;
-
 use super::progress::StepProgress;
-use splatting_tapir::fileio::{write_atomically, write_png, OutputFolder};
+use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::gpu::GpuContext;
-use splatting_tapir::splat::fit::{evaluate, fit, run_key, Checkpoints, FitOptions, Resume};
-use splatting_tapir::splat::scene::{MissingImages, Scene, SceneSource};
-use splatting_tapir::splat::train::{
-    random_in_frusta, DefaultStrategy, DepthWeight, McmcStrategy, Strategy, TrainConfig,
-};
-use splatting_tapir::splat::{ply, HostSplats, RenderOptions, SplatCamera};
+use splatting_tapir::pipeline::scene::{train_scene, SceneEvent, SceneOptions};
+use splatting_tapir::splat::train::{DefaultStrategy, McmcStrategy, Strategy};
 
 /// Densification strategies, as the command line names them.
 #[derive(Clone, Copy, Debug, clap::ValueEnum)]
@@ -117,50 +111,11 @@ pub fn parse_rgb(s: &str) -> Result<[f32; 3], String> {
 /// again if the command fails before writing anything into it.
 pub fn run(ctx: &GpuContext, a: SplatArgs) -> anyhow::Result<()> {
     let mut folder = OutputFolder::open(&a.out, Some(&a.input), "splat", a.overwrite)?;
-    run_in(ctx, &a, &mut folder)?;
-    folder.finish()?;
-    Ok(())
-}
-
-fn run_in(ctx: &GpuContext, a: &SplatArgs, folder: &mut OutputFolder) -> anyhow::Result<()> {
-    if a.sh_degree > 3 {
-        bail!("--sh-degree {}: SH degrees go up to 3", a.sh_degree);
-    }
-    if a.iterations == 0 {
-        bail!("--iterations must be at least 1");
-    }
-    let source = SceneSource::detect(&a.input, a.images.as_deref())?;
-    let missing = if a.skip_missing_images {
-        MissingImages::Skip
-    } else {
-        MissingImages::Refuse
-    };
-    let scene = Scene::load(&source, a.downscale as usize, a.max_points, missing)?;
-    let (train, test) = scene.split(a.eval_every);
-    if train.is_empty() {
-        bail!(
-            "{} views with --eval-every {} leave none to train on",
-            scene.views.len(),
-            a.eval_every
-        );
-    }
-    let size = scene.views[0].camera.size;
-    let depth_views = scene.views.iter().filter(|v| v.depth.is_some()).count();
-    eprintln!(
-        "{} views at {size} ({} train, {} held out), {} initial points, extent {:.3}, {}",
-        scene.views.len(),
-        train.len(),
-        test.len(),
-        scene.points.len(),
-        scene.extent,
-        match (depth_views, a.depth_loss > 0.0) {
-            (0, _) => "no depth maps".to_string(),
-            (n, true) => format!("depth term on {n} views (weight {})", a.depth_loss),
-            (n, false) => format!("{n} depth maps, depth term off"),
-        }
-    );
-    let config = TrainConfig {
+    let options = SceneOptions {
+        images: a.images.clone(),
         iterations: a.iterations,
+        downscale: a.downscale as usize,
+        skip_missing_images: a.skip_missing_images,
         sh_degree: a.sh_degree,
         strategy: match a.strategy {
             StrategyArg::Default => Strategy::Default(DefaultStrategy::default()),
@@ -169,86 +124,34 @@ fn run_in(ctx: &GpuContext, a: &SplatArgs, folder: &mut OutputFolder) -> anyhow:
                 ..McmcStrategy::default()
             }),
         },
-        render: RenderOptions {
-            background: a.background,
-            antialiased: a.antialiased,
-            ..RenderOptions::default()
-        },
+        eval_every: a.eval_every,
         seed: a.seed,
-        depth_weight: DepthWeight::starting_at(a.depth_loss),
-        ..TrainConfig::default()
-    };
-    let checkpoints = Checkpoints {
-        path: folder.claim("checkpoint.safetensors")?,
-        every: a.checkpoint_every.max(1),
-        key: run_key(&scene, &train, &config),
-        on_other: Resume::Refuse,
-    };
-    // Without --resume a checkpoint is not read: the run starts over.
-    if !a.resume && checkpoints.path.exists() {
-        std::fs::remove_file(&checkpoints.path)?;
-    }
-    let init = || {
-        if scene.points.is_empty() {
-            let cams: Vec<SplatCamera> = train.iter().map(|&i| scene.views[i].camera).collect();
-            random_in_frusta(&cams, 100_000.min(a.max_splats), scene.extent, a.seed)
-        } else {
-            HostSplats::from_points(&scene.points, 0)
-        }
+        background: a.background,
+        antialiased: a.antialiased,
+        max_points: a.max_points,
+        random_points: 100_000.min(a.max_splats),
+        depth_loss: a.depth_loss,
+        resume: a.resume,
+        checkpoint_every: a.checkpoint_every,
     };
     let mut bar = StepProgress::new(a.iterations);
-    let fitted = fit(
-        ctx,
-        &scene,
-        &train,
-        &init,
-        &FitOptions {
-            config,
-            checkpoints: Some(checkpoints),
-            report_every: 100,
-        },
-        &mut |e| bar.event(e),
-    )?;
+    let result = train_scene(ctx, &a.input, &options, &mut folder, &mut |e| match e {
+        SceneEvent::Loaded(what) => eprintln!("{what}"),
+        SceneEvent::Fit(e) => bar.event(e),
+    })?;
     bar.finish();
-    let per_step = fitted.seconds_per_step();
-    let trainer = &fitted.trainer;
-    // Outputs.
-    let host = trainer.splats().download(ctx)?;
-    ply::write_ply(&folder.claim("splats.ply")?, &host)?;
-    let rasterizer = trainer.rasterizer(ctx);
-    let evaluation = evaluate(
-        ctx,
-        &rasterizer,
-        trainer.splats(),
-        &scene,
-        &test,
-        &mut |v, img| write_png(&folder.claim(&format!("renders/test/{}.png", v.name))?, img),
-    )?;
-    let report = serde_json::json!({
-        "input": a.input, "views": scene.views.len(), "train_views": train.len(),
-        "test_views": test.len(), "eval_every": a.eval_every, "width": size.width, "height": size.height,
-        "iterations": a.iterations, "splats": host.len(), "sh_degree": a.sh_degree,
-        "strategy": format!("{:?}", a.strategy), "seconds": fitted.seconds, "seconds_per_iteration": per_step,
-        "psnr": evaluation.psnr(), "ssim": evaluation.ssim(), "depth_abs_rel": evaluation.depth_abs_rel(),
-        "depth_loss": a.depth_loss, "test": evaluation.to_json(), "adapter": ctx.adapter_info().name,
-    });
-    write_atomically(
-        &folder.claim("metrics.json")?,
-        serde_json::to_string_pretty(&report)?.as_bytes(),
-    )?;
-    let depth_error = evaluation.depth_abs_rel();
-    match evaluation.psnr() {
-        Some(p) => say!(
-            "{} splats after {} steps ({per_step:.3} s/step); held-out PSNR {p:.2} dB, SSIM {:.4}{} over {} views",
-            host.len(),
-            a.iterations,
-            evaluation.ssim().unwrap_or(0.0),
-            depth_error
+    folder.finish()?;
+    let (splats, steps, per_step) = (result.splats, a.iterations, result.seconds_per_step);
+    match result.quality {
+        Some((p, s)) => say!(
+            "{splats} splats after {steps} steps ({per_step:.3} s/step); held-out PSNR {p:.2} dB, SSIM {s:.4}{} over {} views",
+            result
+                .depth_abs_rel
                 .map(|e| format!(", depth AbsRel {e:.4}"))
                 .unwrap_or_default(),
-            test.len()
+            result.test_views
         ),
-        None => say!("{} splats after {} steps ({per_step:.3} s/step)", host.len(), a.iterations),
+        None => say!("{splats} splats after {steps} steps ({per_step:.3} s/step)"),
     }
     say!("outputs in {}", a.out.display());
     Ok(())

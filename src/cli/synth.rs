@@ -5,36 +5,12 @@ use std::path::PathBuf;
 use splatting_tapir::fileio::OutputFolder;
 use splatting_tapir::synth::{write_sequence_in, SceneKind, SynthOptions};
 
-/// The scenes, as the command line names them.
-#[derive(Clone, Copy, Debug, clap::ValueEnum)]
-pub enum Scene {
-    /// Every surface richly textured; the camera sweeps across the room.
-    TexturedRoom,
-    /// Plain walls, floor and ceiling, two textured objects; same sweep.
-    TexturelessRoom,
-    /// Textured room, the camera moving forward along the room.
-    Forward,
-    /// Textured room, the camera orbiting the objects in its middle.
-    Orbit,
-}
-
-impl From<Scene> for SceneKind {
-    fn from(s: Scene) -> Self {
-        match s {
-            Scene::TexturedRoom => SceneKind::TexturedRoom,
-            Scene::TexturelessRoom => SceneKind::TexturelessRoom,
-            Scene::Forward => SceneKind::Forward,
-            Scene::Orbit => SceneKind::Orbit,
-        }
-    }
-}
-
 /// Options of the `synth` command.
 #[derive(clap::Args)]
 pub struct SynthArgs {
     /// The scene.
     #[arg(long, value_enum)]
-    scene: Scene,
+    scene: SceneKind,
     /// Number of frames.
     #[arg(long, default_value_t = 60)]
     frames: usize,
@@ -62,7 +38,7 @@ pub struct SynthArgs {
 /// Runs the command.
 pub fn run(a: SynthArgs) -> anyhow::Result<()> {
     let options = SynthOptions {
-        scene: a.scene.into(),
+        scene: a.scene,
         frames: a.frames,
         width: a.width,
         height: a.height,

@@ -35,8 +35,8 @@ pub struct ViewArgs {
     #[arg(long, value_parser = parse_size)]
     window: Option<(u32, u32)>,
     /// Renderer to start with (R switches).
-    #[arg(long, value_enum, default_value_t = Renderer::Tiles)]
-    renderer: Renderer,
+    #[arg(long, value_enum, default_value_t = RenderPath::Tiles)]
+    renderer: RenderPath,
     /// Background colour r,g,b in 0..1.
     #[arg(long, value_parser = super::splat::parse_rgb, default_value = "0,0,0")]
     background: [f32; 3],
@@ -54,15 +54,6 @@ pub struct ViewArgs {
     script: Option<PathBuf>,
 }
 
-/// The renderer choice on the command line.
-#[derive(Clone, Copy, clap::ValueEnum)]
-enum Renderer {
-    /// The trainer's tile rasterizer (compute).
-    Tiles,
-    /// Instanced quads through the render pipeline.
-    Quads,
-}
-
 /// Runs the command: the window and its inputs are the library's
 /// (`view::app`); a closed stdout ends only the printing.
 pub fn run(args: ViewArgs) -> anyhow::Result<()> {
@@ -72,10 +63,7 @@ pub fn run(args: ViewArgs) -> anyhow::Result<()> {
         intrinsics: args.intrinsics,
         size: args.size,
         window: args.window,
-        renderer: match args.renderer {
-            Renderer::Tiles => RenderPath::Tiles,
-            Renderer::Quads => RenderPath::Quads,
-        },
+        renderer: args.renderer,
         background: args.background,
         path_frames: args.path_frames,
         screenshots: args.screenshots,

@@ -15,10 +15,11 @@ pub const MEAN: [f32; 3] = [0.485, 0.456, 0.406];
 pub const STD: [f32; 3] = [0.229, 0.224, 0.225];
 
 /// How the network input size is chosen.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SizeRule {
     /// transformers: the side whose scale is closer to 1 reaches `target`,
     /// both sides rounded to multiples of 14.
+    #[value(name = "hf")]
     HuggingFace,
     /// The original code's `lower_bound`: both sides at least `target`
     /// (the larger scale), rounded to multiples of 14, rounded up if below.

@@ -11,7 +11,7 @@ use thiserror::Error;
 use crate::geometry::{Pose, Trajectory};
 
 /// How the estimate is aligned to the reference before comparing.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Alignment {
     /// Compare as given.
     None,

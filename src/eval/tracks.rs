@@ -19,7 +19,7 @@ pub const THRESHOLDS: [f64; 5] = [1.0, 2.0, 4.0, 8.0, 16.0];
 pub const TAPVID_SIZE: f64 = 256.0;
 
 /// Which frames of a track are scored (tapnet's `query_mode`).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, clap::ValueEnum)]
 pub enum QueryMode {
     /// Every frame but the query's own (queries anywhere in the video).
     #[default]

@@ -6,13 +6,15 @@ pub mod fill;
 pub mod kernel;
 pub mod pipeline;
 pub mod pool;
+mod submit;
 pub mod synthetic;
 pub mod tensor;
 pub mod weights;
 
-pub use context::{AdapterClass, ContextOptions, GpuContext, KernelTime, OptionalFeatures};
+pub use context::{AdapterClass, ContextOptions, GpuContext, OptionalFeatures};
 pub use error::{GpuError, Result};
 pub use kernel::{Entry, EntryInfo, Kernel};
 pub use pipeline::{KernelSpec, Shader};
+pub use submit::KernelTime;
 pub use tensor::{Binding, Tensor};
 pub use weights::{Scope, WeightError, Weights};

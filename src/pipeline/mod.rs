@@ -5,12 +5,17 @@
 //! ([`report`]); [`run`] calls them in order.
 
 pub mod cache;
+pub mod clip;
+pub mod demo;
 pub mod depth;
 pub mod input;
 pub mod outputs;
 pub mod poses;
+pub mod render;
 pub mod report;
 pub mod run;
+pub mod scene;
+pub mod scores;
 pub mod splats;
 pub mod tracks;
 

@@ -70,6 +70,62 @@ pub struct RunReport {
 }
 
 impl RunReport {
+    /// The run in a few lines for the terminal: frames posed, pose errors
+    /// where there is ground truth, the certificate, the splats' held-out
+    /// quality, seconds per stage, and the top-level outputs under `out`.
+    pub fn summary(&self, out: &Path) -> String {
+        let mut lines = vec![format!("\n{} frames, {} posed", self.frames, self.posed)];
+        let errors = [
+            ("poses", &self.errors),
+            ("chain of pairwise alignments (baseline)", &self.chain),
+        ];
+        for (name, e) in errors {
+            let Some(e) = e else { continue };
+            let rpe = e.rpe10.map(|(r, t)| {
+                format!("; RPE over 10 frames: rotation {r:.4} deg, translation {t:.4} m")
+            });
+            lines.push(format!(
+                "{name}: ATE (Sim(3)-aligned) {:.4} m = {:.3} % of the {:.2} m path{}",
+                e.ate,
+                100.0 * e.ate / e.path,
+                e.path,
+                rpe.unwrap_or_default()
+            ));
+        }
+        if let Some((lm, _, c)) = self.certificate {
+            let verdict = if c {
+                "certified optimal"
+            } else {
+                "not certified"
+            };
+            lines.push(format!("SIM-Sync certificate: λ_min {lm:.3e}, {verdict}"));
+        }
+        if let Some((p, s)) = self.splat_quality {
+            let n = self.splats;
+            lines.push(format!("splats: {n}, held-out PSNR {p:.2} dB, SSIM {s:.4}"));
+        }
+        for (stage, s) in &self.seconds {
+            lines.push(format!("  {stage:<10} {s:8.1} s"));
+        }
+        // The top-level outputs this run wrote (a folder's files counted once).
+        let mut shown: Vec<String> = Vec::new();
+        for rel in &self.outputs {
+            let top = match rel.split_once('/') {
+                Some((dir, _)) => format!("{dir}/"),
+                None => rel.clone(),
+            };
+            if !shown.contains(&top) {
+                shown.push(top);
+            }
+        }
+        lines.push(format!(
+            "outputs in {}: {}",
+            out.display(),
+            shown.join(", ")
+        ));
+        lines.join("\n")
+    }
+
     /// The report as JSON.
     pub fn to_json(&self) -> serde_json::Value {
         use serde_json::json;

@@ -23,7 +23,7 @@ use crate::fileio::{write_atomically, FileError, OutputFolder};
 use crate::gpu::GpuContext;
 
 /// Where the run stops.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, clap::ValueEnum)]
 pub enum Until {
     /// After the tracks.
     Tracks,

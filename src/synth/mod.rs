@@ -20,7 +20,7 @@ use crate::geometry::{Pose, Trajectory};
 use scene::{Cuboid, Material, Scene, Sphere};
 
 /// Which sequence to render.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum SceneKind {
     /// Every surface richly textured; the camera sweeps across the room.
     TexturedRoom,

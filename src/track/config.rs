@@ -31,7 +31,7 @@ pub enum TrackError {
 }
 
 /// The published networks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum TapirVariant {
     /// TAPIR (`tapir_checkpoint_panning`): ResNet features, no extra convs,
     /// no pooled pyramid level; 31.07 M parameters.
@@ -39,6 +39,7 @@ pub enum TapirVariant {
     /// BootsTAPIR (`bootstapir_checkpoint_v2`, and the causal one): five
     /// extra conv blocks on the low-resolution features and one pooled
     /// pyramid level; 54.70 M parameters.
+    #[value(name = "bootstapir")]
     BootsTapir,
 }
 

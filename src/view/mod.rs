@@ -29,7 +29,7 @@ use present::{Presenter, Source};
 use quads::QuadRenderer;
 
 /// Which renderer draws a frame.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum RenderPath {
     /// The trainer's compute rasterizer (16x16 tiles, per-pixel early stop).
     Tiles,

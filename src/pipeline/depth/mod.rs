@@ -16,6 +16,7 @@
 
 use std::path::{Path, PathBuf};
 
+pub mod command;
 mod maps;
 mod model;
 pub mod triangulate;

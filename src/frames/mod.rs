@@ -2,13 +2,17 @@
 //! the `ffmpeg`/`ffprobe` executables, behind one interface with frame
 //! selection (stride, range, maximum count) and resizing.
 
-use std::cmp::Ordering;
 use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdout, Command, Stdio};
 
 use image::RgbImage;
 use thiserror::Error;
+
+mod names;
+mod video;
+pub use names::{natural_cmp, output_stems};
+pub use video::{probe, VideoInfo, VideoTools};
 
 /// Problems opening a source or decoding a frame, naming the file.
 #[derive(Debug, Error)]
@@ -172,41 +176,6 @@ impl FrameOptions {
     }
 }
 
-/// Paths of the video tools (defaults: `ffmpeg` and `ffprobe` on `PATH`).
-#[derive(Clone, Debug, PartialEq, Eq)]
-pub struct VideoTools {
-    /// The `ffmpeg` executable.
-    pub ffmpeg: PathBuf,
-    /// The `ffprobe` executable.
-    pub ffprobe: PathBuf,
-}
-
-impl Default for VideoTools {
-    fn default() -> Self {
-        Self {
-            ffmpeg: "ffmpeg".into(),
-            ffprobe: "ffprobe".into(),
-        }
-    }
-}
-
-/// What `ffprobe` reports about a video's first stream.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct VideoInfo {
-    /// Width in pixels, as the frames are shown (and decoded: ffmpeg applies
-    /// the stream's rotation).
-    pub width: u32,
-    /// Height in pixels, as shown.
-    pub height: u32,
-    /// The stream's display rotation in degrees (phones store portrait video
-    /// as landscape with a 90° tag); `width` and `height` already include it.
-    pub rotation: i32,
-    /// Frames per second.
-    pub fps: f64,
-    /// Number of frames.
-    pub frames: usize,
-}
-
 /// One decoded frame.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Frame {
@@ -233,47 +202,6 @@ impl FrameId {
         Self {
             index,
             stem: format!("frame_{index:06}"),
-        }
-    }
-}
-
-/// The output stem of each of a folder's `files`: the file stem
-/// (`frame_2` for `frame_2.png`), except where two files would share it
-/// (`f.png` and `f.jpg`, or `F.png` and `f.png` on a case-insensitive
-/// disk): those keep their whole file name (`f.png`, `f.jpg`), so no
-/// frame's outputs overwrite another's.
-pub fn output_stems(files: &[PathBuf]) -> Vec<String> {
-    let name = |p: &Path| {
-        p.file_name()
-            .unwrap_or_default()
-            .to_string_lossy()
-            .into_owned()
-    };
-    let mut stems: Vec<String> = files
-        .iter()
-        .map(|p| {
-            p.file_stem()
-                .unwrap_or_default()
-                .to_string_lossy()
-                .into_owned()
-        })
-        .collect();
-    // Whole names are unique in a folder; each round moves at least one file
-    // to its whole name, so this ends.
-    loop {
-        let mut seen = std::collections::HashMap::<String, usize>::new();
-        for s in &stems {
-            *seen.entry(s.to_lowercase()).or_default() += 1;
-        }
-        let mut changed = false;
-        for (stem, path) in stems.iter_mut().zip(files) {
-            if seen[&stem.to_lowercase()] > 1 && *stem != name(path) {
-                *stem = name(path);
-                changed = true;
-            }
-        }
-        if !changed {
-            return stems;
         }
     }
 }
@@ -609,128 +537,4 @@ impl Drop for Frames {
             let _ = child.wait();
         }
     }
-}
-
-/// Asks `ffprobe` for the first video stream's size, rotation, frame rate
-/// and frame count. ffprobe's `width` and `height` are the coded size, but
-/// ffmpeg decodes a rotated stream rotated, so a quarter turn swaps them:
-/// the size returned is the decoded frames' (reading a portrait phone video
-/// with the coded size would mis-stride every row).
-pub fn probe(video: &Path, tools: &VideoTools) -> Result<VideoInfo, FrameError> {
-    let out = Command::new(&tools.ffprobe)
-        .args([
-            "-v",
-            "error",
-            "-select_streams",
-            "v:0",
-            "-count_packets",
-            "-show_entries",
-            "stream=width,height,r_frame_rate,nb_read_packets:stream_side_data=rotation:stream_tags=rotate",
-            "-of",
-            "default=noprint_wrappers=1",
-        ])
-        .arg(video)
-        .stdin(Stdio::null())
-        .output()
-        .map_err(|error| FrameError::MissingTool {
-            exe: tools.ffprobe.clone(),
-            video: video.to_path_buf(),
-            error,
-        })?;
-    let err = |msg: String| FrameError::Video {
-        video: video.to_path_buf(),
-        msg,
-    };
-    if !out.status.success() {
-        return Err(err(format!(
-            "ffprobe failed ({}): {}",
-            out.status,
-            String::from_utf8_lossy(&out.stderr).trim()
-        )));
-    }
-    let text = String::from_utf8_lossy(&out.stdout);
-    let field = |key: &str| -> Result<&str, FrameError> {
-        text.lines()
-            .find_map(|l| l.trim().strip_prefix(key)?.strip_prefix('='))
-            .ok_or_else(|| {
-                err(format!(
-                    "ffprobe reported no {key} (is there a video stream?)"
-                ))
-            })
-    };
-    let int = |key: &str| -> Result<u64, FrameError> {
-        let v = field(key)?;
-        v.parse()
-            .map_err(|_| err(format!("ffprobe {key}='{v}' is not a whole number")))
-    };
-    let rate = field("r_frame_rate")?;
-    let fps = match rate.split_once('/') {
-        Some((n, d)) => n
-            .parse::<f64>()
-            .ok()
-            .zip(d.parse::<f64>().ok())
-            .map(|(n, d)| n / d),
-        None => rate.parse().ok(),
-    }
-    .filter(|f| f.is_finite() && *f > 0.0)
-    .ok_or_else(|| err(format!("ffprobe r_frame_rate='{rate}' is not a rate")))?;
-    let (width, height) = (int("width")?, int("height")?);
-    if width == 0 || height == 0 || width > 1 << 15 || height > 1 << 15 {
-        return Err(err(format!("unusable frame size {width}x{height}")));
-    }
-    // The display matrix's rotation (side data, ffmpeg 5 and later), else
-    // the older `rotate` tag.
-    let rotation = ["rotation", "TAG:rotate"]
-        .iter()
-        .find_map(|k| field(k).ok())
-        .map(|v| {
-            v.trim()
-                .parse::<f64>()
-                .map_err(|_| err(format!("ffprobe rotation='{v}' is not a number of degrees")))
-        })
-        .transpose()?
-        .map_or(0, |r| r.round() as i32);
-    let quarter = rotation.rem_euclid(180) == 90;
-    let (width, height) = if quarter {
-        (height, width)
-    } else {
-        (width, height)
-    };
-    Ok(VideoInfo {
-        width: width as u32,
-        height: height as u32,
-        rotation,
-        fps,
-        frames: int("nb_read_packets")? as usize,
-    })
-}
-
-/// Natural order: digit runs compare as numbers (`frame_2` < `frame_10`),
-/// the rest case-insensitively; ties fall back to plain byte order.
-pub fn natural_cmp(a: &str, b: &str) -> Ordering {
-    fn chunks(s: &str) -> Vec<(bool, String)> {
-        let mut out: Vec<(bool, String)> = Vec::new();
-        for c in s.chars() {
-            let digit = c.is_ascii_digit();
-            match out.last_mut() {
-                Some((d, text)) if *d == digit => text.push(c),
-                _ => out.push((digit, c.to_string())),
-            }
-        }
-        out
-    }
-    let (ca, cb) = (chunks(a), chunks(b));
-    for ((da, ta), (db, tb)) in ca.iter().zip(&cb) {
-        let ord = match (da, db) {
-            (true, true) => {
-                let (na, nb) = (ta.trim_start_matches('0'), tb.trim_start_matches('0'));
-                na.len().cmp(&nb.len()).then_with(|| na.cmp(nb))
-            }
-            _ => ta.to_lowercase().cmp(&tb.to_lowercase()),
-        };
-        if ord != Ordering::Equal {
-            return ord;
-        }
-    }
-    ca.len().cmp(&cb.len()).then_with(|| a.cmp(b))
 }
