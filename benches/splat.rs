@@ -2,7 +2,8 @@
 //! backward, Adam) and per forward-only render, on random scenes of
 //! `SPLAT_COUNTS` splats (default 100000,500000) at `SPLAT_SIZE` (default
 //! 640x480), SH degree 3, with the per-kernel profile of one step and the
-//! compositing backward's variants timed side by side on the first scene.
+//! compositing backward's variants and the loss's layouts timed side by
+//! side on the first scene.
 //! `cargo bench --bench splat`.
 
 mod common;
@@ -12,7 +13,7 @@ use std::time::Instant;
 use glam::DVec3;
 use splatting_tapir::geometry::{Camera, Pose};
 use splatting_tapir::gpu::{ContextOptions, GpuContext, KernelTime, Tensor};
-use splatting_tapir::splat::loss::Target;
+use splatting_tapir::splat::loss::{PhotometricLoss, SsimLayout, Target};
 use splatting_tapir::splat::train::{TrainConfig, Trainer};
 use splatting_tapir::splat::{Atomics, Layout, Rasterizer, RenderOptions, SplatCamera, Splats};
 
@@ -81,6 +82,7 @@ fn main() {
                 KernelTime::table(&times)
             );
             backward_variants(&ctx, &rast, &splats, &camera);
+            loss_layouts(&ctx, &rast, &splats, &camera, &target);
         }
     }
 }
@@ -150,5 +152,36 @@ fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camer
             };
             println!("| {layout:?}, {atomics:?}{chosen} | {ms:.0} |");
         }
+    }
+}
+
+/// The photometric loss (L1 + SSIM and its gradient: four separable
+/// passes) once per layout on the same render and target.
+fn loss_layouts(
+    ctx: &GpuContext,
+    rast: &Rasterizer,
+    splats: &Splats,
+    camera: &SplatCamera,
+    target: &Target,
+) {
+    let render = rast.render(ctx, splats, camera).expect("render");
+    let loss = PhotometricLoss::default();
+    let chosen = SsimLayout::for_context(ctx);
+    println!("\n| loss layout | ms (mean of 3) |\n|---|---|");
+    for layout in [SsimLayout::PerPixel, SsimLayout::Runs] {
+        let _ = loss
+            .forward_in(ctx, &render.rgb, target, layout)
+            .expect("warm-up");
+        ctx.sync().expect("sync");
+        let t = Instant::now();
+        for _ in 0..3 {
+            let _ = loss
+                .forward_in(ctx, &render.rgb, target, layout)
+                .expect("loss");
+        }
+        ctx.sync().expect("sync");
+        let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+        let mark = if layout == chosen { " (chosen)" } else { "" };
+        println!("| {layout:?}{mark} | {ms:.0} |");
     }
 }

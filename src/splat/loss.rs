@@ -1,5 +1,7 @@
 //! The photometric loss `(1 - λ) L1 + λ (1 - SSIM)` and its gradient on the
-//! GPU (`shaders/splat/loss.wgsl`), with the f64 CPU reference beside it.
+//! GPU (`shaders/splat/loss.wgsl`, one pixel per invocation, and
+//! `shaders/splat/loss_runs.wgsl`, runs of 8 for CPU adapters: see
+//! [`SsimLayout`]), with the f64 CPU reference beside it.
 //! SSIM is INRIA's: an 11×11 Gaussian window (σ = 1.5) with zero padding,
 //! C1 = 0.01², C2 = 0.03², averaged over pixels and channels. When a depth
 //! map is known, [`DepthLoss`] adds INRIA's depth regularisation
@@ -32,6 +34,41 @@ crate::kernel_entry!(static SSIM_H: LossParams = SHADER, "ssim_h";);
 crate::kernel_entry!(static SSIM_V: LossParams = SHADER, "ssim_v";);
 crate::kernel_entry!(static SSIM_GRAD_H: LossParams = SHADER, "ssim_grad_h";);
 crate::kernel_entry!(static SSIM_GRAD_V: LossParams = SHADER, "ssim_grad_v";);
+
+/// `shaders/splat/loss_runs.wgsl`.
+pub static RUNS_SHADER: Shader = crate::shader!("splat/loss_runs.wgsl");
+
+crate::kernel_entry!(static RUNS_H: LossParams = RUNS_SHADER, "ssim_h";);
+crate::kernel_entry!(static RUNS_V: LossParams = RUNS_SHADER, "ssim_v";);
+crate::kernel_entry!(static RUNS_GRAD_H: LossParams = RUNS_SHADER, "ssim_grad_h";);
+crate::kernel_entry!(static RUNS_GRAD_V: LossParams = RUNS_SHADER, "ssim_grad_v";);
+
+/// Pixels a run of `loss_runs.wgsl` blurs (its `RUN`).
+const RUN: usize = 8;
+const RUNS_WG: u32 = 64;
+
+/// How the SSIM passes split the image among invocations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum SsimLayout {
+    /// One (pixel, channel) per invocation: each output loads its 11 taps
+    /// (what a GPU's coalesced loads serve well).
+    PerPixel,
+    /// A run of 8 neighbours along the pass per invocation, the 18 inputs
+    /// they share loaded once into registers: llvmpipe turns every storage
+    /// load into a scalar loop over its lanes, so a quarter of the loads is
+    /// most of the time.
+    Runs,
+}
+
+impl SsimLayout {
+    /// The layout for `ctx`'s kernel class (runs on CPU adapters).
+    pub fn for_context(ctx: &GpuContext) -> Self {
+        match ctx.kernel_class() {
+            crate::gpu::AdapterClass::Cpu => SsimLayout::Runs,
+            _ => SsimLayout::PerPixel,
+        }
+    }
+}
 
 /// `shaders/splat/depth_loss.wgsl`.
 pub static DEPTH_SHADER: Shader = crate::shader!("splat/depth_loss.wgsl");
@@ -207,12 +244,24 @@ pub struct LossOutput {
 }
 
 impl PhotometricLoss {
-    /// The loss of `rendered` (`[H, W, 3]`) against `target`, and its gradient.
+    /// The loss of `rendered` (`[H, W, 3]`) against `target`, and its
+    /// gradient, in the layout that suits `ctx`.
     pub fn forward(
         &self,
         ctx: &GpuContext,
         rendered: &Tensor,
         target: &Target,
+    ) -> Result<LossOutput> {
+        self.forward_in(ctx, rendered, target, SsimLayout::for_context(ctx))
+    }
+
+    /// [`PhotometricLoss::forward`] in the given layout.
+    pub fn forward_in(
+        &self,
+        ctx: &GpuContext,
+        rendered: &Tensor,
+        target: &Target,
+        layout: SsimLayout,
     ) -> Result<LossOutput> {
         let (w, h) = (target.width, target.height);
         if rendered.numel() != w * h * 3 {
@@ -239,18 +288,36 @@ impl PhotometricLoss {
         let partials_h = Tensor::uninit(ctx, &[n, 3])?;
         let loss_map = Tensor::uninit(ctx, &[h, w, 3])?;
         let v_image = Tensor::zeros(ctx, &[h, w, 5])?;
-        let run = |k: Kernel<LossParams>, bufs: &[&Tensor]| {
-            let b: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
-            k.with("WG", WG).launch(ctx, &p, &b, grid_1d(ctx, n, WG))
+        // Invocations of a pass: per pixel and channel, or per run of 8
+        // along the rows (`true`) or the columns and channel.
+        let invocations = |along_rows: bool| match layout {
+            SsimLayout::PerPixel => n,
+            SsimLayout::Runs if along_rows => w.div_ceil(RUN) * h * 3,
+            SsimLayout::Runs => h.div_ceil(RUN) * w * 3,
         };
-        run(SSIM_H.kernel(), &[rendered, &target.words, &moments])?;
+        let run = |k: Kernel<LossParams>, along_rows: bool, bufs: &[&Tensor]| {
+            let b: Vec<_> = bufs.iter().map(|t| t.binding()).collect();
+            let wg = match layout {
+                SsimLayout::PerPixel => WG,
+                SsimLayout::Runs => RUNS_WG,
+            };
+            let grid = grid_1d(ctx, invocations(along_rows), wg);
+            k.with("WG", wg).launch(ctx, &p, &b, grid)
+        };
+        let [h_pass, v_pass, grad_h, grad_v] = match layout {
+            SsimLayout::PerPixel => [&SSIM_H, &SSIM_V, &SSIM_GRAD_H, &SSIM_GRAD_V],
+            SsimLayout::Runs => [&RUNS_H, &RUNS_V, &RUNS_GRAD_H, &RUNS_GRAD_V],
+        };
+        run(h_pass.kernel(), true, &[rendered, &target.words, &moments])?;
         run(
-            SSIM_V.kernel(),
+            v_pass.kernel(),
+            false,
             &[rendered, &target.words, &moments, &partials, &loss_map],
         )?;
-        run(SSIM_GRAD_H.kernel(), &[&partials, &partials_h])?;
+        run(grad_h.kernel(), true, &[&partials, &partials_h])?;
         run(
-            SSIM_GRAD_V.kernel(),
+            grad_v.kernel(),
+            false,
             &[rendered, &target.words, &partials_h, &v_image],
         )?;
         Ok(LossOutput { v_image, loss_map })

@@ -4,7 +4,7 @@
 use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
 use splatting_tapir::splat::adam::{Adam, AdamState, Rates};
-use splatting_tapir::splat::loss::{DepthLoss, PhotometricLoss, Target};
+use splatting_tapir::splat::loss::{DepthLoss, PhotometricLoss, SsimLayout, Target};
 
 use super::rel_max;
 use crate::common::ctx;
@@ -30,35 +30,46 @@ fn target_f64(t: &image::RgbImage) -> Vec<f64> {
         .collect()
 }
 
+/// Both layouts against the f64 reference, on sizes that are not multiples
+/// of a run (8): a run ends inside the image on both axes, and one image is
+/// narrower than a run.
 #[test]
-fn loss_and_gradient_match_the_reference() {
-    let (w, h) = (40, 30);
-    let (x, target) = image_pair(w, h, 1);
-    let loss = PhotometricLoss::default();
-    let (want, grad) = loss.reference(&x, &target_f64(&target), w, h);
-    let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
-    let rendered = Tensor::from_slice(ctx(), &xf, &[h, w, 3]).unwrap();
-    let t = Target::upload(ctx(), &target).unwrap();
-    let out = loss.forward(ctx(), &rendered, &t).unwrap();
-    let got: f64 = out
-        .loss_map
-        .to_vec(ctx())
-        .unwrap()
-        .iter()
-        .map(|&v| v as f64)
-        .sum::<f64>()
-        / (w * h * 3) as f64;
-    assert!((got - want).abs() < 1e-5 * want, "loss {got} vs {want}");
-    let v = out.v_image.to_vec(ctx()).unwrap();
-    let g: Vec<f64> = (0..w * h * 3)
-        .map(|i| v[5 * (i / 3) + i % 3] as f64)
-        .collect();
-    let e = rel_max(&g, &grad, 1e-12);
-    assert!(e < 1e-4, "gradient differs by {e} of its largest value");
-    assert!(
-        v.chunks(5).all(|p| p[3] == 0.0 && p[4] == 0.0),
-        "depth and alpha slots stay 0"
-    );
+fn loss_and_gradient_match_the_reference_in_both_layouts() {
+    for (w, h, seed) in [(40, 30, 1), (29, 19, 3), (5, 13, 4)] {
+        let (x, target) = image_pair(w, h, seed);
+        let loss = PhotometricLoss::default();
+        let (want, grad) = loss.reference(&x, &target_f64(&target), w, h);
+        let xf: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+        let rendered = Tensor::from_slice(ctx(), &xf, &[h, w, 3]).unwrap();
+        let t = Target::upload(ctx(), &target).unwrap();
+        let mut grads = Vec::new();
+        for layout in [SsimLayout::PerPixel, SsimLayout::Runs] {
+            let out = loss.forward_in(ctx(), &rendered, &t, layout).unwrap();
+            let map = out.loss_map.to_vec(ctx()).unwrap();
+            let got = map.iter().map(|&v| v as f64).sum::<f64>() / (w * h * 3) as f64;
+            // Measured: at most 1.3e-7 relative (f32 sums of 121 taps).
+            assert!(
+                (got - want).abs() < 1e-6 * want,
+                "{layout:?} {w}x{h}: loss {got} vs {want}"
+            );
+            let v = out.v_image.to_vec(ctx()).unwrap();
+            let g: Vec<f64> = (0..w * h * 3)
+                .map(|i| v[5 * (i / 3) + i % 3] as f64)
+                .collect();
+            let e = rel_max(&g, &grad, 1e-12);
+            // Measured: at most 6.3e-6 of the largest component.
+            assert!(e < 2e-5, "{layout:?} {w}x{h}: gradient differs by {e}");
+            assert!(
+                v.chunks(5).all(|p| p[3] == 0.0 && p[4] == 0.0),
+                "depth and alpha slots stay 0"
+            );
+            grads.push(g);
+        }
+        // The layouts differ only in the rounding of w·(a·a) against (w·a)·a:
+        // measured at most 3.3e-6.
+        let e = rel_max(&grads[1], &grads[0], 1e-12);
+        assert!(e < 1e-5, "{w}x{h}: the layouts differ by {e}");
+    }
 }
 
 #[test]
