@@ -246,10 +246,23 @@ impl Rasterizer {
                 format!("image size {}", camera.size),
             ));
         }
+        let projection = project(ctx, splats, camera, &self.options)?;
+        self.composite(ctx, projection, camera)
+    }
+
+    /// The compositing half of [`Rasterizer::render`]: tile binning, the
+    /// sort and the compositing of splats already projected for `camera`
+    /// (how the tests feed gsplat's own projected splats to the kernels).
+    pub fn composite(
+        &self,
+        ctx: &GpuContext,
+        projection: Projection,
+        camera: &SplatCamera,
+    ) -> Result<Render> {
+        let (w, h) = (camera.size.width, camera.size.height);
         let tiles = tile_grid(camera);
         let num_tiles = (tiles[0] * tiles[1]) as usize;
-        let n = splats.len;
-        let projection = project(ctx, splats, camera, &self.options)?;
+        let n = projection.len;
         let tp = |isects: usize| TileParams {
             n: n as u32,
             tiles_x: tiles[0],
@@ -360,6 +373,28 @@ impl Rasterizer {
         render: &Render,
         v_image: &Tensor,
     ) -> Result<(SplatGrads, Tensor)> {
+        let v_projected = self.composite_backward(ctx, camera, render, v_image)?;
+        let grads = project_backward(
+            ctx,
+            splats,
+            camera,
+            &self.options,
+            &render.projection,
+            &v_projected,
+        )?;
+        Ok((grads, v_projected))
+    }
+
+    /// The compositing half of [`Rasterizer::backward`]: the gradient of
+    /// every projected splat, `[N, V_PROJECTED_STRIDE]` (mean2d, conic,
+    /// opacity, rgb, depth).
+    pub fn composite_backward(
+        &self,
+        ctx: &GpuContext,
+        camera: &SplatCamera,
+        render: &Render,
+        v_image: &Tensor,
+    ) -> Result<Tensor> {
         let (w, h) = (render.width, render.height);
         if v_image.numel() != w * h * 5 {
             return Err(GpuError::shape(
@@ -370,7 +405,7 @@ impl Rasterizer {
                 ),
             ));
         }
-        let n = splats.len;
+        let n = render.projection.len;
         let v_projected = Tensor::zeros(ctx, &[n.max(1), V_PROJECTED_STRIDE])?;
         let entry = match (self.layout, self.atomics) {
             (Layout::PerPixel, Atomics::Subgroup) => &RASTERIZE_BACKWARD_SUBGROUP,
@@ -406,15 +441,7 @@ impl Rasterizer {
             ];
             kernel.launch(ctx, &rp, &bindings, [tiles[0], tiles[1], 1])?;
         }
-        let grads = project_backward(
-            ctx,
-            splats,
-            camera,
-            &self.options,
-            &render.projection,
-            &v_projected,
-        )?;
-        Ok((grads, v_projected))
+        Ok(v_projected)
     }
 }
 

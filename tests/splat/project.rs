@@ -329,3 +329,92 @@ fn projection_backward_matches_finite_differences() {
         }
     }
 }
+
+/// The SH colour's backward on the GPU against gsplat's autograd
+/// (`sh_0` … `sh_3`: 32 directions each, `spherical_harmonics` of gsplat
+/// 1.5.3): the coefficients' gradient, and the direction's, which reaches the
+/// mean. Each direction d gets a camera at the origin looking along it and
+/// the splat 5 units out, so the view direction is d; the GPU's gradient of
+/// the mean is then the unit direction's tangential gradient over 5.
+#[test]
+fn sh_backward_matches_gsplat() {
+    for degree in 0..=3usize {
+        let fx = Fixture::load(&format!("sh_{degree}"));
+        let (dirs, coeffs, v_colors) = (fx.get("dirs"), fx.get("coeffs"), fx.get("v_colors"));
+        let (grad_coeffs, grad_dirs) = (fx.get("grad_coeffs"), fx.get("grad_dirs"));
+        let rendered = fx.get("colors_rendered");
+        let k = (degree + 1) * (degree + 1);
+        let (mut got_c, mut want_c, mut got_d, mut want_d) = (vec![], vec![], vec![], vec![]);
+        for i in 0..dirs.len() / 3 {
+            // gsplat's function has no clamp; ours is max(SH + 0.5, 0).
+            if (0..3).any(|c| rendered[3 * i + c] <= 0.0) {
+                continue;
+            }
+            let raw = DVec3::new(dirs[3 * i], dirs[3 * i + 1], dirs[3 * i + 2]);
+            let d = raw.normalize();
+            let up = if d.y.abs() < 0.9 { DVec3::Y } else { DVec3::X };
+            let x = up.cross(d).normalize();
+            let rotation = glam::DMat3::from_cols(x, d.cross(x), d).transpose();
+            let camera = SplatCamera {
+                size: ImageSize::new(64, 64),
+                fx: 60.0,
+                fy: 60.0,
+                cx: 32.0,
+                cy: 32.0,
+                rotation,
+                translation: DVec3::ZERO,
+            };
+            let mean = 5.0 * d;
+            let host = HostSplats {
+                means: vec![[mean.x as f32, mean.y as f32, mean.z as f32]],
+                log_scales: vec![[-2.0; 3]],
+                quats: vec![[1.0, 0.0, 0.0, 0.0]],
+                opacity_logits: vec![0.0],
+                sh_degree: degree,
+                sh: coeffs[i * k * 3..(i + 1) * k * 3]
+                    .iter()
+                    .map(|&v| v as f32)
+                    .collect(),
+            };
+            let options = RenderOptions {
+                sh_degree: Some(degree),
+                ..RenderOptions::default()
+            };
+            let splats = Splats::upload(ctx(), &host).unwrap();
+            let projection = project(ctx(), &splats, &camera, &options).unwrap();
+            let mut v = vec![0f32; V_PROJECTED_STRIDE];
+            for c in 0..3 {
+                v[6 + c] = v_colors[3 * i + c] as f32;
+            }
+            let v = Tensor::from_slice(ctx(), &v, &[1, V_PROJECTED_STRIDE]).unwrap();
+            let g = project_backward(ctx(), &splats, &camera, &options, &projection, &v).unwrap();
+            got_c.extend(g.sh.to_vec(ctx()).unwrap().iter().map(|&v| v as f64));
+            want_c.extend_from_slice(&grad_coeffs[i * k * 3..(i + 1) * k * 3]);
+            let gm = g.means.to_vec(ctx()).unwrap();
+            let want = DVec3::new(grad_dirs[3 * i], grad_dirs[3 * i + 1], grad_dirs[3 * i + 2]);
+            // gsplat's dirs are not unit: its gradient is the unit
+            // direction's tangential gradient over |dirs|.
+            let tangential = (want - d * d.dot(want)) * raw.length() / 5.0;
+            got_d.extend(gm.iter().map(|&v| v as f64));
+            want_d.extend([tangential.x, tangential.y, tangential.z]);
+        }
+        let used = got_c.len() / (k * 3);
+        assert!(used >= 8, "degree {degree}: {used} unclamped colours");
+        let e_c = rel_max(&got_c, &want_c, 1e-6);
+        eprintln!("degree {degree}: {used} directions, coefficients {e_c:.2e}");
+        // Measured: at most 1.1e-7 of the largest (f32 against f32).
+        assert!(
+            e_c < 1e-6,
+            "degree {degree}: coefficient gradients differ by {e_c:.2e}"
+        );
+        if degree > 0 {
+            let e_d = rel_max(&got_d, &want_d, 1e-6);
+            eprintln!("degree {degree}: directions {e_d:.2e}");
+            // Measured: at most 9.0e-8.
+            assert!(
+                e_d < 1e-6,
+                "degree {degree}: direction gradients differ by {e_d:.2e}"
+            );
+        }
+    }
+}

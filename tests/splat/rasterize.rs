@@ -1,6 +1,7 @@
 //! The GPU renderer against the f64 reference, and its backward pass against
 //! central finite differences of the reference (cut-offs off, so the render
-//! is smooth) and between the backward variants.
+//! is smooth), between the backward variants, and against gsplat's own
+//! compositing gradients (cut-offs on).
 
 use rand::{Rng, SeedableRng};
 use splatting_tapir::gpu::Tensor;
@@ -376,4 +377,165 @@ fn poison_values_render_finite_and_give_finite_gradients() {
     }
     // The ordinary splats still draw something.
     assert!(rgb.iter().any(|&x| x > 0.05));
+}
+
+/// gsplat's projected splats (`raster_small`: 16 splats, 32x24, its
+/// rasterizer ported from RasterizeToPixels3DGSFwd.cu with the training
+/// cut-offs on: alpha threshold 1/255, alpha cap 0.999, transmittance floor
+/// 1e-4, one capped pair and 12 pixels stopped early) composited by the GPU
+/// kernels in both layouts, and the compositing backward against gsplat's
+/// own gradients for the same upstream image gradient.
+#[test]
+fn gpu_compositing_and_its_backward_match_gsplat() {
+    use splatting_tapir::splat::project::{Projection, PROJECTED_STRIDE, V_PROJECTED_STRIDE};
+    let fx = super::Fixture::load("raster_small");
+    let (means2d, conics, colors) = (fx.get("means2d"), fx.get("conics"), fx.get("colors"));
+    let (opacities, radii, depths) = (fx.get("opacities"), fx.get("radii"), fx.get("depths"));
+    let n = opacities.len();
+    let mut camera = fx.camera();
+    camera.size = splatting_tapir::geometry::ImageSize::new(32, 24);
+    let tiles = [2, 2];
+    let mut projected = vec![0f32; n * PROJECTED_STRIDE];
+    let mut tile_counts = vec![0u32; n];
+    let mut depth_keys = vec![u32::MAX; n];
+    for i in 0..n {
+        let radius = [radii[2 * i] as i32, radii[2 * i + 1] as i32];
+        let row = [
+            means2d[2 * i],
+            means2d[2 * i + 1],
+            depths[i],
+            conics[3 * i],
+            conics[3 * i + 1],
+            conics[3 * i + 2],
+            opacities[i],
+            colors[3 * i],
+            colors[3 * i + 1],
+            colors[3 * i + 2],
+            radius[0] as f64,
+            radius[1] as f64,
+        ];
+        for (k, v) in row.iter().enumerate() {
+            projected[i * PROJECTED_STRIDE + k] = *v as f32;
+        }
+        if radius[0] > 0 && radius[1] > 0 {
+            let r = reference::tile_range([means2d[2 * i], means2d[2 * i + 1]], radius, tiles);
+            tile_counts[i] = (r[1] - r[0]) * (r[3] - r[2]);
+            depth_keys[i] = (depths[i] as f32).to_bits();
+        }
+    }
+    let bg = fx.get("backgrounds");
+    let options = RenderOptions {
+        background: [bg[0] as f32, bg[1] as f32, bg[2] as f32],
+        max_alpha: fx.meta("alpha_max") as f32,
+        ..RenderOptions::default()
+    };
+    // The upstream gradient gsplat's backward took: colours and alpha, no depth.
+    let (v_rgb, v_alpha) = (fx.get("v_render_colors"), fx.get("v_render_alphas"));
+    let px = camera.size.pixels();
+    let v_image: Vec<f32> = (0..px * 5)
+        .map(|k| match k % 5 {
+            c @ 0..=2 => v_rgb[3 * (k / 5) + c] as f32,
+            3 => 0.0,
+            _ => v_alpha[k / 5] as f32,
+        })
+        .collect();
+    let v_image = Tensor::from_slice(ctx(), &v_image, &[px, 5]).unwrap();
+    let want: Vec<[f64; 9]> = (0..n)
+        .map(|i| {
+            let g = |name: &str, k: usize, w: usize| fx.get(name)[w * i + k];
+            [
+                g("grad_means2d", 0, 2),
+                g("grad_means2d", 1, 2),
+                g("grad_conics", 0, 3),
+                g("grad_conics", 1, 3),
+                g("grad_conics", 2, 3),
+                g("grad_opacities", 0, 1),
+                g("grad_colors", 0, 3),
+                g("grad_colors", 1, 3),
+                g("grad_colors", 2, 3),
+            ]
+        })
+        .collect();
+    let flat: Vec<f64> = want.iter().flatten().copied().collect();
+    assert!(
+        flat.iter().filter(|v| v.abs() > 1e-6).count() > 60,
+        "the fixture has gradients"
+    );
+    for (layout, atomics) in [
+        (Layout::PerPixel, Atomics::Native),
+        (Layout::Strips, Atomics::Native),
+        (Layout::Strips, Atomics::CompareExchange),
+    ] {
+        let projection = Projection {
+            len: n,
+            projected: Tensor::from_slice(ctx(), &projected, &[n, PROJECTED_STRIDE]).unwrap(),
+            tile_counts: Tensor::from_u32(ctx(), &tile_counts, &[n]).unwrap(),
+            depth_keys: Tensor::from_u32(ctx(), &depth_keys, &[n]).unwrap(),
+        };
+        let r = Rasterizer {
+            layout,
+            atomics,
+            ..Rasterizer::new(ctx(), options)
+        };
+        let render = r.composite(ctx(), projection, &camera).unwrap();
+        let rgb: Vec<f64> = render
+            .rgb
+            .to_vec(ctx())
+            .unwrap()
+            .iter()
+            .map(|&v| v as f64)
+            .collect();
+        let alpha: Vec<f64> = (render.alpha.to_vec(ctx()).unwrap().iter())
+            .map(|&v| v as f64)
+            .collect();
+        let e_rgb = rel_max(&rgb, fx.get("render_colors"), 1.0);
+        let e_alpha = rel_max(&alpha, fx.get("render_alphas"), 1.0);
+        let v = r
+            .composite_backward(ctx(), &camera, &render, &v_image)
+            .unwrap()
+            .to_vec(ctx())
+            .unwrap();
+        let got: Vec<f64> = (0..n)
+            .flat_map(|i| (0..9).map(move |k| i * V_PROJECTED_STRIDE + k))
+            .map(|j| v[j] as f64)
+            .collect();
+        let e_grad = rel_max(&got, &flat, 1e-6);
+        eprintln!(
+            "{layout:?}, {atomics:?} against gsplat: colours {e_rgb:.2e}, alphas {e_alpha:.2e}, \
+             gradients {e_grad:.2e} of the largest"
+        );
+        // Measured: colours 1.2e-7, alphas 1.8e-7, gradients at most 4.1e-7
+        // of the largest (f32 both).
+        assert!(e_rgb < 1e-6 && e_alpha < 1e-6, "{layout:?} render");
+        assert!(
+            e_grad < 2e-6,
+            "{layout:?}, {atomics:?} gradients differ by {e_grad:.2e}"
+        );
+    }
+    // A negative control: INRIA's cap of 0.99 instead of gsplat's 0.999
+    // changes the pairs it caps, and the check sees it.
+    let projection = Projection {
+        len: n,
+        projected: Tensor::from_slice(ctx(), &projected, &[n, PROJECTED_STRIDE]).unwrap(),
+        tile_counts: Tensor::from_u32(ctx(), &tile_counts, &[n]).unwrap(),
+        depth_keys: Tensor::from_u32(ctx(), &depth_keys, &[n]).unwrap(),
+    };
+    let capped = Rasterizer::new(
+        ctx(),
+        RenderOptions {
+            max_alpha: 0.99,
+            ..options
+        },
+    );
+    let render = capped.composite(ctx(), projection, &camera).unwrap();
+    let v = (capped.composite_backward(ctx(), &camera, &render, &v_image))
+        .unwrap()
+        .to_vec(ctx())
+        .unwrap();
+    let got: Vec<f64> = (0..n)
+        .flat_map(|i| (0..9).map(move |k| i * V_PROJECTED_STRIDE + k))
+        .map(|j| v[j] as f64)
+        .collect();
+    let e = rel_max(&got, &flat, 1e-6);
+    assert!(e > 1e-4, "the 0.99 cap went unnoticed ({e:.2e})");
 }
