@@ -28,6 +28,13 @@ fn feature_grids_and_query_features_match_tapnet() {
             2,
         ),
     ] {
+        // With a GPU's kernels on lavapipe (CI's second pass) the tiled
+        // matmul takes about a minute a frame here; the backbone runs each
+        // frame alone, so two frames carry every kernel of the six.
+        let frames = match ctx().kernel_class() == ctx().adapter_class() {
+            true => frames,
+            false => frames.min(2),
+        };
         let config = TapirConfig::new(variant, Temporal::Offline);
         let path = dir.path().join(format!("{name}.safetensors"));
         synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
