@@ -78,8 +78,8 @@ pub fn run(ctx: &GpuContext, a: RenderArgs) -> anyhow::Result<()> {
         background: a.background,
         video: a.video.clone().map(|v| (v, a.video_frames as usize)),
     };
-    let done = render_views(ctx, &a.splats, &options, &mut folder, &mut |w| {
-        eprintln!("warning: {w}")
+    let done = render_views(ctx, &a.splats, &options, &mut folder, &mut |line| {
+        eprintln!("{line}")
     })?;
     folder.finish()?;
     say!(

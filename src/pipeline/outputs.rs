@@ -174,7 +174,7 @@ pub fn write_exports(
 }
 
 /// Frames of the fly-through: 120 between the trajectory's ends.
-const FLYTHROUGH_FRAMES: usize = 120;
+pub const FLYTHROUGH_FRAMES: usize = 120;
 
 /// Renders the fly-through (`flythrough.mp4`) along a smooth path through
 /// the estimated poses, through the pinhole of the input's camera.

@@ -46,15 +46,16 @@ fn fail(msg: impl ToString) -> PipelineError {
     }
 }
 
-/// Renders the splats of `splats` from every camera into `folder`;
-/// `warn` gets what the user should know (an empty or damaged file, a
-/// distortion the pinhole render ignores).
+/// Renders the splats of `splats` from every camera into `folder`; `log`
+/// gets what the user should know (`warning: ` an empty or damaged file, a
+/// distortion the pinhole render ignores) and the progress of the views and
+/// the video, a line each tenth of the way.
 pub fn render_views(
     ctx: &GpuContext,
     splats: &Path,
     options: &RenderViewsOptions,
     folder: &mut OutputFolder,
-    warn: &mut dyn FnMut(&str),
+    log: &mut dyn FnMut(&str),
 ) -> Result<RenderedViews, PipelineError> {
     let host = ply::read_ply(splats).map_err(fail)?;
     let finite = |i: usize| {
@@ -66,13 +67,13 @@ pub fn render_views(
     };
     let broken = (0..host.len()).filter(|&i| !finite(i)).count();
     if host.is_empty() {
-        warn(&format!(
-            "{} holds no splats: every render is the background",
+        log(&format!(
+            "warning: {} holds no splats: every render is the background",
             splats.display()
         ));
     } else if broken > 0 {
-        warn(&format!(
-            "{} of the {} splats in {} have a non-finite value (NaN or infinity): they cannot \
+        log(&format!(
+            "warning: {} of the {} splats in {} have a non-finite value (NaN or infinity): they cannot \
              render correctly; the file is damaged or came from a diverged training run",
             broken,
             host.len(),
@@ -94,12 +95,16 @@ pub fn render_views(
         ..RenderOptions::default()
     };
     let rast = Rasterizer::new(ctx, render);
-    for (name, camera, pose) in &views {
+    for (name, camera, _) in &views {
         if !camera.distortion.is_none() {
-            warn(&format!(
-                "{name}: the camera's distortion is ignored (splats render through a pinhole)"
+            log(&format!(
+                "warning: {name}: the camera's distortion is ignored (splats render through a \
+                 pinhole)"
             ));
         }
+    }
+    let mut views_done = super::tenths("render", "views", views.len(), &mut *log);
+    for (i, (name, camera, pose)) in views.iter().enumerate() {
         let view = SplatCamera::from_camera(&camera.pinhole(), pose);
         let (_, img) = rast.render_image(ctx, &gpu_splats, &view).map_err(|e| {
             fail(format!(
@@ -114,14 +119,25 @@ pub fn render_views(
         let file = file.with_extension("png");
         let path = folder.claim(&file.to_string_lossy()).map_err(fail)?;
         write_png(&path, &img).map_err(fail)?;
+        views_done(i + 1);
     }
+    drop(views_done);
     let video_frames = match &options.video {
         Some((video, frames)) => {
             let camera = views[0].1.pinhole();
             let keys: Vec<Pose> = views.iter().map(|v| v.2).collect();
             let path = fly_through(&keys, *frames);
-            write_video(ctx, &rast, &gpu_splats, &camera, &path, video, &mut |_| {})
-                .map_err(fail)?;
+            let mut frames_done = super::tenths("fly-through", "frames", path.len(), &mut *log);
+            write_video(
+                ctx,
+                &rast,
+                &gpu_splats,
+                &camera,
+                &path,
+                video,
+                &mut frames_done,
+            )
+            .map_err(fail)?;
             Some(path.len())
         }
         None => None,

@@ -13,7 +13,9 @@ use std::time::Instant;
 
 use super::depth::{default_choice, depth_stage, DepthChoice, DepthInputs};
 use super::input::{InputOptions, RunInput};
-use super::outputs::{write_exports, write_flythrough, write_points, OutputLayout};
+use super::outputs::{
+    write_exports, write_flythrough, write_points, OutputLayout, FLYTHROUGH_FRAMES,
+};
 use super::poses::{chain_baseline, pose_stage, PoseOptions};
 use super::report::{evaluate, RunReport};
 use super::splats::{splat_stage, SplatInputs, SplatOptions};
@@ -357,14 +359,15 @@ fn run_in(
     // video is the one output that needs a tool outside the project.
     if options.video {
         let started = Instant::now();
-        match write_flythrough(
+        let written = write_flythrough(
             ctx,
             folder,
             &camera,
             &poses.estimate,
             &splats.splats,
-            &mut |_| {},
-        ) {
+            &mut super::tenths("fly-through", "frames", FLYTHROUGH_FRAMES, &mut *log),
+        );
+        match written {
             Ok(()) => report
                 .seconds
                 .push(("flythrough", started.elapsed().as_secs_f64())),

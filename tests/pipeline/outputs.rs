@@ -58,6 +58,16 @@ fn the_library_run_writes_every_output_and_a_shorter_rerun_leaves_no_stale_one()
         lines.push(l.to_string())
     })
     .unwrap_or_else(|e| panic!("{e}\n{}", lines.join("\n")));
+    // The fly-through says where it is, a line a tenth of the way (issue 30).
+    let flythrough: Vec<&String> = lines
+        .iter()
+        .filter(|l| l.starts_with("fly-through: "))
+        .collect();
+    assert_eq!(flythrough.len(), 10, "{lines:#?}");
+    assert!(
+        flythrough[9].starts_with("fly-through: 120/120 frames, "),
+        "{lines:#?}"
+    );
     let posed = report.posed;
     assert!(posed >= 10, "{posed} posed: {}", lines.join("\n"));
     assert_eq!(posed + report.unposed.len(), 12);

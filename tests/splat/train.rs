@@ -346,6 +346,10 @@ fn splat_and_render_commands_write_their_outputs() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // Its progress, a line a tenth of the way (issue 30), to the last view.
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(log.contains("render: 8/8 views, "), "{log}");
+    assert!(log.contains(" views/s, 0 s left"), "{log}");
     // Eight views, beside render's journal of what it wrote.
     let pngs = std::fs::read_dir(&views)
         .unwrap()
