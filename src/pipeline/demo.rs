@@ -68,8 +68,13 @@ pub fn demo(
             points: 600,
             ..TrackStageOptions::default()
         },
+        // 600 steps: at 300 the splats scored 35.6 dB held out; the loss's
+        // runs layout paid for 300 more at the demo's old wall time (38.0
+        // dB, BENCHMARKS.md). Densification starts at step 500 and, scaled
+        // to the run's length, stops at 300: the 16,960 initial splats are
+        // refined, not multiplied.
         splats: SplatOptions {
-            iterations: 300,
+            iterations: 600,
             sh_degree: 1,
             ..SplatOptions::default()
         },
