@@ -32,7 +32,8 @@ struct LossParams {
 @group(0) @binding(6) var<storage, read_write> partials_h: array<f32>;
 @group(0) @binding(7) var<storage, read_write> v_image: array<f32>;
 
-// The 20 values from 5 before a run to 15 after its start, four to a vector.
+// The 20 values from 5 before a run's start, four to a vector (its 8
+// outputs read the first 18).
 struct Window {
     v0: vec4<f32>,
     v1: vec4<f32>,
@@ -146,71 +147,52 @@ fn partial_h_at(line: u32, t: i32, c: u32, k: u32) -> f32 {
     return partials_h[3u * (3u * pixel(line, u32(t), false) + c) + k];
 }
 
+// The window of a run from each buffer. One function per buffer, not one
+// with a switch: an entry point may reference only the buffers its launch
+// binds.
 fn rendered_window(q: Place, horizontal: bool) -> Window {
     let s = i32(q.start) - 5;
-    let l = q.line;
-    let c = q.c;
-    let h = horizontal;
-    return Window(
-        vec4<f32>(rendered_at(l, s, c, h), rendered_at(l, s + 1, c, h), rendered_at(l, s + 2, c, h), rendered_at(l, s + 3, c, h)),
-        vec4<f32>(rendered_at(l, s + 4, c, h), rendered_at(l, s + 5, c, h), rendered_at(l, s + 6, c, h), rendered_at(l, s + 7, c, h)),
-        vec4<f32>(rendered_at(l, s + 8, c, h), rendered_at(l, s + 9, c, h), rendered_at(l, s + 10, c, h), rendered_at(l, s + 11, c, h)),
-        vec4<f32>(rendered_at(l, s + 12, c, h), rendered_at(l, s + 13, c, h), rendered_at(l, s + 14, c, h), rendered_at(l, s + 15, c, h)),
-        vec4<f32>(rendered_at(l, s + 16, c, h), rendered_at(l, s + 17, c, h), 0.0, 0.0),
-    );
+//#unroll V 4
+    let v{V} = vec4<f32>(rendered_at(q.line, s + {V*4}, q.c, horizontal), rendered_at(q.line, s + {V*4} + 1, q.c, horizontal),
+        rendered_at(q.line, s + {V*4} + 2, q.c, horizontal), rendered_at(q.line, s + {V*4} + 3, q.c, horizontal));
+//#end
+    return Window(v0, v1, v2, v3, vec4<f32>(rendered_at(q.line, s + 16, q.c, horizontal), rendered_at(q.line, s + 17, q.c, horizontal), 0.0, 0.0));
 }
 
 fn target_window(q: Place, horizontal: bool) -> Window {
     let s = i32(q.start) - 5;
-    let l = q.line;
-    let c = q.c;
-    let h = horizontal;
-    return Window(
-        vec4<f32>(target_at(l, s, c, h), target_at(l, s + 1, c, h), target_at(l, s + 2, c, h), target_at(l, s + 3, c, h)),
-        vec4<f32>(target_at(l, s + 4, c, h), target_at(l, s + 5, c, h), target_at(l, s + 6, c, h), target_at(l, s + 7, c, h)),
-        vec4<f32>(target_at(l, s + 8, c, h), target_at(l, s + 9, c, h), target_at(l, s + 10, c, h), target_at(l, s + 11, c, h)),
-        vec4<f32>(target_at(l, s + 12, c, h), target_at(l, s + 13, c, h), target_at(l, s + 14, c, h), target_at(l, s + 15, c, h)),
-        vec4<f32>(target_at(l, s + 16, c, h), target_at(l, s + 17, c, h), 0.0, 0.0),
-    );
+//#unroll V 4
+    let v{V} = vec4<f32>(target_at(q.line, s + {V*4}, q.c, horizontal), target_at(q.line, s + {V*4} + 1, q.c, horizontal),
+        target_at(q.line, s + {V*4} + 2, q.c, horizontal), target_at(q.line, s + {V*4} + 3, q.c, horizontal));
+//#end
+    return Window(v0, v1, v2, v3, vec4<f32>(target_at(q.line, s + 16, q.c, horizontal), target_at(q.line, s + 17, q.c, horizontal), 0.0, 0.0));
 }
 
 fn moment_window(q: Place, k: u32) -> Window {
     let s = i32(q.start) - 5;
-    let l = q.line;
-    let c = q.c;
-    return Window(
-        vec4<f32>(moment_at(l, s, c, k), moment_at(l, s + 1, c, k), moment_at(l, s + 2, c, k), moment_at(l, s + 3, c, k)),
-        vec4<f32>(moment_at(l, s + 4, c, k), moment_at(l, s + 5, c, k), moment_at(l, s + 6, c, k), moment_at(l, s + 7, c, k)),
-        vec4<f32>(moment_at(l, s + 8, c, k), moment_at(l, s + 9, c, k), moment_at(l, s + 10, c, k), moment_at(l, s + 11, c, k)),
-        vec4<f32>(moment_at(l, s + 12, c, k), moment_at(l, s + 13, c, k), moment_at(l, s + 14, c, k), moment_at(l, s + 15, c, k)),
-        vec4<f32>(moment_at(l, s + 16, c, k), moment_at(l, s + 17, c, k), 0.0, 0.0),
-    );
+//#unroll V 4
+    let v{V} = vec4<f32>(moment_at(q.line, s + {V*4}, q.c, k), moment_at(q.line, s + {V*4} + 1, q.c, k),
+        moment_at(q.line, s + {V*4} + 2, q.c, k), moment_at(q.line, s + {V*4} + 3, q.c, k));
+//#end
+    return Window(v0, v1, v2, v3, vec4<f32>(moment_at(q.line, s + 16, q.c, k), moment_at(q.line, s + 17, q.c, k), 0.0, 0.0));
 }
 
 fn partial_window(q: Place, k: u32) -> Window {
     let s = i32(q.start) - 5;
-    let l = q.line;
-    let c = q.c;
-    return Window(
-        vec4<f32>(partial_at(l, s, c, k), partial_at(l, s + 1, c, k), partial_at(l, s + 2, c, k), partial_at(l, s + 3, c, k)),
-        vec4<f32>(partial_at(l, s + 4, c, k), partial_at(l, s + 5, c, k), partial_at(l, s + 6, c, k), partial_at(l, s + 7, c, k)),
-        vec4<f32>(partial_at(l, s + 8, c, k), partial_at(l, s + 9, c, k), partial_at(l, s + 10, c, k), partial_at(l, s + 11, c, k)),
-        vec4<f32>(partial_at(l, s + 12, c, k), partial_at(l, s + 13, c, k), partial_at(l, s + 14, c, k), partial_at(l, s + 15, c, k)),
-        vec4<f32>(partial_at(l, s + 16, c, k), partial_at(l, s + 17, c, k), 0.0, 0.0),
-    );
+//#unroll V 4
+    let v{V} = vec4<f32>(partial_at(q.line, s + {V*4}, q.c, k), partial_at(q.line, s + {V*4} + 1, q.c, k),
+        partial_at(q.line, s + {V*4} + 2, q.c, k), partial_at(q.line, s + {V*4} + 3, q.c, k));
+//#end
+    return Window(v0, v1, v2, v3, vec4<f32>(partial_at(q.line, s + 16, q.c, k), partial_at(q.line, s + 17, q.c, k), 0.0, 0.0));
 }
 
 fn partial_h_window(q: Place, k: u32) -> Window {
     let s = i32(q.start) - 5;
-    let l = q.line;
-    let c = q.c;
-    return Window(
-        vec4<f32>(partial_h_at(l, s, c, k), partial_h_at(l, s + 1, c, k), partial_h_at(l, s + 2, c, k), partial_h_at(l, s + 3, c, k)),
-        vec4<f32>(partial_h_at(l, s + 4, c, k), partial_h_at(l, s + 5, c, k), partial_h_at(l, s + 6, c, k), partial_h_at(l, s + 7, c, k)),
-        vec4<f32>(partial_h_at(l, s + 8, c, k), partial_h_at(l, s + 9, c, k), partial_h_at(l, s + 10, c, k), partial_h_at(l, s + 11, c, k)),
-        vec4<f32>(partial_h_at(l, s + 12, c, k), partial_h_at(l, s + 13, c, k), partial_h_at(l, s + 14, c, k), partial_h_at(l, s + 15, c, k)),
-        vec4<f32>(partial_h_at(l, s + 16, c, k), partial_h_at(l, s + 17, c, k), 0.0, 0.0),
-    );
+//#unroll V 4
+    let v{V} = vec4<f32>(partial_h_at(q.line, s + {V*4}, q.c, k), partial_h_at(q.line, s + {V*4} + 1, q.c, k),
+        partial_h_at(q.line, s + {V*4} + 2, q.c, k), partial_h_at(q.line, s + {V*4} + 3, q.c, k));
+//#end
+    return Window(v0, v1, v2, v3, vec4<f32>(partial_h_at(q.line, s + 16, q.c, k), partial_h_at(q.line, s + 17, q.c, k), 0.0, 0.0));
 }
 
 // Component j of a run.

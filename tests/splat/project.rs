@@ -412,7 +412,7 @@ fn sh_backward_matches_gsplat() {
             eprintln!("degree {degree}: directions {e_d:.2e}");
             // Measured: at most 9.0e-8.
             assert!(
-                e_d < 1e-6,
+                e_d < 5e-7,
                 "degree {degree}: direction gradients differ by {e_d:.2e}"
             );
         }

@@ -461,44 +461,42 @@ fn gpu_compositing_and_its_backward_match_gsplat() {
         flat.iter().filter(|v| v.abs() > 1e-6).count() > 60,
         "the fixture has gradients"
     );
-    for (layout, atomics) in [
-        (Layout::PerPixel, Atomics::Native),
-        (Layout::Strips, Atomics::Native),
-        (Layout::Strips, Atomics::CompareExchange),
-    ] {
+    // gsplat's projected splats composited by `r`: its colours, alphas, and
+    // each splat's (mean2d, conic, opacity, rgb) gradient in gsplat's order.
+    let composite = |r: &Rasterizer| {
         let projection = Projection {
             len: n,
             projected: Tensor::from_slice(ctx(), &projected, &[n, PROJECTED_STRIDE]).unwrap(),
             tile_counts: Tensor::from_u32(ctx(), &tile_counts, &[n]).unwrap(),
             depth_keys: Tensor::from_u32(ctx(), &depth_keys, &[n]).unwrap(),
         };
+        let render = r.composite(ctx(), projection, &camera).unwrap();
+        let f64s = |t: &Tensor| -> Vec<f64> {
+            t.to_vec(ctx()).unwrap().iter().map(|&v| v as f64).collect()
+        };
+        let v = f64s(
+            &r.composite_backward(ctx(), &camera, &render, &v_image)
+                .unwrap(),
+        );
+        let grads: Vec<f64> = (0..n)
+            .flat_map(|i| (0..9).map(move |k| i * V_PROJECTED_STRIDE + k))
+            .map(|j| v[j])
+            .collect();
+        (f64s(&render.rgb), f64s(&render.alpha), grads)
+    };
+    for (layout, atomics) in [
+        (Layout::PerPixel, Atomics::Native),
+        (Layout::Strips, Atomics::Native),
+        (Layout::Strips, Atomics::CompareExchange),
+    ] {
         let r = Rasterizer {
             layout,
             atomics,
             ..Rasterizer::new(ctx(), options)
         };
-        let render = r.composite(ctx(), projection, &camera).unwrap();
-        let rgb: Vec<f64> = render
-            .rgb
-            .to_vec(ctx())
-            .unwrap()
-            .iter()
-            .map(|&v| v as f64)
-            .collect();
-        let alpha: Vec<f64> = (render.alpha.to_vec(ctx()).unwrap().iter())
-            .map(|&v| v as f64)
-            .collect();
+        let (rgb, alpha, got) = composite(&r);
         let e_rgb = rel_max(&rgb, fx.get("render_colors"), 1.0);
         let e_alpha = rel_max(&alpha, fx.get("render_alphas"), 1.0);
-        let v = r
-            .composite_backward(ctx(), &camera, &render, &v_image)
-            .unwrap()
-            .to_vec(ctx())
-            .unwrap();
-        let got: Vec<f64> = (0..n)
-            .flat_map(|i| (0..9).map(move |k| i * V_PROJECTED_STRIDE + k))
-            .map(|j| v[j] as f64)
-            .collect();
         let e_grad = rel_max(&got, &flat, 1e-6);
         eprintln!(
             "{layout:?}, {atomics:?} against gsplat: colours {e_rgb:.2e}, alphas {e_alpha:.2e}, \
@@ -514,28 +512,11 @@ fn gpu_compositing_and_its_backward_match_gsplat() {
     }
     // A negative control: INRIA's cap of 0.99 instead of gsplat's 0.999
     // changes the pairs it caps, and the check sees it.
-    let projection = Projection {
-        len: n,
-        projected: Tensor::from_slice(ctx(), &projected, &[n, PROJECTED_STRIDE]).unwrap(),
-        tile_counts: Tensor::from_u32(ctx(), &tile_counts, &[n]).unwrap(),
-        depth_keys: Tensor::from_u32(ctx(), &depth_keys, &[n]).unwrap(),
+    let capped = RenderOptions {
+        max_alpha: 0.99,
+        ..options
     };
-    let capped = Rasterizer::new(
-        ctx(),
-        RenderOptions {
-            max_alpha: 0.99,
-            ..options
-        },
-    );
-    let render = capped.composite(ctx(), projection, &camera).unwrap();
-    let v = (capped.composite_backward(ctx(), &camera, &render, &v_image))
-        .unwrap()
-        .to_vec(ctx())
-        .unwrap();
-    let got: Vec<f64> = (0..n)
-        .flat_map(|i| (0..9).map(move |k| i * V_PROJECTED_STRIDE + k))
-        .map(|j| v[j] as f64)
-        .collect();
+    let (_, _, got) = composite(&Rasterizer::new(ctx(), capped));
     let e = rel_max(&got, &flat, 1e-6);
     assert!(e > 1e-4, "the 0.99 cap went unnoticed ({e:.2e})");
 }
