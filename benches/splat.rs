@@ -153,6 +153,38 @@ fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camer
             println!("| {layout:?}, {atomics:?}{chosen} | {ms:.0} |");
         }
     }
+    // The chosen variant once more on the upstream gradient a training step
+    // gives it: the loss's, against a uniform target.
+    let render = rast.render(ctx, splats, camera).expect("render");
+    let target = Target::upload(
+        ctx,
+        &image::RgbImage::from_pixel(
+            camera.size.width as u32,
+            camera.size.height as u32,
+            image::Rgb([128, 100, 60]),
+        ),
+    )
+    .expect("target");
+    let v = PhotometricLoss::default()
+        .forward(ctx, &render.rgb, &target)
+        .expect("loss")
+        .v_image;
+    let _ = rast
+        .backward(ctx, splats, camera, &render, &v)
+        .expect("warm-up");
+    ctx.sync().expect("sync");
+    let t = Instant::now();
+    for _ in 0..3 {
+        let _ = rast
+            .backward(ctx, splats, camera, &render, &v)
+            .expect("backward");
+    }
+    ctx.sync().expect("sync");
+    let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+    println!(
+        "| {:?}, {:?} (chosen), the loss's gradient | {ms:.0} |",
+        rast.layout, rast.atomics
+    );
 }
 
 /// The photometric loss (L1 + SSIM and its gradient: four separable

@@ -1,6 +1,6 @@
 // Projection of splats through a pinhole camera (gsplat 1.5.3's
-// fully_fused_projection with its CUDA culling), SH colour, tile counts and
-// depth keys; and the backward pass of all of it. One invocation per splat.
+// fully_fused_projection with its CUDA culling), SH colour, tile counts (the
+// tiles its ellipse reaches, splat/common/tile_cover.wgsl) and depth keys; and the backward pass of all of it. One invocation per splat.
 // The parameter buffers are bound a chunk at a time (`first` is the chunk's
 // first splat), so no binding exceeds the device's limit at any splat count;
 // the per-splat outputs are indexed globally. CPU twin: src/splat/reference.rs.
@@ -8,6 +8,7 @@
 //#include "splat/common/sh.wgsl"
 //#include "splat/common/projected.wgsl"
 //#include "splat/common/quat.wgsl"
+//#include "splat/common/tile_cover.wgsl"
 
 override WG: u32 = 128u;
 
@@ -227,8 +228,14 @@ fn project_forward(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_w
     store_projected(g, out);
     let tmin = clamp(floor((mean2d - radius) / 16.0), vec2<f32>(0.0), vec2<f32>(f32(p.tiles_x), f32(p.tiles_y)));
     let tmax = clamp(ceil((mean2d + radius) / 16.0), vec2<f32>(0.0), vec2<f32>(f32(p.tiles_x), f32(p.tiles_y)));
-    let span = vec2<u32>(tmax) - vec2<u32>(tmin);
-    tile_counts[g] = span.x * span.y;
+    let limit = cover_limit(opacity, p.alpha_threshold);
+    var count = 0u;
+    for (var ty = u32(tmin.y); ty < u32(tmax.y); ty++) {
+        for (var tx = u32(tmin.x); tx < u32(tmax.x); tx++) {
+            count += select(0u, 1u, tile_reached(mean2d, conic, limit, vec2<u32>(tx, ty)));
+        }
+    }
+    tile_counts[g] = count;
     depth_keys[g] = bitcast<u32>(z);
 }
 

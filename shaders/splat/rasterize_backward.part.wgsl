@@ -31,6 +31,9 @@ var<workgroup> xy_opacity_depth: array<vec4<f32>, BATCH>;
 var<workgroup> conic_s: array<vec4<f32>, BATCH>;
 var<workgroup> color_s: array<vec4<f32>, BATCH>;
 var<workgroup> ids: array<u32, BATCH>;
+// The largest `last` over the tile's pixels: splats at or past it were
+// taken by no pixel, so the walk starts below it (gsplat's block maximum).
+var<workgroup> tile_last: atomic<u32>;
 
 @compute @workgroup_size(16, 16)
 fn rasterize_backward(
@@ -71,7 +74,8 @@ fn rasterize_backward(
         rest_depth = state[STATE * pix + 4u];
     }
 
-    var top = hi;
+    atomicMax(&tile_last, last);
+    var top = clamp(workgroupUniformLoad(&tile_last), lo, hi);
     while top > lo {
         let bottom = max(lo, top - min(top, BATCH));
         let count = top - bottom;

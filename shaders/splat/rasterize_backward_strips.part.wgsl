@@ -47,6 +47,9 @@ var<private> v_dacc: array<vec4<f32>, 8>;
 var<private> v_alpha: array<vec4<f32>, 8>;
 var<private> t_final: array<vec4<f32>, 8>;
 var<private> last: array<vec4<u32>, 8>;
+// The largest `last` over the tile's pixels: splats at or past it were
+// taken by no pixel, so the walk starts below it (gsplat's block maximum).
+var<workgroup> tile_last: atomic<u32>;
 // One splat's gradient summed over the lane's pixels, per quad component.
 var<private> g_mean_x: vec4<f32>;
 var<private> g_mean_y: vec4<f32>;
@@ -186,6 +189,10 @@ fn differentiate(k: u32, origin: vec2<u32>, g: vec4<f32>, c: vec3<f32>, color: v
     trans[k] = select(trans[k], t_i, live);
 }
 
+fn largest(v: vec4<u32>) -> u32 {
+    return max(max(v.x, v.y), max(v.z, v.w));
+}
+
 fn total(v: vec4<f32>) -> f32 {
     return (v.x + v.y) + (v.z + v.w);
 }
@@ -210,8 +217,12 @@ fn rasterize_backward(
     begin_quad(5u, origin);
     begin_quad(6u, origin);
     begin_quad(7u, origin);
+    let lane_last = max(max(max(largest(last[0]), largest(last[1])), max(largest(last[2]), largest(last[3]))),
+        max(max(largest(last[4]), largest(last[5])), max(largest(last[6]), largest(last[7]))));
+    atomicMax(&tile_last, lane_last);
+    let end = clamp(workgroupUniformLoad(&tile_last), lo, hi);
 
-    for (var top = hi; top > lo; top--) {
+    for (var top = end; top > lo; top--) {
         let j = top - 1u;
         let s = isect_splats[j];
         let at = s * PROJECTED_STRIDE;

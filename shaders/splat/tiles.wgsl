@@ -1,11 +1,16 @@
 // Binning projected splats into 16x16 tiles: the depth order's tile counts,
-// one (tile, splat) intersection per tile a splat's box touches, written in
+// one (tile, splat) intersection per tile of a splat's box its ellipse
+// reaches (splat/common/tile_cover.wgsl), written in
 // depth order so that a stable sort on the tile bits alone leaves every
 // tile's splats front to back (brush's scheme), and each tile's range of the
-// sorted list. The writing kernel recomputes exactly the range the
-// projection counted (same f32 expression), so counts and writes agree.
+// sorted list. The writing kernel recomputes the tiles the projection
+// counted with the same functions; should a compiler round them differently
+// (a fused multiply-add in one shader and not the other), it writes no more
+// than counted and fills what it did not write with the key `tiles`, one past
+// the last tile, which sorts after every real tile and no range names.
 //#include "common/grid.wgsl"
 //#include "splat/common/projected.wgsl"
+//#include "splat/common/tile_cover.wgsl"
 
 override WG: u32 = 256u;
 
@@ -14,6 +19,10 @@ struct TileParams {
     tiles_x: u32,
     tiles_y: u32,
     isects: u32,
+    alpha_threshold: f32,
+    _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: TileParams;
@@ -60,6 +69,8 @@ fn write_isects(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     }
     let at = s * PROJECTED_STRIDE;
     let mean2d = vec2<f32>(projected[at], projected[at + 1u]);
+    let conic = vec3<f32>(projected[at + 3u], projected[at + 4u], projected[at + 5u]);
+    let limit = cover_limit(projected[at + 6u], p.alpha_threshold);
     let radius = vec2<f32>(projected[at + 10u], projected[at + 11u]);
     let grid = vec2<f32>(f32(p.tiles_x), f32(p.tiles_y));
     let tmin = vec2<u32>(clamp(floor((mean2d - radius) / 16.0), vec2<f32>(0.0), grid));
@@ -69,12 +80,16 @@ fn write_isects(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     let end = min(k + count, p.isects);
     for (var ty = tmin.y; ty < tmax.y; ty++) {
         for (var tx = tmin.x; tx < tmax.x; tx++) {
-            if k < end {
+            if k < end && tile_reached(mean2d, conic, limit, vec2<u32>(tx, ty)) {
                 tile_keys[k] = ty * p.tiles_x + tx;
                 isect_splats[k] = s;
                 k++;
             }
         }
+    }
+    for (; k < end; k++) {
+        tile_keys[k] = p.tiles_x * p.tiles_y;
+        isect_splats[k] = s;
     }
 }
 
@@ -87,6 +102,9 @@ fn tile_bounds(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workg
         return;
     }
     let t = sorted_tiles[i];
+    if t >= p.tiles_x * p.tiles_y {
+        return;
+    }
     if i == 0u || sorted_tiles[i - 1u] != t {
         tile_ranges[2u * t] = i;
     }

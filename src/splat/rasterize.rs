@@ -53,6 +53,8 @@ struct TileParams {
     tiles_x: u32,
     tiles_y: u32,
     isects: u32,
+    alpha_threshold: f32,
+    _pad: [u32; 3],
 }
 
 #[repr(C)]
@@ -171,6 +173,8 @@ pub fn depth_order(ctx: &GpuContext, projection: &Projection) -> Result<Tensor> 
         tiles_x: 0,
         tiles_y: 0,
         isects: 0,
+        alpha_threshold: 0.0,
+        _pad: [0; 3],
     };
     let iota = IOTA.kernel().with("WG", WG);
     iota.launch(ctx, &p, &[ids.binding()], grid_1d(ctx, n, WG))?;
@@ -268,6 +272,8 @@ impl Rasterizer {
             tiles_x: tiles[0],
             tiles_y: tiles[1],
             isects: isects as u32,
+            alpha_threshold: self.options.alpha_threshold,
+            _pad: [0; 3],
         };
         let order = depth_order(ctx, &projection)?;
         // Intersection offsets in depth order; the word after the last is the total.
@@ -296,7 +302,8 @@ impl Rasterizer {
         ];
         write.launch(ctx, &p, &bindings, grid_1d(ctx, n, WG))?;
         // Stable sort on the tile bits only: each tile stays in depth order.
-        let bits = (usize::BITS - (num_tiles.max(2) - 1).leading_zeros()).max(1);
+        // The bits hold `num_tiles` itself, the key of write_isects' filler.
+        let bits = (usize::BITS - num_tiles.leading_zeros()).max(1);
         let (sorted_tiles, sorted_splats) =
             RadixSort { bits }.forward(ctx, &tile_keys, &isect_splats, total)?;
         let tile_ranges = Tensor::from_u32(ctx, &vec![0; 2 * num_tiles], &[2 * num_tiles])?;

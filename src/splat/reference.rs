@@ -39,6 +39,47 @@ impl Projected {
     pub fn tile_range(&self, tiles: [u32; 2]) -> [u32; 4] {
         tile_range(self.mean2d, self.radius, tiles)
     }
+
+    /// Whether the splat's `alpha >= threshold` ellipse reaches a pixel
+    /// centre of tile `(tx, ty)`: the binning test of
+    /// `shaders/splat/common/tile_cover.wgsl`, which keeps of a splat's box
+    /// only the tiles where some pixel takes it (every tile with no threshold).
+    pub fn reaches(&self, tile: [u32; 2], alpha_threshold: f32) -> bool {
+        if alpha_threshold.is_nan() || alpha_threshold <= 0.0 {
+            return true;
+        }
+        let extent = 3.33f64.min((2.0 * (self.opacity / alpha_threshold as f64).ln()).sqrt());
+        // The shader's margin for f32 rounding.
+        let limit = extent * extent * 1.0001 + 1e-3;
+        let t = TILE as f64;
+        let lo = [0, 1].map(|k| self.mean2d[k] - (tile[k] as f64 * t + t - 0.5));
+        let hi = [0, 1].map(|k| self.mean2d[k] - (tile[k] as f64 * t + 0.5));
+        if lo[0] <= 0.0 && lo[1] <= 0.0 && hi[0] >= 0.0 && hi[1] >= 0.0 {
+            return true;
+        }
+        let [a, b, c] = self.conic;
+        // The quadratic along an edge of the box of offsets, at its vertex
+        // clamped to the edge: the convex quadratic's minimum lies on one.
+        let edge = |f: f64, lo: f64, hi: f64, a: f64, c: f64| {
+            let t = (-b * f / c).clamp(lo, hi);
+            a * f * f + 2.0 * b * f * t + c * t * t
+        };
+        let q = edge(lo[0], lo[1], hi[1], a, c)
+            .min(edge(hi[0], lo[1], hi[1], a, c))
+            .min(edge(lo[1], lo[0], hi[0], c, a))
+            .min(edge(hi[1], lo[0], hi[0], c, a));
+        q <= limit
+    }
+
+    /// The tiles of `tiles` (columns, rows) the splat is binned to: those
+    /// of its box that [`Projected::reaches`] keeps, row by row.
+    pub fn tiles(&self, tiles: [u32; 2], alpha_threshold: f32) -> Vec<[u32; 2]> {
+        let r = self.tile_range(tiles);
+        (r[2]..r[3])
+            .flat_map(|ty| (r[0]..r[1]).map(move |tx| [tx, ty]))
+            .filter(|&t| self.reaches(t, alpha_threshold))
+            .collect()
+    }
 }
 
 /// gsplat's tile range of a box: `floor((m - r) / 16) .. ceil((m + r) / 16)`,
@@ -183,8 +224,8 @@ pub struct Image {
 }
 
 /// Composites `projected` front to back into an image of `camera`'s size,
-/// each pixel taking the splats whose tile range covers its tile, in depth
-/// order (ties by index, as a stable sort leaves them).
+/// each pixel taking the splats binned to its tile ([`Projected::tiles`]),
+/// in depth order (ties by index, as a stable sort leaves them).
 pub fn rasterize(projected: &[Projected], camera: &SplatCamera, options: &RenderOptions) -> Image {
     let (w, h) = (camera.size.width, camera.size.height);
     let tiles = [w.div_ceil(TILE) as u32, h.div_ceil(TILE) as u32];
@@ -220,6 +261,9 @@ pub fn rasterize(projected: &[Projected], camera: &SplatCamera, options: &Render
                     continue;
                 }
                 let s = &projected[i];
+                if !s.reaches([tx, ty], options.alpha_threshold) {
+                    continue;
+                }
                 let (dx, dy) = (s.mean2d[0] - px, s.mean2d[1] - py);
                 let sigma =
                     0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) + s.conic[1] * dx * dy;

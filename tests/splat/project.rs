@@ -44,6 +44,7 @@ fn check_against_reference(
         camera.size.height.div_ceil(16) as u32,
     ];
     let mut visible = 0;
+    let (mut boxed, mut reached) = (0, 0);
     for (i, w) in want.iter().enumerate() {
         let g = gpu_projected(&data, i);
         assert_eq!(g.radius, w.radius, "{what}: radius of splat {i}");
@@ -54,9 +55,11 @@ fn check_against_reference(
         }
         visible += 1;
         let r = w.tile_range(tiles);
+        boxed += (r[1] - r[0]) * (r[3] - r[2]);
+        reached += counts[i];
         assert_eq!(
-            counts[i],
-            (r[1] - r[0]) * (r[3] - r[2]),
+            counts[i] as usize,
+            w.tiles(tiles, options.alpha_threshold).len(),
             "{what}: tiles of {i}"
         );
         // The key is the GPU depth's bits (f32 rounding may differ from the f64 reference by an ulp).
@@ -82,6 +85,16 @@ fn check_against_reference(
         );
     }
     assert!(visible > 0, "{what}: nothing visible");
+    eprintln!("{what}: {reached} of the boxes' {boxed} tiles reached");
+    assert!(reached <= boxed, "{what}: more tiles than the boxes hold");
+    if options.alpha_threshold > 0.0 {
+        // The ellipse test drops tiles of every scene here (measured: see
+        // the printed counts); one that drops none binds boxes again.
+        assert!(
+            reached < boxed,
+            "{what}: no tile outside an ellipse dropped"
+        );
+    }
 }
 
 #[test]

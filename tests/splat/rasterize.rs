@@ -419,6 +419,9 @@ fn gpu_compositing_and_its_backward_match_gsplat() {
         }
         if radius[0] > 0 && radius[1] > 0 {
             let r = reference::tile_range([means2d[2 * i], means2d[2 * i + 1]], radius, tiles);
+            // Whole boxes, as gsplat bins them: write_isects keeps the
+            // tiles the ellipse reaches and fills the rest of each count
+            // with the key past the last tile, so the filler runs here too.
             tile_counts[i] = (r[1] - r[0]) * (r[3] - r[2]);
             depth_keys[i] = (depths[i] as f32).to_bits();
         }
