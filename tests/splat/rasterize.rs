@@ -230,15 +230,59 @@ fn smooth() -> RenderOptions {
     }
 }
 
-#[test]
-fn render_backward_matches_finite_differences() {
+/// The 12-splat random scene of the finite-difference tests at 40x30.
+fn fd_scene() -> (HostSplats, SplatCamera) {
     let (splats, mut camera) = random_scene(12, 21);
     camera.size = splatting_tapir::geometry::ImageSize::new(40, 30);
     camera.fx *= 0.5;
     camera.fy *= 0.5;
     camera.cx = 20.0;
     camera.cy = 15.0;
-    let options = smooth();
+    (splats, camera)
+}
+
+#[test]
+fn render_backward_matches_finite_differences() {
+    let (splats, camera) = fd_scene();
+    check_finite_differences(&splats, &camera, &smooth());
+}
+
+#[test]
+fn a_tile_that_ends_early_keeps_the_gradients_of_what_it_took() {
+    // Two vast splats of opacity 0.995 across the frame, mid-scene: every
+    // pixel takes the first and stops before the second (T would fall to
+    // 2.5e-5, under 1e-4, with a factor of 4 to spare for the differences'
+    // steps), so each tile's walk starts at the first vast splat, behind
+    // the random splats in front of it, and what lies behind it gets no
+    // gradient. Starting the walk one splat early or late, or from the
+    // wrong pixel's last splat, breaks the front splats' gradients.
+    let (mut splats, camera) = fd_scene();
+    for z in [4.0, 4.5] {
+        splats.means.push([0.0, 0.0, z]);
+        splats.log_scales.push([4.0; 3]);
+        splats.quats.push([1.0, 0.0, 0.0, 0.0]);
+        splats.opacity_logits.push((0.995f32 / 0.005).ln());
+        for k in 0..48 {
+            splats
+                .sh
+                .push(if k < 3 { 0.4 - 0.3 * k as f32 } else { 0.0 });
+        }
+    }
+    let options = RenderOptions {
+        transmittance_min: 1e-4,
+        ..smooth()
+    };
+    let img = reference::render(&splats, &camera, &options);
+    // Every pixel took the first vast splat (alpha 0.995 at its centre).
+    assert!(img.alpha.iter().all(|&a| a >= 0.99), "a pixel did not stop");
+    check_finite_differences(&splats, &camera, &options);
+}
+
+/// The GPU backward of `splats` against central differences of the f64
+/// reference render, parameter group by group, for a random upstream
+/// gradient.
+fn check_finite_differences(splats: &HostSplats, camera: &SplatCamera, options: &RenderOptions) {
+    let (splats, camera, options) = (splats.clone(), *camera, *options);
     let n = splats.len();
     let px = 40 * 30;
     let mut rng = rand::rngs::StdRng::seed_from_u64(22);
