@@ -256,6 +256,13 @@ impl<'m> Tracker<'m> {
     pub fn query_chunk_size(&self) -> usize {
         self.chunk
     }
+
+    /// Frames per backbone pass and grid slab at each of
+    /// [`Tracker::resolutions`]: fewer than the clip's where the device's
+    /// binding limit or `max_slab_frames` splits it.
+    pub fn slab_frames(&self) -> &[usize] {
+        &self.slab_frames
+    }
 }
 
 /// The loaded model as a point tracker with [`TrackOptions::default`]: a

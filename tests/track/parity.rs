@@ -306,6 +306,13 @@ fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
     let q = read(&fx, "query_points");
     let queries = queries_from_tyx(&q.data);
     let tracker = Tracker::new(&small, &model, video.len(), video.size(), torch_resize()).unwrap();
+    // The limit, not an option, splits the grids: one frame per slab.
+    assert!(
+        tracker.slab_frames().iter().all(|&f| f == 1) && video.len() > 1,
+        "slabs of {:?} frames of {}",
+        tracker.slab_frames(),
+        video.len()
+    );
     let got = tracker.track(&small, &video, &queries).unwrap();
     let d = max_diff(&got.tracks, &read(&fx, "tracks").data);
     assert!(d <= 0.05, "tracks {d} px off under an 8 MiB binding limit");
