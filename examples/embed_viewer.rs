@@ -16,6 +16,7 @@ use winit::event_loop::{ActiveEventLoop, ControlFlow, EventLoop};
 use winit::window::{Window, WindowId};
 
 use splatting_tapir::geometry::{Camera, Pose};
+use splatting_tapir::gpu::OptionalFeatures;
 use splatting_tapir::splat::{ply, RenderOptions, SplatCamera, Splats};
 use splatting_tapir::view::{RenderPath, ViewRenderer};
 use splatting_tapir::GpuContext;
@@ -50,9 +51,13 @@ impl App {
             ..Default::default()
         }))?;
         // The application's own device: the engine works with whatever
-        // limits and features it has (its real limits let big scenes bind).
+        // limits and features it has (its real limits let big scenes bind;
+        // the optional features it uses, where the adapter has them, pick
+        // its fast kernels).
+        let features = OptionalFeatures::from_features(adapter.features());
         let (device, queue) =
             pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
+                required_features: features.to_features(),
                 required_limits: adapter.limits(),
                 ..Default::default()
             }))?;

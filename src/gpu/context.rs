@@ -65,7 +65,8 @@ pub struct OptionalFeatures {
 }
 
 impl OptionalFeatures {
-    fn from_features(f: wgpu::Features) -> Self {
+    /// Which of the engine's optional features `f` holds.
+    pub fn from_features(f: wgpu::Features) -> Self {
         Self {
             shader_f16: f.contains(wgpu::Features::SHADER_F16),
             subgroups: f.contains(wgpu::Features::SUBGROUP),
@@ -74,7 +75,13 @@ impl OptionalFeatures {
         }
     }
 
-    fn to_features(self) -> wgpu::Features {
+    /// The wgpu features to request. An application that creates the
+    /// device itself passes `OptionalFeatures::from_features(adapter.features())
+    /// .to_features()` as its `required_features` (with its own): without
+    /// subgroups a CPU adapter's matmul falls back to a slower kernel (TAPIR
+    /// on 6 frames of 192x320 on lavapipe took 225 s against 38 s with
+    /// them), and without f32 atomics the splat backward to compare-and-swap.
+    pub fn to_features(self) -> wgpu::Features {
         let mut f = wgpu::Features::empty();
         f.set(wgpu::Features::SHADER_F16, self.shader_f16);
         f.set(wgpu::Features::SUBGROUP, self.subgroups);
@@ -204,6 +211,8 @@ impl GpuContext {
     ///
     /// The engine uses whatever limits and features the device was created
     /// with; ops that need more fail with a clear error instead of a panic.
+    /// Request [`OptionalFeatures::to_features`] of the adapter's for the
+    /// fast kernels.
     ///
     /// ```no_run
     /// # fn demo(device: wgpu::Device, queue: wgpu::Queue) -> Result<(), splatting_tapir::GpuError> {

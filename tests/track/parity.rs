@@ -283,8 +283,13 @@ fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
         max_storage_buffer_binding_size: 8 << 20,
         ..adapter.limits()
     };
+    // The features the engine asks for, as an embedding application should:
+    // without subgroups the matmul takes llvmpipe's slow fallback, and this
+    // test took 225 s where the limit alone costs nothing.
+    let features = splatting_tapir::gpu::OptionalFeatures::from_features(adapter.features());
     let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
         label: Some("small bindings"),
+        required_features: features.to_features(),
         required_limits: limits,
         ..Default::default()
     }))
