@@ -15,6 +15,8 @@ fn write_tapir(path: &Path, seed: u64) {
 
 #[test]
 fn track_command_writes_every_output_and_reuses_them() {
+    // Two frames: the command runs TAPIR seven times here, each a cache
+    // decision, and a third frame only made each run longer.
     let dir = tempfile::tempdir().unwrap();
     let weights = dir.path().join("tapir.safetensors");
     write_tapir(&weights, SEED);
@@ -30,7 +32,7 @@ fn track_command_writes_every_output_and_reuses_them() {
                 "--seed",
                 "4",
                 "--max-frames",
-                "3",
+                "2",
                 "--out",
             ])
             .arg(&out)
@@ -44,26 +46,26 @@ fn track_command_writes_every_output_and_reuses_them() {
     let npy = |name: &str| {
         splatting_tapir::npy::decode_f32(&std::fs::read(out.join(name)).unwrap()).unwrap()
     };
-    assert_eq!(npy("tracks.npy").0, vec![20, 3, 2]);
-    assert_eq!(npy("occlusion.npy").0, vec![20, 3]);
-    assert_eq!(npy("expected_dist.npy").0, vec![20, 3]);
+    assert_eq!(npy("tracks.npy").0, vec![20, 2, 2]);
+    assert_eq!(npy("occlusion.npy").0, vec![20, 2]);
+    assert_eq!(npy("expected_dist.npy").0, vec![20, 2]);
     let (qs, q) = npy("queries.npy");
     assert_eq!(qs, vec![20, 3]);
     assert_eq!(
         q,
         QuerySpec::Uniform { count: 20, seed: 4 }
-            .generate(3, ImageSize::new(256, 256))
+            .generate(2, ImageSize::new(256, 256))
             .iter()
             .flat_map(Query::tyx)
             .collect::<Vec<_>>()
     );
     let visible = std::fs::read(out.join("visible.npy")).unwrap();
     assert!(String::from_utf8_lossy(&visible[..80]).contains("'descr': '|b1'"));
-    for f in 0..3 {
+    for f in 0..2 {
         assert!(out.join(format!("overlay/frame_{f:06}.png")).exists());
     }
     let strip = image::open(out.join("overlay_strip.png")).unwrap();
-    assert_eq!((strip.width(), strip.height()), (3 * 256 + 2 * 4, 256));
+    assert_eq!((strip.width(), strip.height()), (2 * 256 + 4, 256));
     let stamp = std::fs::metadata(out.join("tracks.npy"))
         .unwrap()
         .modified()
@@ -79,16 +81,16 @@ fn track_command_writes_every_output_and_reuses_them() {
     // Issue 18: the written tracks and logits are `Tracker::track`'s on the
     // same frames and queries (the command's defaults: temperature 20,
     // chunks of 64), and visible.npy is tapnet's rule on those logits.
-    let first3 = Clip::new(clip("orbit_256x256").frames()[..3].to_vec()).unwrap();
+    let first2 = Clip::new(clip("orbit_256x256").frames()[..2].to_vec()).unwrap();
     let mut model = Tapir::load(ctx(), &weights, None, Temporal::Offline).unwrap();
     model.config_mut().softmax_temperature = 20.0;
     let options = TrackOptions {
         query_chunk_size: 64,
         ..TrackOptions::default()
     };
-    let tracker = Tracker::new(ctx(), &model, 3, first3.size(), options).unwrap();
+    let tracker = Tracker::new(ctx(), &model, 2, first2.size(), options).unwrap();
     let queries = read_queries(&out.join("queries.npy")).unwrap();
-    let want = tracker.track(ctx(), &first3, &queries).unwrap();
+    let want = tracker.track(ctx(), &first2, &queries).unwrap();
     assert_eq!(
         npy("tracks.npy").1,
         want.tracks,
@@ -110,7 +112,7 @@ fn track_command_writes_every_output_and_reuses_them() {
         let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
             .args(["track", "--weights"])
             .arg(&weights)
-            .args(["--max-frames", "3", "--out"])
+            .args(["--max-frames", "2", "--out"])
             .arg(&out)
             .args(extra)
             .arg(&frames)
