@@ -1,7 +1,9 @@
 // Adam on one parameter buffer (a chunk of it at a time): the moments and the
 // parameters updated in place, with bias correction as PyTorch's Adam. The
 // first `head` values of every row of `row` values take their own rate (the
-// SH DC beside the higher degrees, in one buffer).
+// SH DC beside the higher degrees, in one buffer). adam_runs.wgsl updates
+// four values to an invocation; this kernel takes a chunk's values from
+// `start` on, the ones after its last whole four.
 //#include "common/grid.wgsl"
 
 override WG: u32 = 256u;
@@ -18,7 +20,7 @@ struct AdamParams {
     // 1 - beta1^t and sqrt(1 - beta2^t).
     correction1: f32,
     correction2_sqrt: f32,
-    _pad0: u32,
+    start: u32,
     _pad1: u32,
 }
 
@@ -30,7 +32,7 @@ struct AdamParams {
 
 @compute @workgroup_size(WG)
 fn adam_step(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let i = linear_id(gid, nwg, WG);
+    let i = p.start + linear_id(gid, nwg, WG);
     if i >= p.n {
         return;
     }

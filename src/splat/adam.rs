@@ -1,6 +1,7 @@
-//! Adam on the GPU (`shaders/splat/adam.wgsl`), one state per parameter
-//! buffer, updated a chunk of splats at a time; the CPU twin is
-//! [`Adam::reference`].
+//! Adam on the GPU (`shaders/splat/adam_runs.wgsl`, four values to an
+//! invocation, and `shaders/splat/adam.wgsl` for the last `len % 4` of a
+//! chunk), one state per parameter buffer, updated a chunk of splats at a
+//! time; the CPU twin is [`Adam::reference`].
 
 use bytemuck::{Pod, Zeroable};
 
@@ -9,6 +10,9 @@ use crate::gpu::{GpuContext, GpuError, Result, Shader, Tensor};
 
 /// `shaders/splat/adam.wgsl`.
 pub static SHADER: Shader = crate::shader!("splat/adam.wgsl");
+
+/// `shaders/splat/adam_runs.wgsl`.
+pub static RUNS_SHADER: Shader = crate::shader!("splat/adam_runs.wgsl");
 
 const WG: u32 = 256;
 
@@ -25,10 +29,12 @@ struct AdamParams {
     eps: f32,
     correction1: f32,
     correction2_sqrt: f32,
-    _pad: [u32; 2],
+    start: u32,
+    _pad: u32,
 }
 
 crate::kernel_entry!(static ADAM_STEP: AdamParams = SHADER, "adam_step";);
+crate::kernel_entry!(static ADAM_STEP4: AdamParams = RUNS_SHADER, "adam_step4";);
 
 /// Adam's constants (PyTorch's defaults but INRIA's eps).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -129,9 +135,13 @@ impl Adam {
         let c1 = 1.0 - (self.beta1 as f64).powi(t as i32);
         let c2 = (1.0 - (self.beta2 as f64).powi(t as i32)).sqrt();
         let kernel = ADAM_STEP.kernel().with("WG", WG);
+        let kernel4 = ADAM_STEP4.kernel().with("WG", WG);
         for first in (0..n).step_by(chunk) {
             let len = chunk.min(n - first);
-            let p = AdamParams {
+            // Whole fours in vec4 (a binding of them is whole 16-byte
+            // elements), the rest after them one value to an invocation.
+            let len4 = len / 4 * 4;
+            let mut p = AdamParams {
                 n: len as u32,
                 row: rates.row.max(1) as u32,
                 head: rates.head as u32,
@@ -142,15 +152,26 @@ impl Adam {
                 eps: self.eps,
                 correction1: c1 as f32,
                 correction2_sqrt: c2 as f32,
-                _pad: [0; 2],
+                start: 0,
+                _pad: 0,
             };
-            let bindings = [
-                param.range(first, len)?,
-                grad.range(first, len)?,
-                state.m.range(first, len)?,
-                state.v.range(first, len)?,
-            ];
-            kernel.launch(ctx, &p, &bindings, grid_1d(ctx, len, WG))?;
+            let bindings = |len: usize| -> Result<[_; 4]> {
+                Ok([
+                    param.range(first, len)?,
+                    grad.range(first, len)?,
+                    state.m.range(first, len)?,
+                    state.v.range(first, len)?,
+                ])
+            };
+            if len4 > 0 {
+                p.n = len4 as u32;
+                kernel4.launch(ctx, &p, &bindings(len4)?, grid_1d(ctx, len4 / 4, WG))?;
+            }
+            if len4 < len {
+                p.n = len as u32;
+                p.start = len4 as u32;
+                kernel.launch(ctx, &p, &bindings(len)?, grid_1d(ctx, len - len4, WG))?;
+            }
         }
         Ok(())
     }

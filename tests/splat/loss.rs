@@ -196,7 +196,8 @@ fn depth_term_gradient_matches_finite_differences() {
 
 #[test]
 fn adam_matches_the_reference_across_chunks() {
-    let n = 1008;
+    // 5 chunks of 192 and one of 47: fours in vec4, the last 3 one by one.
+    let n = 1007;
     let mut rng = rand::rngs::StdRng::seed_from_u64(3);
     let mut p: Vec<f64> = (0..n).map(|_| rng.random_range(-1.0..1.0)).collect();
     let (mut m, mut v) = (vec![0.0; n], vec![0.0; n]);
