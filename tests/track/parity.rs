@@ -117,7 +117,11 @@ fn torch_resize() -> TrackOptions {
 }
 
 /// The whole tracker against tapnet: the cost-volume estimate, every
-/// refinement iteration and the outputs (tracks 0.05 px, logits 1e-2).
+/// refinement iteration and the outputs, each within about 5x the error
+/// measured on lavapipe (2026-12-24, worst over iterations and fixtures):
+/// tracks 3.05e-5 px against tapnet's torch port (bound 1.5e-4) and
+/// 3.05e-4 px against its JAX model (1.5e-3; JAX's resize and float order
+/// differ more), occlusion and expected-distance logits 1.9e-5 (1e-4).
 fn tracker_parity(name: &str, variant: TapirVariant, options: TrackOptions) -> Vec<Tracks> {
     let dir = tempfile::tempdir().unwrap();
     let m = meta(name);
@@ -156,9 +160,15 @@ fn tracker_parity(name: &str, variant: TapirVariant, options: TrackOptions) -> V
         eprintln!(
             "{name} {prefix}{suffix}: tracks {t:.2e} px, occlusion {o:.2e}, expected_dist {e:.2e}"
         );
+        let track_bound = if name.starts_with("jax_") {
+            1.5e-3
+        } else {
+            1.5e-4
+        };
         assert!(
-            t <= 0.05 && o <= 1e-2 && e <= 1e-2,
-            "{name} {prefix}{suffix}"
+            t <= track_bound && o <= 1e-4 && e <= 1e-4,
+            "{name} {prefix}{suffix}: tracks {t:.2e} px (bound {track_bound:.1e}), \
+             occlusion {o:.2e}, expected_dist {e:.2e} (bound 1e-4)"
         );
     };
     let (last, iterations) = all.split_last().unwrap();
@@ -216,7 +226,7 @@ fn tapir_follows_a_pan_as_tapnet_jax_does() {
     // tapnet's JAX model (the checkpoints' own code) on a non-square video
     // panned by whole feature cells, with weights under which its tracks
     // follow the pan (tools/tapir_jax_fixtures.py): the default conventions
-    // (raster patch sampling, antialiased resize) against it at 0.05 px, and
+    // (raster patch sampling, antialiased resize) against it at 1.5e-3 px, and
     // the reference checked to track (the standard seeded weights leave
     // almost every track in one corner), so the parity is about motion.
     for (name, variant) in [
@@ -320,6 +330,15 @@ fn tracker_plans_within_a_small_binding_limit_on_an_embedded_device() {
     );
     let got = tracker.track(&small, &video, &queries).unwrap();
     let d = max_diff(&got.tracks, &read(&fx, "tracks").data);
-    assert!(d <= 0.05, "tracks {d} px off under an 8 MiB binding limit");
-    assert!(max_diff(&got.occlusion, &read(&fx, "occlusion").data) <= 1e-2);
+    let o = max_diff(&got.occlusion, &read(&fx, "occlusion").data);
+    eprintln!("{name} under 8 MiB bindings: tracks {d:.2e} px, occlusion {o:.2e}");
+    // tracker_parity's bounds: the splits change no result.
+    assert!(
+        d <= 1.5e-4,
+        "tracks {d:.2e} px off under an 8 MiB binding limit"
+    );
+    assert!(
+        o <= 1e-4,
+        "occlusion {o:.2e} off under an 8 MiB binding limit"
+    );
 }
