@@ -81,7 +81,7 @@ fn main() {
                 "\nper-kernel profile of one step with {n} splats:\n{}",
                 KernelTime::table(&times)
             );
-            backward_variants(&ctx, &rast, &splats, &camera);
+            backward_variants(&ctx, &rast, &splats, &camera, &target);
             loss_layouts(&ctx, &rast, &splats, &camera, &target);
         }
     }
@@ -91,18 +91,19 @@ fn main() {
 /// (and the projection's backward after it) once per (layout, atomics)
 /// variant the adapter can run, on the same render and upstream gradient:
 /// the ratios between them measured in one run.
-fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camera: &SplatCamera) {
+fn backward_variants(
+    ctx: &GpuContext,
+    rast: &Rasterizer,
+    splats: &Splats,
+    camera: &SplatCamera,
+    target: &Target,
+) {
     println!("| layout | render ms (mean of 3) |\n|---|---|");
     for layout in [Layout::PerPixel, Layout::Strips] {
         let r = Rasterizer { layout, ..*rast };
-        let _ = r.render(ctx, splats, camera).expect("warm-up");
-        ctx.sync().expect("sync");
-        let t = Instant::now();
-        for _ in 0..3 {
+        let ms = mean_of_3(ctx, || {
             let _ = r.render(ctx, splats, camera).expect("render");
-        }
-        ctx.sync().expect("sync");
-        let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+        });
         let chosen = if layout == rast.layout {
             " (chosen)"
         } else {
@@ -133,18 +134,11 @@ fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camer
                 ..*rast
             };
             let render = r.render(ctx, splats, camera).expect("render");
-            let _ = r
-                .backward(ctx, splats, camera, &render, &v)
-                .expect("warm-up");
-            ctx.sync().expect("sync");
-            let t = Instant::now();
-            for _ in 0..3 {
+            let ms = mean_of_3(ctx, || {
                 let _ = r
                     .backward(ctx, splats, camera, &render, &v)
                     .expect("backward");
-            }
-            ctx.sync().expect("sync");
-            let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+            });
             let chosen = if (layout, atomics) == (rast.layout, rast.atomics) {
                 " (chosen)"
             } else {
@@ -156,31 +150,15 @@ fn backward_variants(ctx: &GpuContext, rast: &Rasterizer, splats: &Splats, camer
     // The chosen variant once more on the upstream gradient a training step
     // gives it: the loss's, against a uniform target.
     let render = rast.render(ctx, splats, camera).expect("render");
-    let target = Target::upload(
-        ctx,
-        &image::RgbImage::from_pixel(
-            camera.size.width as u32,
-            camera.size.height as u32,
-            image::Rgb([128, 100, 60]),
-        ),
-    )
-    .expect("target");
     let v = PhotometricLoss::default()
-        .forward(ctx, &render.rgb, &target)
+        .forward(ctx, &render.rgb, target)
         .expect("loss")
         .v_image;
-    let _ = rast
-        .backward(ctx, splats, camera, &render, &v)
-        .expect("warm-up");
-    ctx.sync().expect("sync");
-    let t = Instant::now();
-    for _ in 0..3 {
+    let ms = mean_of_3(ctx, || {
         let _ = rast
             .backward(ctx, splats, camera, &render, &v)
             .expect("backward");
-    }
-    ctx.sync().expect("sync");
-    let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+    });
     println!(
         "| {:?}, {:?} (chosen), the loss's gradient | {ms:.0} |",
         rast.layout, rast.atomics
@@ -201,19 +179,25 @@ fn loss_layouts(
     let chosen = SsimLayout::for_context(ctx);
     println!("\n| loss layout | ms (mean of 3) |\n|---|---|");
     for layout in [SsimLayout::PerPixel, SsimLayout::Runs] {
-        let _ = loss
-            .forward_in(ctx, &render.rgb, target, layout)
-            .expect("warm-up");
-        ctx.sync().expect("sync");
-        let t = Instant::now();
-        for _ in 0..3 {
+        let ms = mean_of_3(ctx, || {
             let _ = loss
                 .forward_in(ctx, &render.rgb, target, layout)
                 .expect("loss");
-        }
-        ctx.sync().expect("sync");
-        let ms = t.elapsed().as_secs_f64() * 1e3 / 3.0;
+        });
         let mark = if layout == chosen { " (chosen)" } else { "" };
         println!("| {layout:?}{mark} | {ms:.0} |");
     }
+}
+
+/// Milliseconds per call of `f`, the mean of 3 after a warm-up, each run
+/// ended by a GPU sync.
+fn mean_of_3(ctx: &GpuContext, mut f: impl FnMut()) -> f64 {
+    f();
+    ctx.sync().expect("sync");
+    let t = Instant::now();
+    for _ in 0..3 {
+        f();
+    }
+    ctx.sync().expect("sync");
+    t.elapsed().as_secs_f64() * 1e3 / 3.0
 }

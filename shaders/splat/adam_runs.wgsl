@@ -4,26 +4,10 @@
 // access is as cheap as a 4-byte one). adam.wgsl takes the last len % 4
 // values of a chunk, whose binding this one cannot hold.
 //#include "common/grid.wgsl"
+//#include "splat/common/adam.wgsl"
 
 override WG: u32 = 256u;
 
-// adam.wgsl's, `start` unused.
-struct AdamParams {
-    n: u32,
-    row: u32,
-    head: u32,
-    head_lr: f32,
-    lr: f32,
-    beta1: f32,
-    beta2: f32,
-    eps: f32,
-    correction1: f32,
-    correction2_sqrt: f32,
-    start: u32,
-    _pad1: u32,
-}
-
-@group(0) @binding(0) var<uniform> p: AdamParams;
 @group(0) @binding(1) var<storage, read_write> param: array<vec4<f32>>;
 @group(0) @binding(2) var<storage, read> grad: array<vec4<f32>>;
 @group(0) @binding(3) var<storage, read_write> m: array<vec4<f32>>;
@@ -36,12 +20,8 @@ fn adam_step4(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgr
     if 4u * k >= p.n {
         return;
     }
-    let g = grad[k];
-    let m1 = p.beta1 * m[k] + (1.0 - p.beta1) * g;
-    let v1 = p.beta2 * v[k] + (1.0 - p.beta2) * g * g;
-    m[k] = m1;
-    v[k] = v1;
-    let i = vec4<u32>(4u * k) + vec4<u32>(0u, 1u, 2u, 3u);
-    let lr = select(vec4<f32>(p.lr), vec4<f32>(p.head_lr), i % p.row < vec4<u32>(p.head));
-    param[k] -= lr / p.correction1 * m1 / (sqrt(v1) / p.correction2_sqrt + p.eps);
+    let u = adam_update(vec4<u32>(4u * k) + vec4<u32>(0u, 1u, 2u, 3u), grad[k], m[k], v[k]);
+    m[k] = u.m;
+    v[k] = u.v;
+    param[k] -= u.step;
 }
