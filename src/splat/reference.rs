@@ -237,10 +237,13 @@ pub fn rasterize(projected: &[Projected], camera: &SplatCamera, options: &Render
             .total_cmp(&(projected[b].depth as f32))
             .then(a.cmp(&b))
     });
-    let ranges: Vec<[u32; 4]> = order
-        .iter()
-        .map(|&i| projected[i].tile_range(tiles))
-        .collect();
+    // Each tile's list in depth order, as the GPU's binning and sort leave it.
+    let mut lists = vec![Vec::new(); (tiles[0] * tiles[1]) as usize];
+    for &i in &order {
+        for [tx, ty] in projected[i].tiles(tiles, options.alpha_threshold) {
+            lists[(ty * tiles[0] + tx) as usize].push(i);
+        }
+    }
     let mut img = Image {
         width: w,
         height: h,
@@ -256,14 +259,8 @@ pub fn rasterize(projected: &[Projected], camera: &SplatCamera, options: &Render
             let mut rgb = [0.0f64; 3];
             let mut depth = 0.0;
             let mut weight = 0.0;
-            for (&i, r) in order.iter().zip(&ranges) {
-                if !(r[0] <= tx && tx < r[1] && r[2] <= ty && ty < r[3]) {
-                    continue;
-                }
+            for &i in &lists[(ty * tiles[0] + tx) as usize] {
                 let s = &projected[i];
-                if !s.reaches([tx, ty], options.alpha_threshold) {
-                    continue;
-                }
                 let (dx, dy) = (s.mean2d[0] - px, s.mean2d[1] - py);
                 let sigma =
                     0.5 * (s.conic[0] * dx * dx + s.conic[2] * dy * dy) + s.conic[1] * dx * dy;
