@@ -445,3 +445,169 @@ fn implausible_intrinsics_are_warned_about() {
     let off = Camera { cx: 2000.0, ..good };
     assert!(off.warnings().iter().any(|m| m.contains("far outside")));
 }
+
+fn colmap_fixture(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/colmap")
+        .join(name)
+}
+
+/// Issue 29: COLMAP's binary model, as COLMAP itself writes it (pycolmap
+/// 4.2.1, tools/colmap_binary_fixtures.py): read to exactly the values of the
+/// text model pycolmap wrote for the same reconstruction, and to the values
+/// pycolmap reads back (every supported camera model, ids that are not
+/// positions, a name with a space and a folder, keypoints without a point).
+#[test]
+fn colmap_binary_models_read_as_colmap_wrote_them() {
+    let dir = colmap_fixture("models");
+    let bin = ColmapModel::read(&dir.join("bin")).unwrap();
+    let txt = ColmapModel::read(&dir.join("txt")).unwrap();
+    assert_eq!(bin, txt, "the binary and the text model differ");
+    let expected: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("expected.json")).unwrap()).unwrap();
+    let f = |v: &serde_json::Value| v.as_f64().unwrap();
+    let cams = expected["cameras"].as_object().unwrap();
+    assert_eq!(bin.cameras.len(), cams.len());
+    for (id, c) in &bin.cameras {
+        let e = &cams[&id.to_string()];
+        let p: Vec<f64> = e["params"].as_array().unwrap().iter().map(f).collect();
+        let model = e["model"].as_str().unwrap();
+        assert_eq!((c.width, c.height), (64, 48), "camera {id}");
+        // COLMAP's principal point is half a pixel from OpenCV's.
+        let (fx, fy, cx, cy) = match model {
+            "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL" => (p[0], p[0], p[1], p[2]),
+            _ => (p[0], p[1], p[2], p[3]),
+        };
+        assert_eq!(
+            (c.fx, c.fy, c.cx + 0.5, c.cy + 0.5),
+            (fx, fy, cx, cy),
+            "{model}"
+        );
+        let d = c.distortion;
+        let k = match model {
+            "SIMPLE_RADIAL" | "RADIAL" => [p[3], p.get(4).copied().unwrap_or(0.0), 0.0, 0.0, 0.0],
+            "OPENCV" => [p[4], p[5], p[6], p[7], 0.0],
+            "FULL_OPENCV" => [p[4], p[5], p[6], p[7], p[8]],
+            _ => [0.0; 5],
+        };
+        assert_eq!([d.k1, d.k2, d.p1, d.p2, d.k3], k, "{model}");
+    }
+    let images = expected["images"].as_array().unwrap();
+    assert_eq!(bin.images.len(), images.len());
+    for (im, e) in bin.images.iter().zip(images) {
+        assert_eq!(im.id as u64, e["id"].as_u64().unwrap());
+        assert_eq!(im.camera_id as u64, e["camera_id"].as_u64().unwrap());
+        assert_eq!(im.name, e["name"].as_str().unwrap());
+        let (q, t) = world_to_camera(&im.pose);
+        let qe: Vec<f64> = e["qvec_wxyz"].as_array().unwrap().iter().map(f).collect();
+        let te: Vec<f64> = e["tvec"].as_array().unwrap().iter().map(f).collect();
+        // Sign-free: q and -q are one rotation.
+        let dot = q.w * qe[0] + q.x * qe[1] + q.y * qe[2] + q.z * qe[3];
+        assert!((dot.abs() - 1.0).abs() < 1e-12, "{}: {q:?} {qe:?}", im.name);
+        assert!(
+            (t - DVec3::new(te[0], te[1], te[2])).length() < 1e-12,
+            "{}",
+            im.name
+        );
+        let kp: Vec<(f64, f64, i64)> = e["points2d"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|p| (f(&p[0]), f(&p[1]), p[2].as_i64().unwrap()))
+            .collect();
+        assert_eq!(im.points2d, kp, "{}", im.name);
+    }
+    assert!(bin.images.iter().any(|i| i.name == "frame 3.png"));
+    let unset = bin
+        .images
+        .iter()
+        .flat_map(|i| &i.points2d)
+        .filter(|p| p.2 == -1)
+        .count();
+    assert!(
+        unset > 0,
+        "no keypoint without a point: the -1 path is untested"
+    );
+    let points = expected["points"].as_array().unwrap();
+    assert_eq!(bin.points.len(), points.len());
+    for (p, e) in bin.points.iter().zip(points) {
+        assert_eq!(p.id, e["id"].as_u64().unwrap());
+        let xyz: Vec<f64> = e["xyz"].as_array().unwrap().iter().map(f).collect();
+        assert_eq!(p.position, DVec3::new(xyz[0], xyz[1], xyz[2]));
+        let rgb: Vec<u8> = e["color"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|c| c.as_u64().unwrap() as u8)
+            .collect();
+        assert_eq!(p.color.to_vec(), rgb);
+        assert_eq!(p.error, f(&e["error"]));
+        let track: Vec<(u32, u32)> = e["track"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|t| (t[0].as_u64().unwrap() as u32, t[1].as_u64().unwrap() as u32))
+            .collect();
+        assert_eq!(p.track, track);
+    }
+    // COLMAP's folder layout is found from the scene folder.
+    let scene = tempfile::tempdir().unwrap();
+    let model = scene.path().join("sparse/0");
+    std::fs::create_dir_all(&model).unwrap();
+    for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+        std::fs::copy(dir.join("bin").join(f), model.join(f)).unwrap();
+    }
+    assert_eq!(ColmapModel::find(scene.path()), Some(model.clone()));
+    assert_eq!(
+        ColmapModel::file(&model, "images"),
+        model.join("images.bin")
+    );
+}
+
+/// A binary model that is not one, cut short, or of a camera model this
+/// reader cannot represent: an error naming the file and the record, never a
+/// panic or a huge allocation.
+#[test]
+fn colmap_binary_models_that_cannot_be_read_are_named() {
+    let e = ColmapModel::read(&colmap_fixture("fisheye/bin"))
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("cameras.bin") && e.contains("OPENCV_FISHEYE") && e.contains("not supported"),
+        "{e}"
+    );
+    let src = colmap_fixture("models/bin");
+    let dir = tempfile::tempdir().unwrap();
+    let copy = |cut: Option<(&str, usize)>, append: Option<&str>| {
+        for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+            let mut bytes = std::fs::read(src.join(f)).unwrap();
+            if let Some((name, at)) = cut {
+                if name == f {
+                    bytes.truncate(at);
+                }
+            }
+            if append == Some(f) {
+                bytes.push(0);
+            }
+            std::fs::write(dir.path().join(f), bytes).unwrap();
+        }
+        ColmapModel::read(dir.path())
+    };
+    copy(None, None).unwrap();
+    for f in ["cameras.bin", "images.bin", "points3D.bin"] {
+        let len = std::fs::metadata(src.join(f)).unwrap().len() as usize;
+        // Every cut: inside the count, inside a record, between records.
+        for at in 0..len {
+            let e = copy(Some((f, at)), None).unwrap_err().to_string();
+            assert!(e.contains(f), "cut at {at}: {e}");
+        }
+        let e = copy(None, Some(f)).unwrap_err().to_string();
+        assert!(e.contains(f) && e.contains("follow the last record"), "{e}");
+    }
+    // A count no file can hold is refused before anything is allocated.
+    let mut bytes = std::fs::read(src.join("points3D.bin")).unwrap();
+    bytes[..8].copy_from_slice(&u64::MAX.to_le_bytes());
+    std::fs::write(dir.path().join("points3D.bin"), bytes).unwrap();
+    let e = ColmapModel::read(dir.path()).unwrap_err().to_string();
+    assert!(e.contains("points3D.bin") && e.contains("records"), "{e}");
+}

@@ -1,5 +1,5 @@
 //! `splatting-tapir splat`: trains 3D Gaussian splats from posed images
-//! (a TUM RGB-D folder, a COLMAP text model, a nerfstudio transforms.json),
+//! (a TUM RGB-D folder, a COLMAP model (text or binary), a nerfstudio transforms.json),
 //! holding out every K-th frame, and writes `splats.ply`, the held-out
 //! renders, `metrics.json` and a checkpoint that `--resume` continues.
 
@@ -23,7 +23,7 @@ pub enum StrategyArg {
 /// Options of the `splat` command.
 #[derive(clap::Args)]
 pub struct SplatArgs {
-    /// A TUM RGB-D folder, a COLMAP text model folder, or a transforms.json.
+    /// A TUM RGB-D folder, a COLMAP model folder (text or binary), or a transforms.json.
     input: PathBuf,
     /// Output folder.
     #[arg(long)]

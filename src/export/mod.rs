@@ -1,5 +1,5 @@
 //! Writers (and readers, for round trips) of the formats splatting tools
-//! take as input: COLMAP's text model, nerfstudio's `transforms.json`, and
+//! take as input: COLMAP's model (text written; text and binary read), nerfstudio's `transforms.json`, and
 //! coloured binary PLY point clouds. Every write is atomic.
 
 pub mod colmap;

@@ -22,37 +22,12 @@ pub fn load_cameras(
     size: Option<(u32, u32)>,
 ) -> Result<Vec<NamedCamera>, FileError> {
     let path = &path.to_path_buf();
-    if path.is_dir()
-        && [path.join("images.txt"), path.join("sparse/0/images.txt")]
-            .iter()
-            .any(|p| p.exists())
-    {
-        let dir = if path.join("images.txt").exists() {
-            path.clone()
-        } else {
-            path.join("sparse/0")
-        };
+    if let Some(dir) = path.is_dir().then(|| ColmapModel::find(path)).flatten() {
         let m = ColmapModel::read(&dir)?;
         return m
             .images
             .iter()
-            .map(|img| {
-                let cam = m
-                    .cameras
-                    .iter()
-                    .find(|(id, _)| *id == img.camera_id)
-                    .map(|(_, c)| *c)
-                    .ok_or_else(|| {
-                        FileError::invalid(
-                            &dir.join("images.txt"),
-                            format!(
-                                "image {} names camera {}, absent from cameras.txt",
-                                img.name, img.camera_id
-                            ),
-                        )
-                    })?;
-                Ok((img.name.clone(), cam, img.pose))
-            })
+            .map(|img| Ok((img.name.clone(), m.camera_of(img, &dir)?, img.pose)))
             .collect();
     }
     let json = if path.is_dir() {

@@ -79,8 +79,8 @@ pub struct Scene {
 pub enum SceneSource {
     /// A TUM RGB-D folder (`rgb.txt`).
     Tum(PathBuf),
-    /// A COLMAP text model folder (`cameras.txt`, `images.txt`,
-    /// `points3D.txt`) and the folder of its images.
+    /// A COLMAP model folder (`cameras`, `images`, `points3D`, as `.txt` or
+    /// `.bin`) and the folder of its images.
     Colmap {
         /// The model.
         model: PathBuf,
@@ -105,29 +105,23 @@ impl SceneSource {
         if input.join("rgb.txt").is_file() {
             return Ok(SceneSource::Tum(input.to_path_buf()));
         }
-        for model in [
-            input.to_path_buf(),
-            input.join("sparse/0"),
-            input.join("sparse"),
-        ] {
-            if model.join("images.txt").is_file() {
-                // COLMAP's own layout is <scene>/images beside
-                // <scene>/sparse/0, whichever of them the user names.
-                let images = match images {
-                    Some(p) => p.to_path_buf(),
-                    None => [input.join("images"), model.join("images")]
-                        .into_iter()
-                        .chain(model.ancestors().skip(1).take(2).map(|a| a.join("images")))
-                        .find(|p| p.is_dir())
-                        .unwrap_or_else(|| input.join("images")),
-                };
-                return Ok(SceneSource::Colmap { model, images });
-            }
+        if let Some(model) = ColmapModel::find(input) {
+            // COLMAP's own layout is <scene>/images beside <scene>/sparse/0,
+            // whichever of them the user names.
+            let images = match images {
+                Some(p) => p.to_path_buf(),
+                None => [input.join("images"), model.join("images")]
+                    .into_iter()
+                    .chain(model.ancestors().skip(1).take(2).map(|a| a.join("images")))
+                    .find(|p| p.is_dir())
+                    .unwrap_or_else(|| input.join("images")),
+            };
+            return Ok(SceneSource::Colmap { model, images });
         }
         Err(FileError::invalid(
             input,
-            "not a scene: expected a TUM RGB-D folder (rgb.txt), a COLMAP text model \
-             (cameras.txt, images.txt, points3D.txt, also under sparse/0), or a nerfstudio \
+            "not a scene: expected a TUM RGB-D folder (rgb.txt), a COLMAP model (cameras, \
+             images and points3D, .txt or .bin, also under sparse/0), or a nerfstudio \
              transforms.json",
         ))
     }
@@ -295,26 +289,14 @@ impl Scene {
             SceneSource::Colmap { model, images } => {
                 let m = ColmapModel::read(model)?;
                 let names: Vec<&str> = m.images.iter().map(|i| i.name.as_str()).collect();
-                let keep = present(images, &names, &model.join("images.txt"), missing)?;
+                let images_file = ColmapModel::file(model, "images");
+                let keep = present(images, &names, &images_file, missing)?;
                 let mut views = Vec::new();
                 for img in keep.iter().map(|&k| &m.images[k]) {
-                    let camera = m
-                        .cameras
-                        .iter()
-                        .find(|(id, _)| *id == img.camera_id)
-                        .map(|(_, c)| c)
-                        .ok_or_else(|| {
-                            FileError::invalid(
-                                &model.join("images.txt"),
-                                format!(
-                                    "image {} names camera {}, which cameras.txt lacks",
-                                    img.name, img.camera_id
-                                ),
-                            )
-                        })?;
+                    let camera = &m.camera_of(img, model)?;
                     let file = images.join(&img.name);
                     let pixels = read_image(&file)?;
-                    check_size(&pixels, camera, &file, &model.join("cameras.txt"))?;
+                    check_size(&pixels, camera, &file, &ColmapModel::file(model, "cameras"))?;
                     views.push(make_view(
                         stem(&img.name),
                         pixels,

@@ -361,6 +361,28 @@ fn splat_and_render_commands_write_their_outputs() {
         .unwrap()
         .to_rgb8();
     assert_eq!(img.dimensions(), (64, 48));
+    // Through COLMAP's binary model, as COLMAP wrote it (pycolmap; issue 29):
+    // a view per image, named after it.
+    let colmap =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/colmap/models/bin");
+    let from_bin = dir.path().join("from_bin");
+    let o = std::process::Command::new(bin)
+        .args([
+            "render",
+            out.join("splats.ply").to_str().unwrap(),
+            "--cameras",
+        ])
+        .arg(&colmap)
+        .arg("--out")
+        .arg(&from_bin)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for name in ["0001", "0002", "frame 3", "0004", "0005", "0006"] {
+        let img = image::open(from_bin.join(format!("{name}.png"))).unwrap();
+        assert_eq!((img.width(), img.height()), (64, 48), "{name}");
+    }
     // A trajectory without intrinsics is refused, saying what is missing.
     let o = std::process::Command::new(bin)
         .args([

@@ -28,6 +28,7 @@ pub const TARGETS: &[&str] = &[
     "calibration",
     "kitti_calibration",
     "colmap",
+    "colmap_binary",
     "transforms",
     "depth_config",
     "queries",
@@ -124,6 +125,30 @@ pub fn run(name: &str, data: &[u8]) {
             if let Err(e) = ColmapModel::read(&dir) {
                 let msg = e.to_string();
                 assert!(msg.contains(".txt"), "error without the file name: {msg}");
+            }
+        }
+        "colmap_binary" => {
+            // Three files: two little-endian u16 lengths (cameras.bin,
+            // images.bin), then their bytes, the rest being points3D.bin.
+            let dir = scratch().join("colmap_binary");
+            std::fs::create_dir_all(&dir).expect("colmap folder");
+            let len = |i: usize| {
+                data.get(i..i + 2)
+                    .map_or(0, |b| u16::from_le_bytes([b[0], b[1]]) as usize)
+            };
+            let body = data.get(4..).unwrap_or(b"");
+            let (cameras, rest) = body.split_at(len(0).min(body.len()));
+            let (images, points) = rest.split_at(len(2).min(rest.len()));
+            for (name, bytes) in [
+                ("cameras.bin", cameras),
+                ("images.bin", images),
+                ("points3D.bin", points),
+            ] {
+                std::fs::write(dir.join(name), bytes).expect("colmap file");
+            }
+            if let Err(e) = ColmapModel::read(&dir) {
+                let msg = e.to_string();
+                assert!(msg.contains(".bin"), "error without the file name: {msg}");
             }
         }
         "transforms" => {

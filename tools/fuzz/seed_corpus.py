@@ -88,3 +88,11 @@ for f in sorted(os.listdir(os.path.join(FIX, "depth"))):
 for seq in ["00", "01"]:
     put("kitti_calibration", "seq" + seq, open(os.path.join(FIX, "kitti", "sequences", seq, "calib.txt"), "rb").read())
 put("kitti_calibration", "short", "P0: 1 0 0 0 0 1 0 0 0 0 1 0\n")
+
+# colmap_binary: COLMAP's own binary models (tests/fixtures/colmap/, pycolmap), as
+# u16 len(cameras.bin), u16 len(images.bin), the two files, then points3D.bin.
+def colmap_binary(folder):
+    parts = [open(os.path.join(folder, f), "rb").read() for f in ["cameras.bin", "images.bin", "points3D.bin"]]
+    return struct.pack("<HH", len(parts[0]), len(parts[1])) + b"".join(parts)
+put("colmap_binary", "models", colmap_binary(os.path.join(FIX, "colmap", "models", "bin")))
+put("colmap_binary", "fisheye", colmap_binary(os.path.join(FIX, "colmap", "fisheye", "bin")))

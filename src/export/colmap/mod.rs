@@ -1,9 +1,13 @@
-//! COLMAP's text model (`cameras.txt`, `images.txt`, `points3D.txt`) as
-//! COLMAP, brush and nerfstudio read it. Poses in `images.txt` are
-//! world-to-camera (`qw qx qy qz tx ty tz`), OpenCV camera axes.
+//! COLMAP's sparse model as COLMAP, brush and nerfstudio read it: the text
+//! files (`cameras.txt`, `images.txt`, `points3D.txt`), which `run` writes,
+//! and the binary ones (`cameras.bin`, …, [`binary`]), which COLMAP's GUI and
+//! mapper write by default. Poses are world-to-camera (`qw qx qy qz tx ty
+//! tz`), OpenCV camera axes.
+
+mod binary;
 
 use std::fmt::Write as _;
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use glam::{DMat3, DQuat, DVec3};
 
@@ -185,13 +189,90 @@ impl ColmapModel {
         write_atomically(&dir.join("points3D.txt"), self.points3d_txt().as_bytes())
     }
 
-    /// Reads a text model from `dir` (the camera models this crate writes).
+    /// Reads the model in `dir`: the binary files when all three are there,
+    /// else the text ones (COLMAP's own order). Camera models other than
+    /// SIMPLE_PINHOLE, PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV and
+    /// FULL_OPENCV (without k4..k6) are refused by name.
     pub fn read(dir: &Path) -> Result<Self, FileError> {
-        Ok(Self {
-            cameras: read_cameras(&dir.join("cameras.txt"))?,
-            images: read_images(&dir.join("images.txt"))?,
-            points: read_points(&dir.join("points3D.txt"))?,
-        })
+        match ModelFormat::of(dir) {
+            Some(ModelFormat::Binary) => binary::read(dir),
+            Some(ModelFormat::Text) | None => Ok(Self {
+                cameras: read_cameras(&dir.join("cameras.txt"))?,
+                images: read_images(&dir.join("images.txt"))?,
+                points: read_points(&dir.join("points3D.txt"))?,
+            }),
+        }
+    }
+
+    /// The camera of `image`, read from the model in `dir`; an id that the
+    /// cameras file lacks is an error naming both files.
+    pub fn camera_of(&self, image: &ColmapImage, dir: &Path) -> Result<Camera, FileError> {
+        self.cameras
+            .iter()
+            .find(|(id, _)| *id == image.camera_id)
+            .map(|(_, c)| *c)
+            .ok_or_else(|| {
+                FileError::invalid(
+                    &Self::file(dir, "images"),
+                    format!(
+                        "image {} names camera {}, which {} lacks",
+                        image.name,
+                        image.camera_id,
+                        Self::file(dir, "cameras").display()
+                    ),
+                )
+            })
+    }
+
+    /// The folder of the model `input` names: `input` itself, or COLMAP's
+    /// `sparse/0` or `sparse` under it; `None` when none holds a model.
+    pub fn find(input: &Path) -> Option<PathBuf> {
+        [
+            input.to_path_buf(),
+            input.join("sparse/0"),
+            input.join("sparse"),
+        ]
+        .into_iter()
+        .find(|dir| ModelFormat::of(dir).is_some())
+    }
+
+    /// The file of the model in `dir` that holds `what` (`"cameras"`,
+    /// `"images"` or `"points3D"`), as [`ColmapModel::read`] reads it: for
+    /// naming it in messages.
+    pub fn file(dir: &Path, what: &str) -> PathBuf {
+        let ext = match ModelFormat::of(dir) {
+            Some(ModelFormat::Binary) => "bin",
+            _ => "txt",
+        };
+        dir.join(format!("{what}.{ext}"))
+    }
+}
+
+/// How a model folder stores its model.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum ModelFormat {
+    Text,
+    Binary,
+}
+
+impl ModelFormat {
+    /// COLMAP's `Reconstruction::Read`: binary when the three `.bin` files
+    /// exist, else text. A folder with only some of either's files is still
+    /// taken as that model, so that reading it names the missing file.
+    fn of(dir: &Path) -> Option<Self> {
+        let has = |f: &str| dir.join(f).is_file();
+        if ["cameras.bin", "images.bin", "points3D.bin"]
+            .iter()
+            .all(|f| has(f))
+        {
+            Some(Self::Binary)
+        } else if has("images.txt") || has("cameras.txt") {
+            Some(Self::Text)
+        } else if has("images.bin") || has("cameras.bin") {
+            Some(Self::Binary)
+        } else {
+            None
+        }
     }
 }
 
@@ -208,6 +289,67 @@ fn int<T: std::str::FromStr>(
             format!("{what} '{field}' is not a valid integer"),
         )
     })
+}
+
+/// The camera of a COLMAP camera model `model` of `width` x `height` with
+/// `params` in COLMAP's order (f, cx, cy[, k[, k2]] for the simple models;
+/// fx, fy, cx, cy, k1, k2, p1, p2[, k3..k6] for OpenCV's), principal point
+/// moved to this crate's pixel-centre convention.
+fn colmap_camera(model: &str, width: u32, height: u32, p: &[f64]) -> Result<Camera, String> {
+    let want = match model {
+        "SIMPLE_PINHOLE" => 3,
+        "PINHOLE" => 4,
+        "SIMPLE_RADIAL" => 4,
+        "RADIAL" => 5,
+        "OPENCV" => 8,
+        "FULL_OPENCV" => 12,
+        other => {
+            return Err(format!(
+                "camera model {other} is not supported (this reader knows SIMPLE_PINHOLE, \
+                 PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV; undistort the images \
+                 with COLMAP's image_undistorter for the others)"
+            ))
+        }
+    };
+    if p.len() != want {
+        return Err(format!(
+            "{model} takes {want} parameters, found {}",
+            p.len()
+        ));
+    }
+    if want == 12 && p[9..].iter().any(|&k| k != 0.0) {
+        return Err("FULL_OPENCV with k4..k6 is not representable (rational model)".into());
+    }
+    let (fx, fy, cx, cy, distortion) = match model {
+        "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL" => (
+            p[0],
+            p[0],
+            p[1],
+            p[2],
+            Distortion::from_coefficients(&[
+                p.get(3).copied().unwrap_or(0.0),
+                p.get(4).copied().unwrap_or(0.0),
+            ]),
+        ),
+        _ => (
+            p[0],
+            p[1],
+            p[2],
+            p[3],
+            Distortion::from_coefficients(&p[4..]),
+        ),
+    };
+    let camera = Camera {
+        width,
+        height,
+        fx,
+        fy,
+        cx: cx - PIXEL_CENTRE,
+        cy: cy - PIXEL_CENTRE,
+        distortion,
+    };
+    camera.validate()?;
+    Ok(camera)
 }
 
 fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
@@ -228,71 +370,7 @@ fn read_cameras(path: &Path) -> Result<Vec<(u32, Camera)>, FileError> {
             int(path, line, f[3], "height")?,
         );
         let p = parse_numbers(path, line, &f[4..].join(" "))?;
-        let want = match f[1] {
-            "SIMPLE_PINHOLE" => 3,
-            "PINHOLE" => 4,
-            "SIMPLE_RADIAL" => 4,
-            "RADIAL" => 5,
-            "OPENCV" => 8,
-            "FULL_OPENCV" => 12,
-            other => {
-                return Err(FileError::parse(
-                    path,
-                    line,
-                    format!(
-                        "camera model {other} is not supported (this reader knows SIMPLE_PINHOLE, \
-                         PINHOLE, SIMPLE_RADIAL, RADIAL, OPENCV, FULL_OPENCV; undistort the \
-                         images with COLMAP's image_undistorter for the others)"
-                    ),
-                ))
-            }
-        };
-        if p.len() != want {
-            return Err(FileError::parse(
-                path,
-                line,
-                format!("{} takes {want} parameters, found {}", f[1], p.len()),
-            ));
-        }
-        if want == 12 && p[9..].iter().any(|&k| k != 0.0) {
-            return Err(FileError::parse(
-                path,
-                line,
-                "FULL_OPENCV with k4..k6 is not representable (rational model)",
-            ));
-        }
-        // COLMAP's parameter orders: f, cx, cy[, k[, k2]] for the simple
-        // models; fx, fy, cx, cy, k1, k2, p1, p2 for OpenCV's.
-        let (fx, fy, cx, cy, distortion) = match f[1] {
-            "SIMPLE_PINHOLE" | "SIMPLE_RADIAL" | "RADIAL" => (
-                p[0],
-                p[0],
-                p[1],
-                p[2],
-                Distortion::from_coefficients(&[
-                    p.get(3).copied().unwrap_or(0.0),
-                    p.get(4).copied().unwrap_or(0.0),
-                ]),
-            ),
-            _ => (
-                p[0],
-                p[1],
-                p[2],
-                p[3],
-                Distortion::from_coefficients(&p[4..]),
-            ),
-        };
-        let camera = Camera {
-            width,
-            height,
-            fx,
-            fy,
-            cx: cx - PIXEL_CENTRE,
-            cy: cy - PIXEL_CENTRE,
-            distortion,
-        };
-        camera
-            .validate()
+        let camera = colmap_camera(f[1], width, height, &p)
             .map_err(|e| FileError::parse(path, line, format!("camera {id}: {e}")))?;
         out.push((id, camera));
     }
