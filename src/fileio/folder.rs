@@ -238,7 +238,8 @@ pub(crate) fn remove_dead_temporaries<'a>(
     own: &[&str],
 ) {
     let mut by_folder: std::collections::BTreeMap<&str, BTreeSet<&str>> = Default::default();
-    for rel in listed {
+    // Stage journals are read here too: the same guard as the folder's own.
+    for rel in listed.into_iter().filter(|r| safe_relative(r)) {
         let (folder, name) = rel.rsplit_once('/').unwrap_or(("", rel.as_str()));
         by_folder.entry(folder).or_default().insert(name);
     }

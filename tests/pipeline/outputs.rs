@@ -330,7 +330,30 @@ fn a_killed_runs_half_written_temporaries_are_removed_and_nothing_else() {
     for (t, _) in left {
         std::fs::write(out.join(name(t)), "half").unwrap();
     }
+    // A damaged stage journal naming files outside its folder: their
+    // temporaries are not this command's (mutation: without the guard in
+    // remove_dead_temporaries, both are deleted).
+    let outside = [
+        tmp.path().join(name("outside.txt.tmp{dead}")),
+        tmp.path().join(name("abs.txt.tmp{dead}")),
+    ];
+    for p in &outside {
+        std::fs::write(p, "a user's").unwrap();
+    }
+    std::fs::write(
+        out.join("poses.cache"),
+        format!(
+            "key 0 {{}}\nwriting ../outside.txt\nwriting {}\n",
+            tmp.path().join("abs.txt").display()
+        ),
+    )
+    .unwrap();
+    splatting_tapir::pipeline::cache::StageCache::open(&out, "poses", &serde_json::json!({}))
+        .unwrap();
     let folder = OutputFolder::open(&out, None, "test", false).unwrap();
+    for p in &outside {
+        assert!(p.exists(), "{} was deleted", p.display());
+    }
     for (t, kept) in left {
         assert_eq!(out.join(name(t)).exists(), kept, "{}", name(t));
     }
