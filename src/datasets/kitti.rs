@@ -114,6 +114,24 @@ pub struct KittiSequence {
     pub poses: Option<Trajectory>,
 }
 
+/// Reads a sequence's `times.txt`: one timestamp (seconds) per line.
+pub fn read_times(path: &Path) -> Result<Vec<f64>, FileError> {
+    let text = read_text(path)?;
+    let mut t = Vec::new();
+    for (line, l) in data_lines(&text) {
+        let v = parse_numbers(path, line, l)?;
+        if v.len() != 1 {
+            return Err(FileError::parse(
+                path,
+                line,
+                format!("{} fields (expected one timestamp)", v.len()),
+            ));
+        }
+        t.push(v[0]);
+    }
+    Ok(t)
+}
+
 impl KittiSequence {
     /// Opens sequence `sequence` (e.g. `"00"`) of the dataset at `root`.
     pub fn open(
@@ -141,19 +159,7 @@ impl KittiSequence {
         let calib = KittiCalibration::read(&dir.join("calib.txt"))?;
         let times_path = dir.join("times.txt");
         let times = if times_path.exists() {
-            let text = read_text(&times_path)?;
-            let mut t = Vec::new();
-            for (line, l) in data_lines(&text) {
-                let v = parse_numbers(&times_path, line, l)?;
-                if v.len() != 1 {
-                    return Err(FileError::parse(
-                        &times_path,
-                        line,
-                        format!("{} fields (expected one timestamp)", v.len()),
-                    ));
-                }
-                t.push(v[0]);
-            }
+            let t = read_times(&times_path)?;
             if t.len() != images.len() {
                 return Err(FileError::invalid(
                     &times_path,

@@ -8,15 +8,18 @@
 
 use std::path::{Path, PathBuf};
 
-use splatting_tapir::datasets::kitti::{KittiCalibration, KittiCamera};
-use splatting_tapir::datasets::tum::read_calibration;
+use splatting_tapir::datasets::kitti::{read_times, KittiCalibration, KittiCamera};
+use splatting_tapir::datasets::tum::{read_calibration, read_file_list};
 use splatting_tapir::depth::DepthConfig;
 use splatting_tapir::export::{ply as points_ply, ColmapModel, NerfstudioTransforms};
-use splatting_tapir::geometry::{ImageSize, Trajectory};
+use splatting_tapir::geometry::{DepthMap, ImageSize, Trajectory};
 use splatting_tapir::gpu::Weights;
 use splatting_tapir::npy;
+use splatting_tapir::pipeline::cache::StageCache;
+use splatting_tapir::splat::checkpoint;
 use splatting_tapir::splat::ply as splat_ply;
 use splatting_tapir::track::{check_queries, read_queries};
+use splatting_tapir::view::script::parse_script;
 
 /// The target names, as the fuzz binaries and corpus folders are named.
 pub const TARGETS: &[&str] = &[
@@ -32,6 +35,12 @@ pub const TARGETS: &[&str] = &[
     "transforms",
     "depth_config",
     "queries",
+    "tum_file_list",
+    "kitti_times",
+    "stage_cache",
+    "checkpoint",
+    "depth_png",
+    "view_script",
 ];
 
 /// A scratch folder per process: parsers that take paths read from it.
@@ -150,6 +159,44 @@ pub fn run(name: &str, data: &[u8]) {
                 let msg = e.to_string();
                 assert!(msg.contains(".bin"), "error without the file name: {msg}");
             }
+        }
+        "tum_file_list" => {
+            let p = file("rgb.txt", data);
+            named(read_file_list(&p), &p);
+        }
+        "kitti_times" => {
+            let p = file("times.txt", data);
+            named(read_times(&p), &p);
+        }
+        "stage_cache" => {
+            // A stage's journal as a killed or damaged run left it, opened
+            // for the inputs whose key the seed journals carry; then every
+            // output it names is asked for, as a re-run does.
+            let dir = scratch().join("stage");
+            std::fs::create_dir_all(&dir).expect("stage folder");
+            std::fs::write(dir.join("poses.cache"), data).expect("journal");
+            match StageCache::open(&dir, "poses", &serde_json::json!({"frames": 3})) {
+                Ok(cache) => {
+                    for line in String::from_utf8_lossy(data).lines() {
+                        if let Some(name) = line.rsplit(' ').next() {
+                            let _ = cache.read(name);
+                        }
+                    }
+                }
+                Err(e) => named(Err::<(), _>(e), &dir.join("poses.cache")),
+            }
+        }
+        "checkpoint" => {
+            let p = file("checkpoint.safetensors", data);
+            named(checkpoint::load(&p), &p);
+        }
+        "depth_png" => {
+            let p = file("depth.png", data);
+            named(DepthMap::read_png(&p, 5000.0), &p);
+        }
+        "view_script" => {
+            let p = file("script.txt", data);
+            named(parse_script(&p), &p);
         }
         "transforms" => {
             let p = file("transforms.json", data);

@@ -96,3 +96,39 @@ def colmap_binary(folder):
     return struct.pack("<HH", len(parts[0]), len(parts[1])) + b"".join(parts)
 put("colmap_binary", "models", colmap_binary(os.path.join(FIX, "colmap", "models", "bin")))
 put("colmap_binary", "fisheye", colmap_binary(os.path.join(FIX, "colmap", "fisheye", "bin")))
+
+# tum_file_list: the committed Freiburg-1 lists and a malformed one.
+for rel in ["rgbd_dataset_freiburg1_xyz/rgb.txt", "rgbd_dataset_freiburg1_xyz/depth.txt", "malformed_rgb_list/rgb.txt"]:
+    put("tum_file_list", rel.replace("/", "_"), open(os.path.join(FIX, "tum", rel), "rb").read())
+# kitti_times: KITTI's layout (scientific notation, one per line).
+put("kitti_times", "three", "0.000000e+00\n1.036203e-01\n2.072408e-01\n")
+put("kitti_times", "two_fields", "0.0 1.0\n")
+
+
+# stage_cache: journals as a run, a killed run (a `writing` line, a torn last line) and
+# another run's inputs leave them, for the inputs the harness opens with.
+def fnv1a(data):
+    h = 0xCBF29CE484222325
+    for b in data:
+        h = ((h ^ b) * 0x100000001B3) & 0xFFFFFFFFFFFFFFFF
+    return h
+
+
+canonical = json.dumps({"frames": 3}, separators=(",", ":"))
+key = "key %016x %s\n" % (fnv1a(canonical.encode()), canonical)
+done = "writing poses.json\ndone 4 %016x poses.json\n" % fnv1a(b"abcd")
+put("stage_cache", "finished", key + done)
+put("stage_cache", "killed", key + done + "writing points.ply\ndone 12 00")
+put("stage_cache", "other_inputs", "key 0123456789abcdef {}\n" + done)
+# checkpoint: a real one, from `splat` on a 4-frame 32x24 room (4 steps, 8 splats, SH 1):
+#   splatting-tapir synth --scene textured-room --frames 4 --width 32 --height 24 --out room
+#   splatting-tapir splat room --out sp --iterations 4 --checkpoint-every 2 --max-points 12 \
+#       --sh-degree 1 --eval-every 0
+# copied by hand to corpus/checkpoint/tiny (this script does not run the binary).
+# depth_png: 16-bit depth maps of the Freiburg-1 fixture.
+for name in sorted(os.listdir(os.path.join(FIX, "tum", "rgbd_dataset_freiburg1_xyz", "depth")))[:2]:
+    put("depth_png", name, open(os.path.join(FIX, "tum", "rgbd_dataset_freiburg1_xyz", "depth", name), "rb").read())
+# view_script: every step the viewer's script knows, and a bad line.
+put("view_script", "all_steps", "# a walk\ncamera 1\nkey ArrowRight\nkey KeyW 0.5\ndrag 30 -10\nscroll 2\n"
+    "double-click 10 12\nresize 64 48\nwait 3\nscreenshot a.png\nquit\n")
+put("view_script", "bad_key", "key NoSuchKey\n")
