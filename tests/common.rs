@@ -63,6 +63,11 @@ pub fn assert_close(got: &HostTensor, want: &HostTensor, tol: f32, what: &str) {
             worst = (if e.is_nan() { f32::INFINITY } else { e }, i);
         }
     }
+    // Printed so that bounds can be set from what a run measured.
+    eprintln!(
+        "{what}: max abs error {:.2e} x max|ref| (bound {tol:.0e})",
+        worst.0 / scale
+    );
     assert!(
         worst.0 <= tol * scale,
         "{what}: max abs error {} at {} (got {}, want {}) exceeds {tol} x max|ref| {scale}",

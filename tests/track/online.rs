@@ -66,7 +66,17 @@ fn online_bootstapir_matches_tapnets_live_loop() {
             "online frame {f}: tracks {:.2e} px, occlusion {:.2e}, expected_dist {:.2e}",
             d.0, d.1, d.2
         );
-        assert!(d.0 <= 0.05 && d.1 <= 1e-2 && d.2 <= 1e-2, "frame {f}");
+        // Measured worst over the four frames (lavapipe): tracks 2.29e-5 px,
+        // occlusion 1.53e-5, expected_dist 1.43e-5; bounds ~5x that, the
+        // offline tracker's (was 0.05 px and 1e-2).
+        assert!(
+            d.0 <= 1.5e-4 && d.1 <= 1e-4 && d.2 <= 1e-4,
+            "frame {f}: tracks {:.2e} px (bound 1.5e-4), occlusion {:.2e}, expected_dist {:.2e} \
+             (bound 1e-4)",
+            d.0,
+            d.1,
+            d.2
+        );
     }
     assert_eq!(online.frames_seen(), 4);
 }
@@ -134,11 +144,12 @@ fn online_queries_replaced_mid_stream_start_afresh() {
     let u = max_diff(&pick(&a.tracks, 2), &pick(&c.tracks, 2))
         .max(max_diff(&pick(&a.occlusion, 1), &pick(&c.occlusion, 1)));
     eprintln!("replaced query vs fresh tracker {d:.2e}; other tracks vs unreplaced {u:.2e}");
+    // Measured 0 and 0: the same arithmetic either way (was 1e-3 and 1e-4).
     assert!(
-        d <= 1e-3,
+        d <= 1e-6,
         "replaced query differs from a fresh start by {d}"
     );
-    assert!(u <= 1e-4, "other tracks moved by {u}");
+    assert!(u <= 1e-6, "other tracks moved by {u}");
     // Sanity: the replaced track really is a different point than before.
     assert!(max_diff(&a.tracks[6..8], &c.tracks[6..8]) > 1.0);
 }
