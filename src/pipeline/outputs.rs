@@ -11,12 +11,13 @@ use std::path::{Path, PathBuf};
 use glam::DVec3;
 
 use super::input::RunInput;
-use super::{err, PipelineError};
+use super::{err, PipelineError, StageCache};
 use crate::export::ply::ColoredPoint;
 use crate::export::{ColmapImage, ColmapModel, ColmapPoint, NerfstudioFrame, NerfstudioTransforms};
-use crate::fileio::{write_png, FileError, OutputFolder};
+use crate::fileio::{write_atomically, write_png, FileError, OutputFolder};
 use crate::geometry::{Camera, Trajectory};
 use crate::gpu::GpuContext;
+use crate::seeded::fnv1a_bytes;
 use crate::splat::path::fly_through;
 use crate::splat::video::write_video;
 use crate::splat::{Rasterizer, RenderOptions, Splats};
@@ -177,29 +178,44 @@ pub fn write_exports(
 pub const FLYTHROUGH_FRAMES: usize = 120;
 
 /// Renders the fly-through (`flythrough.mp4`) along a smooth path through
-/// the estimated poses, through the pinhole of the input's camera.
+/// the estimated poses, through the pinhole of the input's camera; a re-run
+/// with the same splats (`splats_fingerprint`), camera and poses reuses the
+/// video from its stage cache instead. Returns whether it was reused.
 pub fn write_flythrough(
     ctx: &GpuContext,
     folder: &mut OutputFolder,
     camera: &Camera,
     poses: &Trajectory,
     splats: &Splats,
+    splats_fingerprint: u64,
     progress: &mut dyn FnMut(usize),
-) -> Result<(), PipelineError> {
+) -> Result<bool, PipelineError> {
     let fail = |x: String| err("fly-through")(x);
+    let pinhole = camera.pinhole();
+    let key = serde_json::json!({
+        "splats_fnv1a": splats_fingerprint,
+        "poses_fnv1a": fnv1a_bytes(poses.to_tum().as_bytes()),
+        "camera": [pinhole.width, pinhole.height, pinhole.fx, pinhole.fy, pinhole.cx, pinhole.cy],
+        "frames": FLYTHROUGH_FRAMES, "version": 1,
+    });
+    let dir = OutputLayout::stage(folder.path(), "flythrough");
+    let mut cache = StageCache::open(&dir, "flythrough", &key).map_err(|x| fail(x.to_string()))?;
     let video = folder
         .claim(OutputLayout::FLYTHROUGH)
         .map_err(|x| fail(x.to_string()))?;
+    if let Some(bytes) = cache.read(OutputLayout::FLYTHROUGH) {
+        write_atomically(&video, &bytes).map_err(|x| fail(x.to_string()))?;
+        return Ok(true);
+    }
     let rast = Rasterizer::new(ctx, RenderOptions::default());
     let path = fly_through(&poses.poses, FLYTHROUGH_FRAMES);
-    write_video(
-        ctx,
-        &rast,
-        splats,
-        &camera.pinhole(),
-        &path,
-        &video,
-        progress,
-    )
-    .map_err(|x| fail(x.to_string()))
+    write_video(ctx, &rast, splats, &pinhole, &path, &video, progress)
+        .map_err(|x| fail(x.to_string()))?;
+    // The stage keeps its own copy (a few MB), as the splats stage keeps
+    // splats.ply: the output folder's may be replaced or deleted by the user.
+    let bytes = std::fs::read(&video).map_err(|e| fail(FileError::io(&video, e).to_string()))?;
+    cache
+        .write(OutputLayout::FLYTHROUGH, &bytes)
+        .map_err(|x| fail(x.to_string()))?;
+    Ok(false)
 }

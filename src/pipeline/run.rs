@@ -365,12 +365,19 @@ fn run_in(
             &camera,
             &poses.estimate,
             &splats.splats,
+            splats.fingerprint,
             &mut super::tenths("fly-through", "frames", FLYTHROUGH_FRAMES, &mut *log),
         );
         match written {
-            Ok(()) => report
-                .seconds
-                .push(("flythrough", started.elapsed().as_secs_f64())),
+            Ok(reused) => {
+                if reused {
+                    log("fly-through: reusing flythrough.mp4 (same splats, camera and poses)");
+                }
+                report.reused.push(("flythrough", reused));
+                report
+                    .seconds
+                    .push(("flythrough", started.elapsed().as_secs_f64()))
+            }
             Err(e) => log(&format!("no fly-through: {e}")),
         }
     }

@@ -80,6 +80,9 @@ pub struct SplatsOutput {
     pub quality: Option<(f64, f64)>,
     /// Whether they came from the cache.
     pub reused: bool,
+    /// FNV-1a of the splats' PLY bytes: what a later stage rendering them
+    /// keys its cache on.
+    pub fingerprint: u64,
 }
 
 /// What the splats are trained from: the earlier stages' outputs.
@@ -256,11 +259,12 @@ pub fn splat_stage(
             h
         }
     };
-    ply::write_ply(
+    let bytes = ply::encode_ply(&host);
+    crate::fileio::write_atomically(
         &folder
             .claim(OutputLayout::SPLATS)
             .map_err(|x| fail(x.to_string()))?,
-        &host,
+        &bytes,
     )
     .map_err(|x| fail(x.to_string()))?;
     let splats = Splats::upload(ctx, &host).map_err(|x| fail(x.to_string()))?;
@@ -274,5 +278,6 @@ pub fn splat_stage(
         splats,
         quality: evaluation.psnr().zip(evaluation.ssim()),
         reused,
+        fingerprint: fnv1a_bytes(&bytes),
     })
 }

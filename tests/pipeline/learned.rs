@@ -148,13 +148,22 @@ fn tapir_and_depth_anything_run_to_splats_and_resume() {
     // half-integers, so OpenCV's cx 47.5 is its 48).
     let cameras = std::fs::read_to_string(out.join("sparse/0/cameras.txt")).unwrap();
     assert!(cameras.contains("PINHOLE 96 64 80 80 48 32"), "{cameras}");
-    // A second run reuses the tracks, the depth and the splats.
+    // A second run reuses the tracks, the depth, the splats and the
+    // fly-through (issue 30: it was rendered again on every run).
     let trajectory = std::fs::read(out.join("trajectory.txt")).unwrap();
-    run();
+    assert_eq!(first["reused"]["flythrough"], false, "{first}");
+    let video = std::fs::read(out.join("flythrough.mp4")).unwrap();
+    let log = run();
+    assert!(log.contains("fly-through: reusing"), "{log}");
+    assert!(
+        !log.contains("fly-through: 12/120"),
+        "rendered again: {log}"
+    );
     let again = report(&out);
-    for stage in ["tracks", "depth", "splats"] {
+    for stage in ["tracks", "depth", "splats", "flythrough"] {
         assert_eq!(again["reused"][stage], true, "{stage}: {again}");
     }
+    assert_eq!(std::fs::read(out.join("flythrough.mp4")).unwrap(), video);
     assert_eq!(
         std::fs::read(out.join("trajectory.txt")).unwrap(),
         trajectory
