@@ -148,6 +148,14 @@ impl OutputFolder {
     /// this command did not write, unless the user gave `--overwrite`.
     pub fn claim(&mut self, rel: &str) -> Result<PathBuf, FileError> {
         let path = self.path.join(rel);
+        // Names can come from the user's files (a COLMAP model's image
+        // names): none may write outside the folder.
+        if !safe_relative(rel) {
+            return Err(FileError::invalid(
+                &path,
+                "is not a path inside the output folder (absolute, or through ..)",
+            ));
+        }
         if self.current.contains(rel) {
             return Ok(path);
         }
@@ -307,7 +315,7 @@ fn read_journal(path: &Path) -> Option<(String, BTreeSet<String>)> {
 /// A journal line names a file inside the folder: never an absolute path
 /// or one that climbs out of it (a damaged or hand-edited journal must not
 /// make a command delete elsewhere).
-fn safe_relative(rel: &str) -> bool {
+pub(crate) fn safe_relative(rel: &str) -> bool {
     let p = Path::new(rel);
     p.components()
         .all(|c| matches!(c, std::path::Component::Normal(_)))

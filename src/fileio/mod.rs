@@ -8,7 +8,7 @@ use thiserror::Error;
 
 mod folder;
 pub(crate) mod ply;
-pub(crate) use folder::remove_dead_temporaries;
+pub(crate) use folder::{remove_dead_temporaries, safe_relative};
 pub use folder::{OutputFolder, JOURNAL};
 
 /// A problem with one file.

@@ -112,12 +112,7 @@ pub fn render_views(
                 camera.width, camera.height
             ))
         })?;
-        let file = Path::new(name)
-            .file_name()
-            .map(PathBuf::from)
-            .unwrap_or_else(|| PathBuf::from(name));
-        let file = file.with_extension("png");
-        let path = folder.claim(&file.to_string_lossy()).map_err(fail)?;
+        let path = folder.claim(&view_file(name)).map_err(fail)?;
         write_png(&path, &img).map_err(fail)?;
         views_done(i + 1);
     }
@@ -147,4 +142,25 @@ pub fn render_views(
         splats: host.len(),
         video_frames,
     })
+}
+
+/// The file a view named `name` renders to: its name with a `.png`
+/// extension, folders kept (a rig's `cam0/0001.jpg` and `cam1/0001.jpg` are
+/// two views, not one written twice); a name that is absolute or climbs out
+/// of the folder keeps only its file name.
+fn view_file(name: &str) -> String {
+    let rel = Path::new(name).with_extension("png");
+    let rel = rel.to_string_lossy();
+    if crate::fileio::safe_relative(&rel) {
+        return rel.into_owned();
+    }
+    Path::new(name)
+        .file_name()
+        .map(|f| {
+            Path::new(f)
+                .with_extension("png")
+                .to_string_lossy()
+                .into_owned()
+        })
+        .unwrap_or_else(|| "view.png".to_string())
 }

@@ -249,6 +249,12 @@ fn the_output_journal_lists_claims_before_writing_and_refuses_files_in_the_way()
     let out = tmp.path().join("f");
     let mut folder = OutputFolder::open(&out, None, "test", false).unwrap();
     let a = folder.claim("a/one.txt").unwrap();
+    // Names from a user's files (a COLMAP model's image names) cannot
+    // claim a path outside the folder.
+    for outside in ["../escape.png", "/tmp/escape.png", "a/../../escape.png"] {
+        let e = folder.claim(outside).unwrap_err().to_string();
+        assert!(e.contains("not a path inside the output folder"), "{e}");
+    }
     // Listed before the file exists: a kill now leaves it claimed.
     let journal = std::fs::read_to_string(out.join(JOURNAL)).unwrap();
     assert!(journal.contains("a/one.txt"), "{journal}");

@@ -379,7 +379,8 @@ fn splat_and_render_commands_write_their_outputs() {
         .output()
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    for name in ["0001", "0002", "frame 3", "0004", "0005", "0006"] {
+    // Folders in an image's name are kept (a rig's cam0/ and cam1/).
+    for name in ["0001", "left/0002", "frame 3", "0004", "0005", "0006"] {
         let img = image::open(from_bin.join(format!("{name}.png"))).unwrap();
         assert_eq!((img.width(), img.height()), (64, 48), "{name}");
     }
