@@ -3,6 +3,11 @@
 use super::*;
 use splatting_tapir::track::PointTracker;
 
+/// Feature grids and query features against tapnet's torch port, relative to
+/// the largest reference value. Measured worst (lavapipe): 6.35e-6 with the
+/// CPU kernels, 7.07e-6 with a GPU's (tiled matmul); was 1e-4.
+const GRID_TOL: f32 = 3e-5;
+
 #[test]
 fn feature_grids_and_query_features_match_tapnet() {
     let dir = tempfile::tempdir().unwrap();
@@ -30,10 +35,11 @@ fn feature_grids_and_query_features_match_tapnet() {
     ] {
         // With a GPU's kernels on lavapipe (CI's second pass) the tiled
         // matmul takes about a minute a frame here; the backbone runs each
-        // frame alone, so two frames carry every kernel of the six.
+        // frame alone, so one frame carries every kernel of the six (frame
+        // 0 holds 5 of tapir_256x256's queries, the assert below needs 4).
         let frames = match ctx().kernel_class() == ctx().adapter_class() {
             true => frames,
-            false => frames.min(2),
+            false => 1,
         };
         let config = TapirConfig::new(variant, Temporal::Offline);
         let path = dir.path().join(format!("{name}.safetensors"));
@@ -53,7 +59,7 @@ fn feature_grids_and_query_features_match_tapnet() {
         for (grid, got) in [("lowres", &grids.lowres), ("hires", &grids.hires)] {
             let got = HostTensor::from_gpu(ctx(), got).unwrap();
             let want = read(&fx, &format!("{grid}_sub.{level}"));
-            assert_close(&sub4(&got), &want, 1e-4, &format!("{name} {grid} grid"));
+            assert_close(&sub4(&got), &want, GRID_TOL, &format!("{name} {grid} grid"));
             // Every channel of every computed frame at the corners (where
             // padding shows), the centre and two inner cells.
             let want = read(&fx, &format!("{grid}_cells.{level}"));
@@ -73,7 +79,7 @@ fn feature_grids_and_query_features_match_tapnet() {
             assert_close(
                 &HostTensor::new(&[frames, 7, c], mine),
                 &HostTensor::new(&[frames, 7, c], theirs.to_vec()),
-                1e-4,
+                GRID_TOL,
                 &format!("{name} {grid} grid, all channels"),
             );
         }
@@ -101,7 +107,7 @@ fn feature_grids_and_query_features_match_tapnet() {
                     .collect();
                 let want = HostTensor::new(&[1, rows.len(), c], want);
                 let got = HostTensor::from_gpu(ctx(), &got).unwrap();
-                assert_close(&got, &want, 1e-4, &format!("{name} {key}"));
+                assert_close(&got, &want, GRID_TOL, &format!("{name} {key}"));
             }
         }
     }
