@@ -9,8 +9,8 @@ Checks, for every posed frame:
 - the transforms.json frame of the same image, turned from OpenGL to OpenCV axes, is the same pose,
   and its intrinsics are COLMAP's camera's (the same pixel-centre convention);
 - every COLMAP point projects into the images that observe it within 4 px (its stored keypoint),
-  and the mean reprojection error pycolmap computes is below 2 px (when the model has
-  observations: `run` writes points without tracks today, which the summary says);
+  and the mean reprojection error pycolmap computes is below 2 px (the summary gives the count of
+  observations: `run` writes them since 2026-12-24; older models have none);
 - points.ply has as many vertices as the model has points.
 Prints a summary line; exits 1 on the first disagreement.
 

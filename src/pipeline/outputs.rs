@@ -116,13 +116,17 @@ pub fn write_points(
 }
 
 /// The COLMAP model (`sparse/0/`, `images/`) and `transforms.json` of the
-/// estimate: posed frame `k` is input frame `frames[k]`.
+/// estimate: posed frame `k` is input frame `frames[k]`; cloud point `i` is
+/// track `tracks[i]`, whose observations in `visible` the model carries (see
+/// [`observations`]).
 pub fn write_exports(
     folder: &mut OutputFolder,
     inp: &RunInput,
     frames: &[usize],
     estimate: &Trajectory,
     cloud: &[(DVec3, [u8; 3])],
+    visible: &VisibleTracks,
+    tracks: &[u32],
 ) -> Result<(), PipelineError> {
     let fail = |x: FileError| err("export")(x.to_string());
     let camera: Camera = inp.camera;
@@ -163,6 +167,7 @@ pub fn write_exports(
             track: Vec::new(),
         })
         .collect();
+    observations(&mut model, &camera, frames, estimate, visible, tracks);
     for rel in OutputLayout::SPARSE_FILES {
         folder.claim(rel).map_err(fail)?;
     }
@@ -172,6 +177,59 @@ pub fn write_exports(
     transforms
         .write(&folder.claim(OutputLayout::TRANSFORMS).map_err(fail)?)
         .map_err(fail)
+}
+
+/// Reprojection error above which an observation is left out of the COLMAP
+/// model, pixels: COLMAP's own `filter_max_reproj_error`.
+const MAX_REPROJECTION_PX: f64 = 4.0;
+
+/// Gives `model`'s images their keypoints and its points their tracks, as
+/// COLMAP's own models have them (its bundle adjuster, point triangulator
+/// and MVS read them; splat trainers do not): every visible observation of
+/// a cloud point on a posed frame that reprojects within
+/// [`MAX_REPROJECTION_PX`] (the lifting's and bundle adjustment's outliers
+/// do not), in COLMAP's pixel convention; each point's error is the mean
+/// over its observations.
+fn observations(
+    model: &mut ColmapModel,
+    camera: &Camera,
+    frames: &[usize],
+    estimate: &Trajectory,
+    visible: &VisibleTracks,
+    tracks: &[u32],
+) {
+    let index: HashMap<u32, usize> = tracks.iter().enumerate().map(|(i, &t)| (t, i)).collect();
+    let mut errors = vec![0.0f64; model.points.len()];
+    for (k, &f) in frames.iter().enumerate() {
+        let pose = estimate.poses[k];
+        let world_to_camera = pose.rotation.transpose();
+        for o in visible.frames.get(f).into_iter().flatten() {
+            let Some(&i) = index.get(&o.track) else {
+                continue;
+            };
+            let local = world_to_camera * (model.points[i].position - pose.translation);
+            let Some(px) = camera.project(local) else {
+                continue;
+            };
+            let e = px.distance(glam::DVec2::new(o.x as f64, o.y as f64));
+            if e.is_nan() || e > MAX_REPROJECTION_PX {
+                continue;
+            }
+            let image = &mut model.images[k];
+            let idx = image.points2d.len() as u32;
+            // COLMAP puts the top-left pixel's centre at (0.5, 0.5).
+            image
+                .points2d
+                .push((o.x as f64 + 0.5, o.y as f64 + 0.5, i as i64 + 1));
+            model.points[i].track.push((image.id, idx));
+            errors[i] += e;
+        }
+    }
+    for (p, e) in model.points.iter_mut().zip(errors) {
+        if !p.track.is_empty() {
+            p.error = e / p.track.len() as f64;
+        }
+    }
 }
 
 /// Frames of the fly-through: 120 between the trajectory's ends.

@@ -275,7 +275,15 @@ fn run_in(
     .map_err(file("poses"))?;
     let tracks: Vec<u32> = rec.points.iter().map(|p| p.track).collect();
     let cloud = write_points(folder, &inp, visible, &tracks, &poses.fused)?;
-    write_exports(folder, &inp, &rec.frames, &poses.estimate, &cloud)?;
+    write_exports(
+        folder,
+        &inp,
+        &rec.frames,
+        &poses.estimate,
+        &cloud,
+        visible,
+        &tracks,
+    )?;
     report
         .seconds
         .push(("poses", started.elapsed().as_secs_f64()));

@@ -43,6 +43,49 @@ fn run_until_poses_writes_every_output_and_reuses_its_stages() {
     assert!(ate < 1.0, "ATE {ate} % of the path");
     assert!(report["lift"]["kept"].as_u64().unwrap() > 1000);
     assert_eq!(report["reused"]["tracks"], false);
+    // The COLMAP model carries its observations, as COLMAP's own do: every
+    // kept keypoint is its point's projection within 4 px (COLMAP's filter),
+    // in COLMAP's pixel convention, and each point's track names them back.
+    let model = splatting_tapir::export::ColmapModel::read(&out.join("sparse/0")).unwrap();
+    let camera = model.cameras[0].1;
+    let mut observations = 0;
+    let mut errors = vec![0.0f64; model.points.len()];
+    for image in &model.images {
+        let w2c = image.pose.rotation.transpose();
+        for (idx, &(x, y, id)) in image.points2d.iter().enumerate() {
+            let p = &model.points[id as usize - 1];
+            assert_eq!(p.id, id as u64);
+            assert!(p.track.contains(&(image.id, idx as u32)));
+            let px = camera
+                .project(w2c * (p.position - image.pose.translation))
+                .unwrap();
+            let e = px.distance(glam::DVec2::new(x - 0.5, y - 0.5));
+            assert!(
+                e <= 4.0,
+                "{}: keypoint {idx} is {e} px from its point",
+                image.name
+            );
+            errors[id as usize - 1] += e;
+            observations += 1;
+        }
+    }
+    // Each point's error is the mean over its keypoints read back with
+    // COLMAP's half-pixel convention (mutation: keypoints written without
+    // the half pixel fail here).
+    for (p, e) in model.points.iter().zip(&errors) {
+        if !p.track.is_empty() {
+            let mean = e / p.track.len() as f64;
+            assert!(
+                (p.error - mean).abs() < 1e-9,
+                "point {}: {} against {mean}",
+                p.id,
+                p.error
+            );
+        }
+    }
+    let tracks: usize = model.points.iter().map(|p| p.track.len()).sum();
+    assert_eq!(tracks, observations);
+    assert!(observations > 2000, "{observations} observations");
     // The estimate is a TUM trajectory with the dataset's timestamps.
     let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
     let gt = Trajectory::read_tum(data.join("groundtruth.txt")).unwrap();
