@@ -101,6 +101,12 @@ pub struct RunArgs {
     /// tracks as OpenCV's calcOpticalFlowPyrLK alone.
     #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
     klt_anchor: bool,
+    /// Loop linking after the first pose solve: each track looked for, from its
+    /// predicted position, in the posed frames far from its own that face it, and the
+    /// poses solved again with what is found. Default: where the poses are
+    /// bundle-adjusted (every depth but a sensor's, unless --refine says otherwise).
+    #[arg(long, action = clap::ArgAction::Set)]
+    link_loops: Option<bool>,
     /// Last stage to run.
     #[arg(long, value_enum, default_value_t = Until::Splats)]
     until: Until,
@@ -253,6 +259,7 @@ impl RunArgs {
                 refine: self.refine,
                 neighbours: (self.neighbours > 0).then_some(self.neighbours),
                 noise_bound: self.noise_bound,
+                link: self.link_loops,
                 ..PoseOptions::default()
             },
             splats: SplatOptions {

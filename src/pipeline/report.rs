@@ -8,6 +8,7 @@ use crate::eval::{absolute_error, relative_error, Alignment};
 use crate::geometry::{Camera, Trajectory};
 use crate::lift::LiftStats;
 use crate::pose::refine::RefineReport;
+use crate::track::link::LinkReport;
 
 /// Trajectory errors against the ground truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -55,6 +56,8 @@ pub struct RunReport {
     pub errors: Option<PoseAccuracy>,
     /// Bundle adjustment's reprojection RMS before and after, when it ran.
     pub refine: Option<RefineReport>,
+    /// What loop linking found, when it ran.
+    pub links: Option<LinkReport>,
     /// SIM-Sync's own errors before bundle adjustment, when it ran.
     pub simsync: Option<PoseAccuracy>,
     /// The baseline the global solve should beat: robust pairwise
@@ -168,6 +171,9 @@ impl RunReport {
             "simsync_before_refinement": errors(&self.simsync),
             "refinement": self.refine.map(|r| json!({"rms_px_before": r.rms_px.0, "rms_px_after": r.rms_px.1,
                 "iterations": r.iterations, "observations": r.observations.0, "inliers": r.observations.1})),
+            "loop_links": self.links.map(|k| json!({"candidates": k.candidates, "occluded": k.occluded,
+                "rejected": k.rejected, "unverified": k.unverified, "linked": k.linked, "tracks": k.tracks, "frame_pairs": k.frame_pairs,
+                "median_offset_px": k.median_offset_px})),
             "ate_percent_of_path": self.errors.map(|e| 100.0 * e.ate / e.path.max(1e-12)),
             "held_out_psnr": self.splat_quality.map(|q| q.0), "held_out_ssim": self.splat_quality.map(|q| q.1),
             "splats": self.splats,

@@ -237,11 +237,15 @@ fn run_in(
         &depth_choice,
         &camera,
         &inp.timestamps,
+        &|i| inp.frame(i),
         &options.poses,
         log,
     )?;
     report.lift = poses.lift;
     report.refine = poses.refine;
+    report.links = poses.links;
+    // The tracks with the loop links: the exports carry them too.
+    let visible = &poses.visible;
     let rec = &poses.rec;
     report.unposed = (0..t)
         .filter(|f| !rec.frames.contains(f))

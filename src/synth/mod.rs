@@ -30,6 +30,11 @@ pub enum SceneKind {
     Forward,
     /// Textured room, the camera orbiting the objects in its middle.
     Orbit,
+    /// The orbit closed and carried on past its start (1.1 turns, rising
+    /// and widening a little), so the last frames see what the first saw
+    /// from nearly the same place: a loop that sequential tracks, which
+    /// never join frames far apart in time, cannot close.
+    Loop,
 }
 
 /// What to render.
@@ -216,6 +221,14 @@ pub fn trajectory(kind: SceneKind, frames: usize) -> Trajectory {
                 let a = 0.75 * tau * s;
                 (
                     DVec3::new(0.2 + 2.0 * a.sin(), 0.4, 0.0 + 2.0 * a.cos()),
+                    DVec3::new(0.2, -1.0, 0.0),
+                )
+            }
+            SceneKind::Loop => {
+                let a = 1.1 * tau * s;
+                let r = 2.0 + 0.1 * s;
+                (
+                    DVec3::new(0.2 + r * a.sin(), 0.4 + 0.1 * s, r * a.cos()),
                     DVec3::new(0.2, -1.0, 0.0),
                 )
             }

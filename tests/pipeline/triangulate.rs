@@ -288,3 +288,55 @@ fn forward_and_textureless_scenes_are_posed_near_their_measured_error() {
         }
     }
 }
+
+/// The synthetic loop (1.1 turns), posed from the tracks alone: loop
+/// linking finds the first frames' tracks where the path comes back, and
+/// bundle adjustment with those links closes what sequential tracks
+/// leave open.
+#[test]
+fn a_loop_is_closed_by_guided_matching() {
+    let dir = tempfile::tempdir().unwrap();
+    let options = SynthOptions {
+        scene: SceneKind::Loop,
+        frames: 60,
+        width: 320,
+        height: 240,
+        distortion: false,
+        corrupt_depth: false,
+    };
+    let data = write_sequence(&dir.path().join("loop"), &options)
+        .unwrap()
+        .root;
+    let pose = |links: &str| {
+        let out = dir.path().join(format!("links-{links}"));
+        let ((_, stderr), r) = poses(&data, &out, "triangulate", 2000, &["--link-loops", links]);
+        assert_eq!(r["posed_frames"], 60, "{r}");
+        assert_eq!(r["certificate"]["certified"], true, "{r}");
+        let ate = r["ate_percent_of_path"].as_f64().unwrap();
+        let rpe = r["poses"]["rpe10_rotation_deg"].as_f64().unwrap();
+        eprintln!("links {links}: ATE {ate:.4} % of the path, RPE-rot@10 {rpe:.4}°");
+        (ate, rpe, r, stderr)
+    };
+    let (ate, rpe, r, stderr) = pose("true");
+    let (plain, plain_rpe, plain_report, _) = pose("false");
+    let links = &r["loop_links"];
+    eprintln!("{links}");
+    assert!(stderr.contains("loop links: "), "{stderr}");
+    assert!(plain_report["loop_links"].is_null(), "{plain_report}");
+    // Measured (lavapipe, 2026-12-24): 7,102 links of 8,551 candidates
+    // over 44 frame pairs, 0.23 px median from the prediction; ATE 0.0091 %
+    // of the path and RPE-rot@10 0.041° linked, 0.0158 % and 0.055°
+    // without. Bounds about 3x, and the unlinked run at least 1.3x worse.
+    assert!(links["linked"].as_u64().unwrap() >= 3000, "{links}");
+    assert!(links["frame_pairs"].as_u64().unwrap() >= 20, "{links}");
+    assert!(links["median_offset_px"].as_f64().unwrap() < 0.7, "{links}");
+    assert!(ate < 0.027 && rpe < 0.12, "linked: {ate} % / {rpe}°");
+    assert!(
+        plain > 1.3 * ate,
+        "unlinked {plain} % against linked {ate} %"
+    );
+    assert!(
+        plain_rpe > rpe,
+        "unlinked {plain_rpe}° against linked {rpe}°"
+    );
+}

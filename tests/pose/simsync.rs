@@ -264,6 +264,7 @@ fn simsync_staircase_matches_clarabel_windowed_with_scale_regularisation() {
         min_shared_tracks: 5,
         temporal_window: Some(4),
         max_neighbours: None,
+        far_partners: 0,
         depth_weighted: false,
     };
     compare_with_clarabel(&s, &graph, 0.5);
@@ -483,6 +484,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 2,
             temporal_window: None,
             max_neighbours: None,
+            far_partners: 0,
             depth_weighted: false,
         },
     )
@@ -509,6 +511,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 3,
             temporal_window: None,
             max_neighbours: None,
+            far_partners: 0,
             depth_weighted: false,
         },
     )
@@ -520,6 +523,7 @@ fn simsync_graph_rules() {
             min_shared_tracks: 2,
             temporal_window: Some(1),
             max_neighbours: None,
+            far_partners: 0,
             depth_weighted: false,
         },
     )
@@ -533,11 +537,29 @@ fn simsync_graph_rules() {
             min_shared_tracks: 2,
             temporal_window: None,
             max_neighbours: Some(1),
+            far_partners: 0,
             depth_weighted: false,
         },
     )
     .unwrap();
     assert_eq!(edge_list(&top1), vec![(0, 1, 4), (1, 2, 3), (2, 3, 2)]);
+    // And one partner more than one frame away each: 0 -> 2 (3 shared), 1 -> 3, 2 -> 0, 3 -> 1
+    // (2 shared with 0 and 1, the nearer first): a loop's edges kept beside the neighbours'.
+    let far1 = ViewGraph::build(
+        &frames,
+        &GraphConfig {
+            min_shared_tracks: 2,
+            temporal_window: None,
+            max_neighbours: Some(1),
+            far_partners: 1,
+            depth_weighted: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(
+        edge_list(&far1),
+        vec![(0, 1, 4), (0, 2, 3), (1, 2, 3), (1, 3, 2), (2, 3, 2)]
+    );
     let c = &all.edges[0].correspondences[0];
     assert_eq!(
         (c.track, c.p, c.q, c.weight),

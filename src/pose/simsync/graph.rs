@@ -4,7 +4,9 @@
 //! [`GraphConfig::min_shared_tracks`] track ids, optionally only when `j - i` is at most
 //! [`GraphConfig::temporal_window`]. With [`GraphConfig::max_neighbours`] = `M`, each frame
 //! ranks its candidate partners by shared-track count (ties: nearer frame first, then lower
-//! index) and nominates its top `M`; an edge is kept when either endpoint nominates it.
+//! index) and nominates its top `M`, and with [`GraphConfig::far_partners`] = `L` also its top
+//! `L` among the partners more than `M` frames away; an edge is kept when either endpoint
+//! nominates it.
 
 use glam::DVec3;
 
@@ -36,6 +38,11 @@ pub struct GraphConfig {
     pub temporal_window: Option<usize>,
     /// When set, each frame nominates at most this many partners.
     pub max_neighbours: Option<usize>,
+    /// With [`GraphConfig::max_neighbours`] = `M`, each frame also nominates this many
+    /// partners more than `M` frames away (the most shared tracks first): a loop's edges, whose
+    /// frames share only the tracks guided matching linked ([`crate::track::link`]), never
+    /// rank among a frame's neighbours in time, which share hundreds.
+    pub far_partners: usize,
     /// Weight each correspondence by the inverse of its expected variance
     /// under track noise: a pixel error δ at depth z moves a lifted point
     /// by z·δ/f across the ray, so the difference of the two lifted points
@@ -52,6 +59,7 @@ impl Default for GraphConfig {
             min_shared_tracks: 6,
             temporal_window: None,
             max_neighbours: None,
+            far_partners: 0,
             depth_weighted: false,
         }
     }
@@ -229,6 +237,10 @@ impl ViewGraph {
                     partners
                         .sort_by_key(|&g| (std::cmp::Reverse(shared[pair(g)]), f.abs_diff(g), g));
                     for &g in partners.iter().take(m) {
+                        keep[pair(g)] = true;
+                    }
+                    let far = partners.iter().filter(|&&g| f.abs_diff(g) > m);
+                    for &g in far.take(config.far_partners) {
                         keep[pair(g)] = true;
                     }
                 }

@@ -87,6 +87,7 @@ pub struct AnchorReport {
 }
 
 /// A grey image as f32 (OpenCV's integer RGB→grey, as LK's kernel).
+#[derive(Clone)]
 pub struct Grey {
     width: usize,
     height: usize,
@@ -284,6 +285,26 @@ impl Template {
         }
         None
     }
+}
+
+/// Aligns `reference`'s window around `at` with `target`, starting from
+/// the affine warp `a`, `c` of window offsets onto `target`'s pixels
+/// (pixel centres at integers): guided matching's alignment
+/// ([`crate::track::link`]), where the start comes from the poses rather
+/// than from LK. The aligned centre and its normalised correlation, or
+/// `None` where the window has too little texture, the alignment leaves
+/// the image or does not converge.
+pub fn align_window(
+    reference: &Grey,
+    at: [f32; 2],
+    target: &Grey,
+    a: [[f32; 2]; 2],
+    c: [f32; 2],
+    options: &AnchorOptions,
+) -> Option<([f32; 2], [[f32; 2]; 2], f32)> {
+    let template = Template::new(reference, at, (options.window / 2) as i32)?;
+    let (w, ncc) = template.align(target, Warp { a, c }, options)?;
+    target.contains(w.c[0], w.c[1]).then_some((w.c, w.a, ncc))
 }
 
 /// Gauss–Jordan inverse of a symmetric positive-definite 6×6 matrix;
