@@ -17,6 +17,7 @@ mod gpu;
 mod ops;
 mod pipeline;
 mod pose;
+mod sfm;
 mod splat;
 mod synth;
 mod track;

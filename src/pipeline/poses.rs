@@ -2,7 +2,7 @@
 //! and cleaned ([`crate::lift`]), SIM-Sync over every frame with GNC
 //! rejecting what cleaning left, then (optionally) bundle adjustment of its
 //! poses on the tracks' reprojection error; then, with those poses, loop
-//! linking ([`crate::track::link`]: each track looked for in the frames far
+//! linking ([`crate::sfm::link`]: each track looked for in the frames far
 //! from its own that face it) and the solve again with the new
 //! observations. Seconds of CPU: recomputed on every run, never cached.
 
@@ -18,8 +18,8 @@ use crate::pose::simsync::{
     synchronize, DisconnectedPolicy, FrameObservations, GncOptions, GraphConfig, Reconstruction,
     SimSyncConfig,
 };
+use crate::sfm::link::{LinkOptions, LinkPlan, LinkReport, LinkScene};
 use crate::track::klt::anchor::Grey;
-use crate::track::link::{LinkOptions, LinkPlan, LinkReport, LinkScene};
 use crate::track::points::VisibleTracks;
 
 /// How the poses are solved.

@@ -8,7 +8,7 @@ use crate::eval::{absolute_error, relative_error, Alignment};
 use crate::geometry::{Camera, Trajectory};
 use crate::lift::LiftStats;
 use crate::pose::refine::RefineReport;
-use crate::track::link::LinkReport;
+use crate::sfm::link::LinkReport;
 
 /// Trajectory errors against the ground truth.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -27,6 +27,7 @@
 pub mod homography;
 mod initial;
 pub mod linalg;
+pub mod link;
 pub mod pnp;
 pub mod ransac;
 pub mod triangulate;

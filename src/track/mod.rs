@@ -16,7 +16,6 @@ pub mod config;
 pub mod cost_volume;
 pub mod files;
 pub mod klt;
-pub mod link;
 pub mod online;
 pub mod overlay;
 pub mod points;

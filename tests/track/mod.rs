@@ -7,7 +7,6 @@ mod cli;
 mod config;
 mod kernels;
 mod klt;
-mod link;
 mod online;
 mod parity;
 mod points;

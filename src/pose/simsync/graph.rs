@@ -40,7 +40,7 @@ pub struct GraphConfig {
     pub max_neighbours: Option<usize>,
     /// With [`GraphConfig::max_neighbours`] = `M`, each frame also nominates this many
     /// partners more than `M` frames away (the most shared tracks first): a loop's edges, whose
-    /// frames share only the tracks guided matching linked ([`crate::track::link`]), never
+    /// frames share only the tracks guided matching linked (`sfm::link`), never
     /// rank among a frame's neighbours in time, which share hundreds.
     pub far_partners: usize,
     /// Weight each correspondence by the inverse of its expected variance

@@ -290,7 +290,7 @@ impl Template {
 /// Aligns `reference`'s window around `at` with `target`, starting from
 /// the affine warp `a`, `c` of window offsets onto `target`'s pixels
 /// (pixel centres at integers): guided matching's alignment
-/// ([`crate::track::link`]), where the start comes from the poses rather
+/// (the loop linking of `sfm::link`), where the start comes from the poses rather
 /// than from LK. The aligned centre and its normalised correlation, or
 /// `None` where the window has too little texture, the alignment leaves
 /// the image or does not converge.

@@ -29,12 +29,12 @@
 
 use glam::{DVec2, DVec3};
 
-use super::klt::anchor::{align_window, AnchorOptions, Grey};
-use super::points::{Observation, TrackId, VisibleTracks};
+use super::pnp::ransac_pnp;
+use super::ransac::Ransac;
 use crate::geometry::camera::sample_depth;
 use crate::geometry::{Camera, DepthMap, Pose};
-use crate::sfm::pnp::ransac_pnp;
-use crate::sfm::ransac::Ransac;
+use crate::track::klt::anchor::{align_window, AnchorOptions, Grey};
+use crate::track::points::{Observation, TrackId, VisibleTracks};
 
 /// Guided matching's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]

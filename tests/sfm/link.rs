@@ -1,4 +1,4 @@
-//! Loop linking by guided matching (`track::link`) on the synthetic loop,
+//! Loop linking by guided matching (`sfm::link`) on the synthetic loop,
 //! against the ground truth: tracks seen only on its first frames are found
 //! again where the path comes back, at the true positions even where the
 //! poses put them pixels off, never where a nearer surface hides them, and
@@ -8,10 +8,10 @@ use glam::{DMat3, DVec2, DVec3};
 use splatting_tapir::eval::tracks::ground_truth;
 use splatting_tapir::geometry::camera::sample_depth;
 use splatting_tapir::geometry::{DepthMap, Pose};
+use splatting_tapir::sfm::link::{LinkOptions, LinkPlan, LinkReport, LinkScene};
 use splatting_tapir::synth::{self, SceneKind, SynthOptions};
 use splatting_tapir::track::klt::anchor::Grey;
 use splatting_tapir::track::klt::{corner_queries, CornerOptions};
-use splatting_tapir::track::link::{LinkOptions, LinkPlan, LinkReport, LinkScene};
 use splatting_tapir::track::points::{Observation, VisibleTracks};
 use splatting_tapir::track::Clip;
 

@@ -1,0 +1,3 @@
+//! Structure from motion: loop linking by guided matching.
+
+mod link;
