@@ -25,6 +25,9 @@ pub enum TrackerArg {
     Bootstapir,
     /// Pyramidal Lucas-Kanade on Shi-Tomasi corners; no weights.
     Klt,
+    /// SIFT features matched between frame pairs (photos taken around a scene,
+    /// which no tracker follows from shot to shot); no weights.
+    Sift,
 }
 
 /// Options of the `run` command.
@@ -107,6 +110,15 @@ pub struct RunArgs {
     /// bundle-adjusted (every depth but a sensor's, unless --refine says otherwise).
     #[arg(long, action = clap::ArgAction::Set)]
     link_loops: Option<bool>,
+    /// A folder of frames of slightly different sizes (within 10 %, as photos
+    /// undistorted one by one are) is cut to the size they share, each frame about its
+    /// centre (default: refused).
+    #[arg(long)]
+    crop_to_common: bool,
+    /// With --tracker sift: each frame matched with the frames at most this far
+    /// from it in file order (default: every pair, as COLMAP's exhaustive matching).
+    #[arg(long)]
+    match_window: Option<usize>,
     /// Last stage to run.
     #[arg(long, value_enum, default_value_t = Until::Splats)]
     until: Until,
@@ -174,6 +186,7 @@ impl RunArgs {
         }
         let tracker = match (self.tracker, &self.track_weights) {
             (Some(TrackerArg::Klt), _) | (None, None) => TrackerChoice::Klt,
+            (Some(TrackerArg::Sift), _) => TrackerChoice::Sift,
             (Some(t), Some(w)) => TrackerChoice::Tapir {
                 weights: w.clone(),
                 variant: (t == TrackerArg::Bootstapir).then_some(TapirVariant::BootsTapir),
@@ -242,6 +255,7 @@ impl RunArgs {
                 intrinsics,
                 fps: self.fps,
                 truncated_ok: self.truncated_ok,
+                crop_to_common: self.crop_to_common,
             },
             tracks: TrackStageOptions {
                 tracker,
@@ -251,6 +265,7 @@ impl RunArgs {
                 overlap: self.chunk_overlap,
                 seed: self.seed,
                 max_side: (self.track_max_side > 0).then_some(self.track_max_side),
+                match_window: self.match_window,
                 anchor: self.klt_anchor.then(AnchorOptions::default),
             },
             depth,

@@ -109,13 +109,20 @@ pub fn track_clip(
     let variant = match &options.tracker {
         TrackerChoice::Tapir { variant, .. } => *variant,
         TrackerChoice::Klt => None,
+        TrackerChoice::Sift => {
+            return Err(fail(
+                "SIFT matches features between frames and follows no query point: `run \
+                 --tracker sift` uses it"
+                    .into(),
+            ))
+        }
     };
     let key = serde_json::json!({
         "method": if is_klt { "Klt".to_string() } else { format!("{variant:?}") },
         "fb_threshold": options.forward_backward, "anchor": format!("{:?}", options.anchor),
         "weights": match &options.tracker {
             TrackerChoice::Tapir { weights, .. } => Some(file_identity(weights)),
-            TrackerChoice::Klt => None,
+            TrackerChoice::Klt | TrackerChoice::Sift => None,
         },
         "input": input.canonicalize().unwrap_or(input.to_path_buf()),
         "frames": clip.len(), "height": clip.size().height, "width": clip.size().width,
@@ -292,6 +299,7 @@ fn compute(
                 progress(ClipEvent::Step(done, total))
             })
         }
+        TrackerChoice::Sift => return Err(fail("SIFT follows no query point".into())),
     };
     tracks.map_err(|e| fail(e.to_string()))
 }

@@ -130,6 +130,11 @@ pub struct InputOptions {
     pub fps: f64,
     /// A video damaged part way is used up to its last decodable frame.
     pub truncated_ok: bool,
+    /// A folder of frames of slightly different sizes (within 10 % of each
+    /// other: photos undistorted one by one, as COLMAP's undistorter
+    /// writes them) is cut to the size they share, each frame about its
+    /// centre; otherwise such a folder is refused.
+    pub crop_to_common: bool,
 }
 
 impl Default for InputOptions {
@@ -139,6 +144,7 @@ impl Default for InputOptions {
             intrinsics: None,
             fps: 30.0,
             truncated_ok: false,
+            crop_to_common: false,
         }
     }
 }
@@ -155,6 +161,9 @@ pub struct RunInput {
     files: Vec<PathBuf>,
     /// Width and height of every frame.
     size: (u32, u32),
+    /// Frames larger than [`RunInput::size`] are cut to it about their
+    /// centre ([`InputOptions::crop_to_common`]).
+    crop: bool,
     /// Each frame's output stem (its file stem; `frame_000012` for video frames).
     pub stems: Vec<String>,
     /// Each frame's timestamp in seconds (the dataset's, or index / fps).
@@ -210,6 +219,7 @@ impl RunInput {
                 kind: InputKind::Tum,
                 files,
                 size: (0, 0),
+                crop: false,
                 stems,
                 timestamps: data.frames[..n].iter().map(|f| f.timestamp).collect(),
                 camera: data.camera,
@@ -260,6 +270,7 @@ impl RunInput {
                 stems: seq.images[..n].iter().map(|p| stem_of(p)).collect(),
                 files: seq.images[..n].to_vec(),
                 size: (0, 0),
+                crop: false,
                 timestamps,
                 camera: seq.camera,
                 intrinsics_from: "calib.txt",
@@ -320,6 +331,7 @@ impl RunInput {
                 timestamps: (0..files.len()).map(|i| i as f64 / fps).collect(),
                 files,
                 size: (w, h),
+                crop: false,
                 stems,
                 // Guessed (with a warning) only when no --intrinsics replaces it below.
                 camera: options
@@ -339,23 +351,49 @@ impl RunInput {
             )));
         }
         // One pass over the frames, one at a time: each decodes, has the
-        // first one's size, and goes into the hash the stages are keyed by.
+        // first one's size (or, cropped, a size near it), and goes into the
+        // hash the stages are keyed by.
         let mut hash = Vec::with_capacity(8 * input.files.len());
-        for (i, file) in input.files.iter().enumerate() {
+        let mut sizes = Vec::with_capacity(input.files.len());
+        for file in &input.files {
             let f = read_frame(file)?;
-            if i == 0 {
-                input.size = f.dimensions();
-            }
-            let (w, h) = input.size;
-            if f.dimensions() != (w, h) {
+            sizes.push(f.dimensions());
+            hash.extend(fnv1a_bytes(f.as_raw()).to_le_bytes());
+        }
+        let (w, h) = sizes[0];
+        input.size = (w, h);
+        if let Some(i) = sizes.iter().position(|&s| s != (w, h)) {
+            let common = (
+                sizes.iter().map(|s| s.0).min().unwrap_or(w),
+                sizes.iter().map(|s| s.1).min().unwrap_or(h),
+            );
+            let near = sizes
+                .iter()
+                .all(|s| s.0 * 10 <= common.0 * 11 && s.1 * 10 <= common.1 * 11);
+            let (fw, fh) = sizes[i];
+            if !(options.crop_to_common && input.kind == InputKind::Frames && near) {
+                let hint = if input.kind != InputKind::Frames {
+                    ""
+                } else if near {
+                    " (--crop-to-common cuts them to the size they share, each about its centre)"
+                } else {
+                    " (their sizes differ by more than 10 %: resize or rotate them to one size)"
+                };
                 return Err(e(format!(
-                    "frame {i} ({}) is {}x{}, frame 0 is {w}x{h}: every frame must have one size",
-                    input.stems[i],
-                    f.width(),
-                    f.height()
+                    "frame {i} ({}) is {fw}x{fh}, frame 0 is {w}x{h}: every frame must have one \
+                     size{hint}",
+                    input.stems[i]
                 )));
             }
-            hash.extend(fnv1a_bytes(f.as_raw()).to_le_bytes());
+            input.size = common;
+            input.crop = true;
+            // The crop is part of what every frame is.
+            hash.extend(common.0.to_le_bytes());
+            hash.extend(common.1.to_le_bytes());
+            input.camera = options.intrinsics.map_or_else(
+                || Camera::guess(common.0, common.1),
+                |k| k.camera(common.0, common.1),
+            );
         }
         input.frames_hash = fnv1a_bytes(&hash);
         if let Some(k) = options.intrinsics {
@@ -382,7 +420,13 @@ impl RunInput {
 
     /// Frame `i`, read from its file.
     pub fn frame(&self, i: usize) -> Result<RgbImage, PipelineError> {
-        read_frame(&self.files[i])
+        let f = read_frame(&self.files[i])?;
+        let (w, h) = self.size;
+        if !self.crop || f.dimensions() == (w, h) {
+            return Ok(f);
+        }
+        let (x, y) = ((f.width() - w) / 2, (f.height() - h) / 2);
+        Ok(image::imageops::crop_imm(&f, x, y, w, h).to_image())
     }
 
     /// Frames `range`, read from their files.

@@ -8,6 +8,7 @@ pub mod cache;
 pub mod clip;
 pub mod demo;
 pub mod depth;
+pub mod features;
 pub mod input;
 pub mod outputs;
 pub mod poses;

@@ -19,7 +19,7 @@ use super::outputs::{
 use super::poses::{chain_baseline, pose_stage, PoseOptions};
 use super::report::{evaluate, RunReport};
 use super::splats::{splat_stage, SplatInputs, SplatOptions};
-use super::tracks::{track_stage, TrackStageOptions};
+use super::tracks::{track_stage, TrackStageOptions, TrackerChoice};
 use super::{err, PipelineError};
 use crate::fileio::{write_atomically, FileError, OutputFolder};
 use crate::gpu::GpuContext;
@@ -231,6 +231,13 @@ fn run_in(
 
     // Stage 3: lifting, SIM-Sync and bundle adjustment, then the exports.
     let started = Instant::now();
+    let mut pose_options = options.poses.clone();
+    if options.tracks.tracker == TrackerChoice::Sift {
+        // Lifting's two-view check fits consecutive video frames; photos
+        // in file order need not see each other, and every SIFT match was
+        // verified by its pair's epipolar geometry already.
+        pose_options.lift.two_view = None;
+    }
     let poses = pose_stage(
         visible,
         &depth,
@@ -238,7 +245,7 @@ fn run_in(
         &camera,
         &inp.timestamps,
         &|i| inp.frame(i),
-        &options.poses,
+        &pose_options,
         log,
     )?;
     report.lift = poses.lift;

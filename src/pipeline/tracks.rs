@@ -45,6 +45,10 @@ pub enum TrackerChoice {
         /// Refuse the file unless it is this variant (`None`: either).
         variant: Option<TapirVariant>,
     },
+    /// SIFT features matched between frame pairs and verified, joined into
+    /// tracks (`super::features`): for photos taken around a scene, which
+    /// no tracker follows from shot to shot. No weights.
+    Sift,
 }
 
 impl TrackerChoice {
@@ -52,6 +56,7 @@ impl TrackerChoice {
     pub fn name(&self) -> String {
         match self {
             TrackerChoice::Klt => "KLT (pyramidal Lucas-Kanade on Shi-Tomasi corners)".into(),
+            TrackerChoice::Sift => "SIFT features matched between frame pairs".into(),
             TrackerChoice::Tapir { weights, variant } => format!(
                 "{} from {}",
                 match variant {
@@ -82,6 +87,12 @@ impl TrackerChoice {
             }),
             TrackerChoice::Tapir { weights, variant } => {
                 Box::new(Tapir::load(ctx, weights, *variant, Temporal::Offline).map_err(err)?)
+            }
+            TrackerChoice::Sift => {
+                return Err(err(
+                    "SIFT matches features between frames; it does not follow query points \
+                     (run --tracker sift, not track)",
+                ))
             }
         })
     }
@@ -121,6 +132,9 @@ pub struct TrackStageOptions {
     /// Frames whose longer side exceeds this are tracked downscaled to it
     /// (`None`: at the frames' size).
     pub max_side: Option<u32>,
+    /// With [`TrackerChoice::Sift`]: frames matched with those at most this
+    /// far from them in order (`None`: every pair).
+    pub match_window: Option<usize>,
     /// KLT's drift correction ([`crate::track::klt::anchor`]); `None` is
     /// OpenCV's tracker as it is. TAPIR matches every frame against its
     /// query's features already and ignores this.
@@ -142,6 +156,7 @@ impl Default for TrackStageOptions {
             overlap: 5,
             seed: 0,
             max_side: Some(MAX_SIDE),
+            match_window: None,
             anchor: Some(AnchorOptions::default()),
         }
     }
@@ -209,6 +224,9 @@ pub fn track_stage(
     dir: &Path,
     log: &mut dyn FnMut(&str),
 ) -> Result<TrackStageOutput, PipelineError> {
+    if options.tracker == TrackerChoice::Sift {
+        return super::features::sift_stage(input, options, dir, log);
+    }
     let t = input.len();
     let ranges = chunk_ranges(t, options.chunk, options.overlap);
     let full = input.size();
@@ -238,6 +256,7 @@ pub fn track_stage(
             serde_json::json!({"weights": file_identity(weights), "variant": format!("{variant:?}"),
                                "conventions": 2})
         }
+        TrackerChoice::Sift => unreachable!("SIFT's stage returned above"),
     };
     // Opened (TAPIR's weights loaded) only when a chunk is not in the cache.
     let mut tracker: Option<Box<dyn PointTracker>> = None;
@@ -476,5 +495,6 @@ fn fresh_queries(
             }
             Ok(out)
         }
+        TrackerChoice::Sift => unreachable!("SIFT has no queries"),
     }
 }

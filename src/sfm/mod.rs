@@ -28,6 +28,7 @@ pub mod homography;
 mod initial;
 pub mod linalg;
 pub mod link;
+pub mod matches;
 pub mod pnp;
 pub mod ransac;
 pub mod triangulate;

@@ -20,6 +20,7 @@ pub mod online;
 pub mod overlay;
 pub mod points;
 pub mod refine;
+pub mod sift;
 pub mod tracker;
 
 pub use backbone::{Backbone, FeatureGrids, FrameResize};

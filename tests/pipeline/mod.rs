@@ -4,5 +4,6 @@ mod cache;
 mod crash;
 mod learned;
 mod outputs;
+mod photos;
 mod run;
 mod triangulate;

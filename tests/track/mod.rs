@@ -10,6 +10,7 @@ mod klt;
 mod online;
 mod parity;
 mod points;
+mod sift;
 
 use std::path::Path;
 

@@ -1,0 +1,191 @@
+//! The tracks stage with `--tracker sift`: tracks from SIFT features
+//! matched between frame pairs ([`crate::sfm::matches`]) instead of
+//! followed frame to frame — for photos taken around a scene, where no
+//! tracker bridges two shots. Every pair is matched (or those within
+//! `--match-window` in file order), verified by its epipolar geometry,
+//! and the verified matches joined into tracks; the rest of `run` takes
+//! them as it takes any tracker's.
+//!
+//! Cached as one file of observations `(track, frame, x, y)`; a re-run
+//! with the same frames and settings reuses it.
+
+use std::path::Path;
+
+use super::cache::StageCache;
+use super::input::RunInput;
+use super::tracks::{working_size, TrackStageOptions, TrackStageOutput};
+use super::PipelineError;
+use crate::npy;
+use crate::sfm::matches::{match_frames, Features, MatchOptions, MatchReport};
+use crate::track::sift::{sift, SiftOptions};
+use crate::track::{Observation, VisibleTracks};
+
+const OBSERVATIONS: &str = "observations.npy";
+
+fn err(msg: impl std::fmt::Display) -> PipelineError {
+    PipelineError {
+        stage: "tracks",
+        msg: msg.to_string(),
+    }
+}
+
+/// Runs (or reuses) SIFT matching on every frame of `input` in `dir`.
+pub fn sift_stage(
+    input: &RunInput,
+    options: &TrackStageOptions,
+    dir: &Path,
+    log: &mut dyn FnMut(&str),
+) -> Result<TrackStageOutput, PipelineError> {
+    let t = input.len();
+    let full = input.size();
+    let work = working_size(full, options.max_side);
+    let (sx, sy) = (full.0 as f32 / work.0 as f32, full.1 as f32 / work.1 as f32);
+    let sift_options = SiftOptions::default();
+    let match_options = MatchOptions {
+        window: options.match_window,
+        ..MatchOptions::default()
+    };
+    let key = serde_json::json!({
+        "frames_fnv1a": input.frames_hash, "tracker": "sift", "version": 1,
+        "sift": format!("{sift_options:?}"), "matching": format!("{match_options:?}"),
+        "working_size": [work.0, work.1],
+        // Verification normalises with the camera (a guess is fine, but it
+        // is part of what was computed).
+        "camera": format!("{:?}", input.camera),
+    });
+    let mut cache = StageCache::open(&dir.join("sift"), "tracks", &key).map_err(err)?;
+    if let Some(visible) = cache
+        .reusable(OBSERVATIONS)
+        .then(|| cache.read(OBSERVATIONS))
+        .flatten()
+        .and_then(|b| decode(&b, t))
+    {
+        log(&format!(
+            "tracks: SIFT matches reused ({} tracks)",
+            visible.tracks
+        ));
+        return Ok(TrackStageOutput {
+            visible,
+            chunks: std::iter::once(0..t).collect(),
+            linked: 0,
+            reused: true,
+        });
+    }
+    // Features, a frame at a time on every core (frames are read as they
+    // are needed; only the features are held).
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |p| p.get())
+        .min(t);
+    let per = t.div_ceil(threads);
+    let results: Vec<Result<Features, PipelineError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..threads)
+            .map(|k| {
+                s.spawn(move || {
+                    (k * per..((k + 1) * per).min(t))
+                        .map(|f| {
+                            let mut image = input.frame(f)?;
+                            if work != full {
+                                image = image::imageops::resize(
+                                    &image,
+                                    work.0,
+                                    work.1,
+                                    image::imageops::FilterType::Triangle,
+                                );
+                            }
+                            let (mut keypoints, descriptors) = sift(&image, &sift_options);
+                            // In the frames' pixels (centres at integers).
+                            for k in &mut keypoints {
+                                k.x = (k.x + 0.5) * sx - 0.5;
+                                k.y = (k.y + 0.5) * sy - 0.5;
+                            }
+                            Ok(Features {
+                                keypoints,
+                                descriptors,
+                            })
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("SIFT thread"))
+            .collect()
+    });
+    let features = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let mut counts: Vec<usize> = features.iter().map(|f| f.keypoints.len()).collect();
+    counts.sort_unstable();
+    let (visible, report) = match_frames(&features, &input.camera, &match_options);
+    log(&describe(&report, counts[counts.len() / 2], input));
+    if visible.tracks == 0 {
+        return Err(err(format!(
+            "no SIFT feature matched between any two of the {t} frames ({} pairs tried): the \
+             frames share no view of the same surfaces, or have no texture",
+            report.pairs
+        )));
+    }
+    cache.write(OBSERVATIONS, &encode(&visible)).map_err(err)?;
+    Ok(TrackStageOutput {
+        visible,
+        chunks: std::iter::once(0..t).collect(),
+        linked: 0,
+        reused: false,
+    })
+}
+
+/// The log line of a matching.
+fn describe(r: &MatchReport, median_features: usize, input: &RunInput) -> String {
+    let unmatched = if r.unmatched.is_empty() {
+        String::new()
+    } else {
+        format!(
+            "; {} frame(s) in no verified pair: {}",
+            r.unmatched.len(),
+            r.unmatched
+                .iter()
+                .map(|&f| input.stems[f].as_str())
+                .collect::<Vec<_>>()
+                .join(", ")
+        )
+    };
+    format!(
+        "tracks: SIFT, {median_features} features a frame (median); {} of {} pairs verified, {} \
+         matches, {} tracks ({} dropped for seeing a frame twice){unmatched}",
+        r.verified, r.pairs, r.matches, r.tracks, r.conflicting
+    )
+}
+
+/// The observations as `[M, 4]` float32 `(track, frame, x, y)` (ids and
+/// frames exact below 2²⁴).
+fn encode(v: &VisibleTracks) -> Vec<u8> {
+    let data: Vec<f32> = v
+        .frames
+        .iter()
+        .enumerate()
+        .flat_map(|(f, obs)| {
+            obs.iter()
+                .flat_map(move |o| [o.track as f32, f as f32, o.x, o.y])
+        })
+        .collect();
+    npy::encode_f32(&[data.len() / 4, 4], &data)
+}
+
+/// [`encode`]'s inverse for `t` frames; `None` for anything else.
+fn decode(bytes: &[u8], t: usize) -> Option<VisibleTracks> {
+    let (shape, data) = npy::decode_f32(bytes).ok()?;
+    if shape.len() != 2 || shape[1] != 4 {
+        return None;
+    }
+    let mut frames = vec![Vec::new(); t];
+    let mut tracks = 0;
+    for o in data.chunks_exact(4) {
+        let (track, f) = (o[0] as u32, o[1] as usize);
+        frames.get_mut(f)?.push(Observation {
+            track,
+            x: o[2],
+            y: o[3],
+        });
+        tracks = tracks.max(track as usize + 1);
+    }
+    Some(VisibleTracks { frames, tracks })
+}
