@@ -12,6 +12,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::depth::{default_choice, depth_stage, DepthChoice, DepthInputs};
+use super::features::sift_stage;
 use super::input::{InputOptions, RunInput};
 use super::outputs::{
     write_exports, write_flythrough, write_points, OutputLayout, FLYTHROUGH_FRAMES,
@@ -172,13 +173,12 @@ fn run_in(
 
     // Stage 1: tracks.
     let started = Instant::now();
-    let tracked = track_stage(
-        ctx,
-        &inp,
-        &options.tracks,
-        &OutputLayout::stage(&out, "tracks"),
-        log,
-    )?;
+    let tracks_dir = OutputLayout::stage(&out, "tracks");
+    let tracked = if options.tracks.tracker == TrackerChoice::Sift {
+        sift_stage(&inp, &options.tracks, &tracks_dir, log)?
+    } else {
+        track_stage(ctx, &inp, &options.tracks, &tracks_dir, log)?
+    };
     let visible = &tracked.visible;
     report.tracks = (visible.tracks, tracked.chunks.len(), tracked.linked);
     report.reused.push(("tracks", tracked.reused));

@@ -46,7 +46,7 @@ pub enum TrackerChoice {
         variant: Option<TapirVariant>,
     },
     /// SIFT features matched between frame pairs and verified, joined into
-    /// tracks (`super::features`): for photos taken around a scene, which
+    /// tracks (the features stage, `sift_stage`): for photos taken around a scene, which
     /// no tracker follows from shot to shot. No weights.
     Sift,
 }
@@ -225,7 +225,9 @@ pub fn track_stage(
     log: &mut dyn FnMut(&str),
 ) -> Result<TrackStageOutput, PipelineError> {
     if options.tracker == TrackerChoice::Sift {
-        return super::features::sift_stage(input, options, dir, log);
+        return Err(err(
+            "SIFT's tracks are matched, not tracked: the features stage (sift_stage) makes them",
+        ));
     }
     let t = input.len();
     let ranges = chunk_ranges(t, options.chunk, options.overlap);
@@ -256,7 +258,7 @@ pub fn track_stage(
             serde_json::json!({"weights": file_identity(weights), "variant": format!("{variant:?}"),
                                "conventions": 2})
         }
-        TrackerChoice::Sift => unreachable!("SIFT's stage returned above"),
+        TrackerChoice::Sift => serde_json::json!("sift"),
     };
     // Opened (TAPIR's weights loaded) only when a chunk is not in the cache.
     let mut tracker: Option<Box<dyn PointTracker>> = None;
@@ -495,6 +497,6 @@ fn fresh_queries(
             }
             Ok(out)
         }
-        TrackerChoice::Sift => unreachable!("SIFT has no queries"),
+        TrackerChoice::Sift => Err(err("SIFT has no queries")),
     }
 }
