@@ -187,5 +187,7 @@ fn decode(bytes: &[u8], t: usize) -> Option<VisibleTracks> {
         });
         tracks = tracks.max(track as usize + 1);
     }
-    Some(VisibleTracks { frames, tracks })
+    // Ids are dense: a track is seen at least twice, so there are at most
+    // half as many tracks as observations (a damaged file is recomputed).
+    (2 * tracks <= data.len() / 4).then_some(VisibleTracks { frames, tracks })
 }
