@@ -204,7 +204,8 @@ fn a_distorted_lens_goes_through_run() {
     };
     let (sensor, triangulated) = (run("sensor"), run("triangulate"));
     eprintln!("ATE % of the path: sensor {sensor}, triangulated {triangulated}");
-    // Measured (2026-12-23): sensor 0.118 %, triangulated 0.362 %; bounds about 3x.
+    // Measured (2026-12-23): sensor 0.118 %, triangulated 0.362 %; since KLT's drift
+    // correction (2026-12-24) 0.092 % and 0.223 %. The bounds are 3x the first.
     assert!(sensor < 0.35, "sensor depth: ATE {sensor} %");
     assert!(triangulated < 1.1, "triangulated: ATE {triangulated} %");
 }
