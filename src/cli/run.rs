@@ -117,8 +117,8 @@ pub struct RunArgs {
     crop_to_common: bool,
     /// With --tracker sift: each frame matched with the frames at most this far
     /// from it in file order (default: every pair, as COLMAP's exhaustive matching).
-    #[arg(long)]
-    match_window: Option<usize>,
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..))]
+    match_window: Option<u64>,
     /// Last stage to run.
     #[arg(long, value_enum, default_value_t = Until::Splats)]
     until: Until,
@@ -265,7 +265,7 @@ impl RunArgs {
                 overlap: self.chunk_overlap,
                 seed: self.seed,
                 max_side: (self.track_max_side > 0).then_some(self.track_max_side),
-                match_window: self.match_window,
+                match_window: self.match_window.map(|w| w as usize),
                 anchor: self.klt_anchor.then(AnchorOptions::default),
             },
             depth,
