@@ -110,6 +110,11 @@ pub struct RunArgs {
     /// bundle-adjusted (every depth but a sensor's, unless --refine says otherwise).
     #[arg(long, action = clap::ArgAction::Set)]
     link_loops: Option<bool>,
+    /// Where consecutive frames share fewer than 30 tracks (a jump the tracker did not
+    /// follow: frames sampled with gaps, a cut), SIFT is matched across the gap and its
+    /// tracks added (false: the tracker's tracks alone).
+    #[arg(long, default_value_t = true, action = clap::ArgAction::Set)]
+    bridge_gaps: bool,
     /// A folder of frames of slightly different sizes (within 10 %, as photos
     /// undistorted one by one are) is cut to the size they share, each frame about its
     /// centre (default: refused).
@@ -266,6 +271,7 @@ impl RunArgs {
                 seed: self.seed,
                 max_side: (self.track_max_side > 0).then_some(self.track_max_side),
                 match_window: self.match_window.map(|w| w as usize),
+                bridge_gaps: self.bridge_gaps,
                 anchor: self.klt_anchor.then(AnchorOptions::default),
             },
             depth,

@@ -16,7 +16,7 @@ use super::input::RunInput;
 use super::tracks::{working_size, TrackStageOptions, TrackStageOutput};
 use super::PipelineError;
 use crate::npy;
-use crate::sfm::matches::{match_frames, Features, MatchOptions, MatchReport};
+use crate::sfm::matches::{match_frames, match_pairs, Features, MatchOptions, MatchReport};
 use crate::track::sift::{sift, SiftOptions};
 use crate::track::{Observation, VisibleTracks};
 
@@ -37,9 +37,7 @@ pub fn sift_stage(
     log: &mut dyn FnMut(&str),
 ) -> Result<TrackStageOutput, PipelineError> {
     let t = input.len();
-    let full = input.size();
-    let work = working_size(full, options.max_side);
-    let (sx, sy) = (full.0 as f32 / work.0 as f32, full.1 as f32 / work.1 as f32);
+    let work = working_size(input.size(), options.max_side);
     let sift_options = SiftOptions::default();
     let match_options = MatchOptions {
         window: options.match_window,
@@ -71,48 +69,7 @@ pub fn sift_stage(
             reused: true,
         });
     }
-    // Features, a frame at a time on every core (frames are read as they
-    // are needed; only the features are held).
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |p| p.get())
-        .min(t);
-    let per = t.div_ceil(threads);
-    let results: Vec<Result<Features, PipelineError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..threads)
-            .map(|k| {
-                s.spawn(move || {
-                    (k * per..((k + 1) * per).min(t))
-                        .map(|f| {
-                            let mut image = input.frame(f)?;
-                            if work != full {
-                                image = image::imageops::resize(
-                                    &image,
-                                    work.0,
-                                    work.1,
-                                    image::imageops::FilterType::Triangle,
-                                );
-                            }
-                            let (mut keypoints, descriptors) = sift(&image, &sift_options);
-                            // In the frames' pixels (centres at integers).
-                            for k in &mut keypoints {
-                                k.x = (k.x + 0.5) * sx - 0.5;
-                                k.y = (k.y + 0.5) * sy - 0.5;
-                            }
-                            Ok(Features {
-                                keypoints,
-                                descriptors,
-                            })
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("SIFT thread"))
-            .collect()
-    });
-    let features = results.into_iter().collect::<Result<Vec<_>, _>>()?;
+    let features = features_of(input, &(0..t).collect::<Vec<_>>(), options)?;
     let mut counts: Vec<usize> = features.iter().map(|f| f.keypoints.len()).collect();
     counts.sort_unstable();
     let (visible, report) = match_frames(&features, &input.camera, &match_options);
@@ -190,4 +147,135 @@ fn decode(bytes: &[u8], t: usize) -> Option<VisibleTracks> {
     // Ids are dense: a track is seen at least twice, so there are at most
     // half as many tracks as observations (a damaged file is recomputed).
     (2 * tracks <= data.len() / 4).then_some(VisibleTracks { frames, tracks })
+}
+
+/// SIFT features of `frames` of `input` (at the tracks' working size,
+/// positions in the frames' pixels), a frame at a time on every core:
+/// frames are read as they are needed, only the features are held.
+fn features_of(
+    input: &RunInput,
+    frames: &[usize],
+    options: &TrackStageOptions,
+) -> Result<Vec<Features>, PipelineError> {
+    let full = input.size();
+    let work = working_size(full, options.max_side);
+    let (sx, sy) = (full.0 as f32 / work.0 as f32, full.1 as f32 / work.1 as f32);
+    let sift_options = SiftOptions::default();
+    let t = frames.len();
+    let threads = std::thread::available_parallelism()
+        .map_or(1, |p| p.get())
+        .min(t.max(1));
+    let per = t.div_ceil(threads).max(1);
+    let results: Vec<Result<Features, PipelineError>> = std::thread::scope(|s| {
+        let handles: Vec<_> = frames
+            .chunks(per)
+            .map(|chunk| {
+                s.spawn(move || {
+                    chunk
+                        .iter()
+                        .map(|&f| {
+                            let mut image = input.frame(f)?;
+                            if work != full {
+                                image = image::imageops::resize(
+                                    &image,
+                                    work.0,
+                                    work.1,
+                                    image::imageops::FilterType::Triangle,
+                                );
+                            }
+                            let (mut keypoints, descriptors) = sift(&image, &sift_options);
+                            // In the frames' pixels (centres at integers).
+                            for k in &mut keypoints {
+                                k.x = (k.x + 0.5) * sx - 0.5;
+                                k.y = (k.y + 0.5) * sy - 0.5;
+                            }
+                            Ok(Features {
+                                keypoints,
+                                descriptors,
+                            })
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .flat_map(|h| h.join().expect("SIFT thread"))
+            .collect()
+    });
+    results.into_iter().collect()
+}
+
+/// Consecutive frames that share fewer tracks than this are a gap the
+/// tracker did not bridge (a cut, a jump, a frame lost from a sampled
+/// video): SIM-Sync joins two frames on 12 shared tracks at the least.
+pub const GAP_BELOW: usize = 30;
+
+/// One gap and what bridged it.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Bridge {
+    /// The frame before the gap (the gap is between it and the next).
+    pub frame: usize,
+    /// Tracks the two frames shared.
+    pub shared: usize,
+    /// SIFT tracks added across the gap (0: it could not be bridged).
+    pub tracks: usize,
+}
+
+/// Finds where consecutive frames of `visible` share fewer than
+/// [`GAP_BELOW`] tracks and matches SIFT across each such gap, between
+/// the two frames on either side of it (verified as `--tracker sift`'s
+/// matches are); the matches join `visible` as new tracks. What each gap
+/// got, in order.
+pub fn bridge_gaps(
+    input: &RunInput,
+    visible: &mut VisibleTracks,
+    options: &TrackStageOptions,
+    log: &mut dyn FnMut(&str),
+) -> Result<Vec<Bridge>, PipelineError> {
+    let t = visible.frames.len();
+    let shared = |a: &[Observation], b: &[Observation]| {
+        let ids: std::collections::HashSet<u32> = a.iter().map(|o| o.track).collect();
+        b.iter().filter(|o| ids.contains(&o.track)).count()
+    };
+    let gaps: Vec<(usize, usize)> = (0..t.saturating_sub(1))
+        .map(|f| (f, shared(&visible.frames[f], &visible.frames[f + 1])))
+        .filter(|&(_, n)| n < GAP_BELOW)
+        .collect();
+    let mut bridges = Vec::new();
+    for (f, n) in gaps {
+        let frames: Vec<usize> = (f.saturating_sub(3)..=(f + 4).min(t - 1)).collect();
+        let before = frames.iter().filter(|&&g| g <= f).count();
+        let pairs: Vec<(usize, usize)> = (0..before)
+            .flat_map(|i| (before..frames.len()).map(move |j| (i, j)))
+            .collect();
+        let features = features_of(input, &frames, options)?;
+        let (found, _) = match_pairs(&features, &pairs, &input.camera, &MatchOptions::default());
+        let first = visible.tracks as u32;
+        for (k, obs) in found.frames.into_iter().enumerate() {
+            let g = frames[k];
+            visible.frames[g].extend(obs.into_iter().map(|o| Observation {
+                track: first + o.track,
+                ..o
+            }));
+            visible.frames[g].sort_by_key(|o| o.track);
+        }
+        visible.tracks += found.tracks;
+        log(&format!(
+            "tracks: frames {} and {} share {n} tracks: {}",
+            input.stems[f],
+            input.stems[f + 1],
+            if found.tracks == 0 {
+                "SIFT found no verified match across the gap either".to_string()
+            } else {
+                format!("bridged by {} SIFT tracks", found.tracks)
+            }
+        ));
+        bridges.push(Bridge {
+            frame: f,
+            shared: n,
+            tracks: found.tracks,
+        });
+    }
+    Ok(bridges)
 }

@@ -38,6 +38,9 @@ pub struct RunReport {
     pub reused: Vec<(&'static str, bool)>,
     /// Tracks in all, chunks, and tracks linked across chunk boundaries.
     pub tracks: (usize, usize, usize),
+    /// Gaps between consecutive frames the tracker did not follow: the two
+    /// frames' stems, the tracks they shared, and the SIFT tracks added.
+    pub bridges: Vec<(String, String, usize, usize)>,
     /// Lifting's filter counts.
     pub lift: LiftStats,
     /// SIM-Sync's certificate: smallest eigenvalue, duality gap, certified.
@@ -157,7 +160,9 @@ impl RunReport {
             })),
             "seconds": map(self.seconds.iter().map(|(k, v)| (*k, json!(v))).collect()),
             "reused": map(self.reused.iter().map(|(k, v)| (*k, json!(v))).collect()),
-            "tracks": {"tracks": self.tracks.0, "chunks": self.tracks.1, "linked_across_chunks": self.tracks.2},
+            "tracks": {"tracks": self.tracks.0, "chunks": self.tracks.1, "linked_across_chunks": self.tracks.2,
+                "gaps": self.bridges.iter().map(|(a, b, shared, sift)| json!({"after": a, "before": b,
+                    "shared_tracks": shared, "sift_tracks": sift})).collect::<Vec<_>>()},
             "lift": {"observations": l.observations, "no_depth": l.no_depth, "too_far": l.too_far,
                      "discontinuity": l.discontinuity, "two_view": l.two_view, "kept": l.kept},
             "certificate": self.certificate.map(|(lm, gap, c)| json!({"lambda_min": lm, "gap": gap, "certified": c})),

@@ -12,7 +12,7 @@ use std::path::Path;
 use std::time::Instant;
 
 use super::depth::{default_choice, depth_stage, DepthChoice, DepthInputs};
-use super::features::sift_stage;
+use super::features::{bridge_gaps, sift_stage};
 use super::input::{InputOptions, RunInput};
 use super::outputs::{
     write_exports, write_flythrough, write_points, OutputLayout, FLYTHROUGH_FRAMES,
@@ -174,11 +174,24 @@ fn run_in(
     // Stage 1: tracks.
     let started = Instant::now();
     let tracks_dir = OutputLayout::stage(&out, "tracks");
-    let tracked = if options.tracks.tracker == TrackerChoice::Sift {
+    let mut tracked = if options.tracks.tracker == TrackerChoice::Sift {
         sift_stage(&inp, &options.tracks, &tracks_dir, log)?
     } else {
         track_stage(ctx, &inp, &options.tracks, &tracks_dir, log)?
     };
+    if options.tracks.tracker != TrackerChoice::Sift && options.tracks.bridge_gaps {
+        report.bridges = bridge_gaps(&inp, &mut tracked.visible, &options.tracks, log)?
+            .into_iter()
+            .map(|b| {
+                (
+                    inp.stems[b.frame].clone(),
+                    inp.stems[b.frame + 1].clone(),
+                    b.shared,
+                    b.tracks,
+                )
+            })
+            .collect();
+    }
     let visible = &tracked.visible;
     report.tracks = (visible.tracks, tracked.chunks.len(), tracked.linked);
     report.reused.push(("tracks", tracked.reused));

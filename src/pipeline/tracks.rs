@@ -135,6 +135,9 @@ pub struct TrackStageOptions {
     /// With [`TrackerChoice::Sift`]: frames matched with those at most this
     /// far from them in order (`None`: every pair).
     pub match_window: Option<usize>,
+    /// With a tracker: where consecutive frames share too few tracks (a
+    /// jump the tracker did not follow), SIFT is matched across the gap.
+    pub bridge_gaps: bool,
     /// KLT's drift correction ([`crate::track::klt::anchor`]); `None` is
     /// OpenCV's tracker as it is. TAPIR matches every frame against its
     /// query's features already and ignores this.
@@ -157,6 +160,7 @@ impl Default for TrackStageOptions {
             seed: 0,
             max_side: Some(MAX_SIDE),
             match_window: None,
+            bridge_gaps: true,
             anchor: Some(AnchorOptions::default()),
         }
     }

@@ -201,7 +201,16 @@ pub fn match_frames(
     camera: &Camera,
     options: &MatchOptions,
 ) -> (VisibleTracks, MatchReport) {
-    let pairs = pairs(features.len(), options);
+    match_pairs(features, &pairs(features.len(), options), camera, options)
+}
+
+/// [`match_frames`] on the given pairs `(i, j)` of `features`' indices.
+pub fn match_pairs(
+    features: &[Features],
+    pairs: &[(usize, usize)],
+    camera: &Camera,
+    options: &MatchOptions,
+) -> (VisibleTracks, MatchReport) {
     let one = |&(i, j): &(usize, usize)| {
         let (a, b) = (&features[i], &features[j]);
         let m = match_descriptors(&a.descriptors, &b.descriptors, options.ratio);

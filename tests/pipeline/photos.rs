@@ -142,3 +142,72 @@ fn photos_of_slightly_different_sizes_are_cropped_to_the_size_they_share() {
     assert!(!o.status.success());
     assert!(stderr.contains("differ by more than 10 %"), "{stderr}");
 }
+
+/// A video with a jump: 15 frames of the room's sweep cut out (0.9 m).
+/// KLT's tracks do not cross it, so half the frames were left unposed;
+/// SIFT matched across the gap (four frames on either side) joins them.
+#[test]
+fn a_jump_the_tracker_cannot_follow_is_bridged_by_sift() {
+    use splatting_tapir::eval::{absolute_error, Alignment};
+    use splatting_tapir::geometry::Trajectory;
+    let dir = tempfile::tempdir().unwrap();
+    let data = room(dir.path(), 40);
+    let frames = dir.path().join("frames");
+    std::fs::create_dir(&frames).unwrap();
+    let mut names: Vec<_> = std::fs::read_dir(data.join("rgb"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    let kept: Vec<usize> = (0..10).chain(25..40).collect();
+    for &i in &kept {
+        std::fs::copy(&names[i], frames.join(names[i].file_name().unwrap())).unwrap();
+    }
+    let intrinsics = intrinsics_arg(&data);
+    let pose = |bridge: &str| {
+        let out = dir.path().join(format!("bridge-{bridge}"));
+        let (_, stderr) = run_bin(&[
+            frames.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+            "--intrinsics",
+            &intrinsics,
+            "--until",
+            "poses",
+            "--bridge-gaps",
+            bridge,
+        ]);
+        (read_report(&out), stderr, out)
+    };
+    let (plain, _, _) = pose("false");
+    assert_eq!(plain["posed_frames"], 15, "{plain}");
+    let (r, stderr, out) = pose("true");
+    assert_eq!(r["posed_frames"], 25, "{r}\n{stderr}");
+    assert_eq!(r["certificate"]["certified"], true, "{r}");
+    let gaps = r["tracks"]["gaps"].as_array().unwrap();
+    assert_eq!(gaps.len(), 1, "{r}");
+    assert_eq!(
+        gaps[0]["after"],
+        names[9].file_stem().unwrap().to_str().unwrap()
+    );
+    // Measured (2026-12-24): 2 tracks shared across the gap, 40 SIFT
+    // tracks added; ATE 0.0853 % of the path (bound about 3x below).
+    assert!(gaps[0]["sift_tracks"].as_u64().unwrap() >= 15, "{r}");
+    assert!(stderr.contains("bridged by"), "{stderr}");
+    // Against the ground truth of the kept frames.
+    let est = Trajectory::read_tum(out.join("trajectory.txt")).unwrap();
+    let all = Trajectory::read_tum(data.join("groundtruth.txt")).unwrap();
+    let gt = Trajectory {
+        timestamps: est.timestamps.clone(),
+        poses: kept.iter().map(|&i| all.poses[i]).collect(),
+    };
+    let ape = absolute_error(&gt, &est, Alignment::Sim3).unwrap();
+    let path: f64 = gt
+        .poses
+        .windows(2)
+        .map(|w| (w[1].translation - w[0].translation).length())
+        .sum();
+    let ate = 100.0 * ape.translation_stats.rmse / path;
+    eprintln!("ATE {ate:.4} % of the path across the jump");
+    assert!(ate < 0.26, "ATE {ate} % of the path");
+}

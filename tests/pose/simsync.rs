@@ -560,6 +560,27 @@ fn simsync_graph_rules() {
         edge_list(&far1),
         vec![(0, 1, 4), (0, 2, 3), (1, 2, 3), (1, 3, 2), (2, 3, 2)]
     );
+    // A jump between frames 1 and 2: each side shares five tracks within
+    // itself and two across. One neighbour each would split the graph;
+    // the next frame is always kept.
+    let jump = frames_with_tracks(&[
+        &[0, 1, 2, 3, 4, 10, 11],
+        &[0, 1, 2, 3, 4, 10, 11],
+        &[5, 6, 7, 8, 9, 10, 11],
+        &[5, 6, 7, 8, 9],
+    ]);
+    let split = ViewGraph::build(
+        &jump,
+        &GraphConfig {
+            min_shared_tracks: 2,
+            temporal_window: None,
+            max_neighbours: Some(1),
+            far_partners: 0,
+            depth_weighted: false,
+        },
+    )
+    .unwrap();
+    assert_eq!(edge_list(&split), vec![(0, 1, 7), (1, 2, 2), (2, 3, 5)]);
     let c = &all.edges[0].correspondences[0];
     assert_eq!(
         (c.track, c.p, c.q, c.weight),

@@ -5,8 +5,8 @@
 //! [`GraphConfig::temporal_window`]. With [`GraphConfig::max_neighbours`] = `M`, each frame
 //! ranks its candidate partners by shared-track count (ties: nearer frame first, then lower
 //! index) and nominates its top `M`, and with [`GraphConfig::far_partners`] = `L` also its top
-//! `L` among the partners more than `M` frames away; an edge is kept when either endpoint
-//! nominates it.
+//! `L` among the partners more than `M` frames away, and always the next frame (when they
+//! share enough); an edge is kept when either endpoint nominates it.
 
 use glam::DVec3;
 
@@ -242,6 +242,13 @@ impl ViewGraph {
                     let far = partners.iter().filter(|&&g| f.abs_diff(g) > m);
                     for &g in far.take(config.far_partners) {
                         keep[pair(g)] = true;
+                    }
+                    // The next frame too: after a jump, where consecutive
+                    // frames share far fewer tracks than each shares with
+                    // its own side, neither would nominate the other and
+                    // the graph would fall apart there.
+                    if f + 1 < n && shared[pair(f + 1)] >= k {
+                        keep[pair(f + 1)] = true;
                     }
                 }
             }
