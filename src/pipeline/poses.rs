@@ -266,13 +266,7 @@ fn refine(
     camera: &Camera,
     log: &mut dyn FnMut(&str),
 ) {
-    let points: Vec<(u32, DVec3)> = out
-        .rec
-        .points
-        .iter()
-        .zip(&out.fused)
-        .map(|(p, &x)| (p.track, x))
-        .collect();
+    let points = solved_points(out);
     let (poses, xs, r) = bundle_adjust(
         observations,
         &out.rec.frames,
@@ -293,6 +287,17 @@ fn refine(
     ));
 }
 
+/// Each solved track's point, `(track, point)`: SIM-Sync's fused points,
+/// or bundle adjustment's where it ran.
+fn solved_points(out: &PosesOutput) -> Vec<(u32, DVec3)> {
+    out.rec
+        .points
+        .iter()
+        .zip(&out.fused)
+        .map(|(p, &x)| (p.track, x))
+        .collect()
+}
+
 /// Guided matching on the first solve: the links per frame and the report.
 fn link_loops(
     first: &PosesOutput,
@@ -308,13 +313,7 @@ fn link_loops(
         .copied()
         .zip(first.estimate.poses.iter().copied())
         .collect();
-    let points: Vec<(u32, DVec3)> = first
-        .rec
-        .points
-        .iter()
-        .zip(&first.fused)
-        .map(|(p, &x)| (p.track, x))
-        .collect();
+    let points = solved_points(first);
     let scene = LinkScene {
         visible: &first.visible,
         poses: &posed,
@@ -373,13 +372,7 @@ fn refine_with_links(
     log: &mut dyn FnMut(&str),
 ) -> Result<PosesOutput, PipelineError> {
     let mut observations = first.observations.clone();
-    let point: std::collections::HashMap<u32, DVec3> = first
-        .rec
-        .points
-        .iter()
-        .zip(&first.fused)
-        .map(|(p, &x)| (p.track, x))
-        .collect();
+    let point: std::collections::HashMap<u32, DVec3> = solved_points(&first).into_iter().collect();
     for (k, &f) in first.rec.frames.iter().enumerate() {
         let pose = first.estimate.poses[k];
         let known = first.visible.frames[f].len();

@@ -6,6 +6,18 @@
 use super::run::{ate_in_frame_order, intrinsics_arg, read_report, run_bin};
 use std::path::Path;
 
+/// `run ARGS…`, which must fail: its stderr.
+fn run_fails(args: &[&str]) -> String {
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+        .arg("run")
+        .args(args)
+        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert!(!o.status.success(), "run {args:?} succeeded");
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
 /// `frames` of the textured room at 640x480 in `dir/room`.
 fn room(dir: &Path, frames: usize) -> std::path::PathBuf {
     crate::common::textured_room(&dir.join("room"), frames, (640, 480), false).root
@@ -83,14 +95,7 @@ fn photos_of_slightly_different_sizes_are_cropped_to_the_size_they_share() {
         "--points",
         "400",
     ];
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
-        .arg("run")
-        .args(base)
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success());
+    let stderr = run_fails(&base);
     assert!(
         stderr.contains("is 642x482, frame 0 is 640x480") && stderr.contains("--crop-to-common"),
         "{stderr}"
@@ -127,19 +132,12 @@ fn photos_of_slightly_different_sizes_are_cropped_to_the_size_they_share() {
         .save(photos.join("zz_portrait.png"))
         .unwrap();
     let out2 = dir.path().join("out2");
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
-        .args([
-            "run",
-            photos.to_str().unwrap(),
-            "--out",
-            out2.to_str().unwrap(),
-        ])
-        .arg("--crop-to-common")
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .output()
-        .unwrap();
-    let stderr = String::from_utf8_lossy(&o.stderr);
-    assert!(!o.status.success());
+    let stderr = run_fails(&[
+        photos.to_str().unwrap(),
+        "--out",
+        out2.to_str().unwrap(),
+        "--crop-to-common",
+    ]);
     assert!(stderr.contains("differ by more than 10 %"), "{stderr}");
 }
 
