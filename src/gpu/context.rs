@@ -96,7 +96,7 @@ impl OptionalFeatures {
 /// Create one with [`GpuContext::new`] (headless, picks the best adapter) or
 /// [`GpuContext::from_device`] (embed in an application that already has a
 /// device). Ops record into a pending batch that is submitted every
-/// [`DISPATCHES_PER_SUBMIT`] dispatches and on every readback or [`GpuContext::sync`].
+/// `DISPATCHES_PER_SUBMIT` dispatches and on every readback or [`GpuContext::sync`].
 pub struct GpuContext {
     pub(super) device: wgpu::Device,
     pub(super) queue: wgpu::Queue,

@@ -118,7 +118,7 @@ pub fn write_points(
 /// The COLMAP model (`sparse/0/`, `images/`) and `transforms.json` of the
 /// estimate: posed frame `k` is input frame `frames[k]`; cloud point `i` is
 /// track `tracks[i]`, whose observations in `visible` the model carries (see
-/// [`observations`]).
+/// `observations`).
 pub fn write_exports(
     folder: &mut OutputFolder,
     inp: &RunInput,

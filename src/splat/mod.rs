@@ -1,5 +1,5 @@
 //! 3D Gaussian Splatting: splats, the camera they are seen through, and the
-//! renderer, on the CPU in f64 ([`reference`]) as the oracle of the GPU
+//! renderer, on the CPU in f64 (`reference`) as the oracle of the GPU
 //! kernels.
 
 pub mod adam;

@@ -1,6 +1,6 @@
 //! COLMAP's sparse model as COLMAP, brush and nerfstudio read it: the text
 //! files (`cameras.txt`, `images.txt`, `points3D.txt`), which `run` writes,
-//! and the binary ones (`cameras.bin`, …, [`binary`]), which COLMAP's GUI and
+//! and the binary ones (`cameras.bin`, …, `binary`), which COLMAP's GUI and
 //! mapper write by default. Poses are world-to-camera (`qw qx qy qz tx ty
 //! tz`), OpenCV camera axes.
 

@@ -171,7 +171,7 @@ pub type MapFiles = Vec<(String, Vec<u8>)>;
 /// pulled) into `cache`, with the reading, the GPU and the writing
 /// overlapped: a reader thread decodes and prepares the next frames while
 /// the GPU infers, and a writer thread encodes and writes each map
-/// ([`encode`] gives its files) while the GPU goes on. A frame all of whose
+/// (`encode` gives its files) while the GPU goes on. A frame all of whose
 /// files `names(stem)` the cache holds intact is skipped without being
 /// prepared. `progress(stem, computed)` is called per frame. Returns the
 /// frames computed and skipped. The one estimation loop of the pipeline's
