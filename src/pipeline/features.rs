@@ -56,7 +56,7 @@ pub fn sift_stage(
         .reusable(OBSERVATIONS)
         .then(|| cache.read(OBSERVATIONS))
         .flatten()
-        .and_then(|b| decode(&b, t))
+        .and_then(|b| decode_observations(&b, t))
     {
         log(&format!(
             "tracks: SIFT matches reused ({} tracks)",
@@ -113,7 +113,7 @@ fn describe(r: &MatchReport, median_features: usize, input: &RunInput) -> String
 }
 
 /// The observations as `[M, 4]` float32 `(track, frame, x, y)` (ids and
-/// frames exact below 2²⁴).
+/// frames exact below 2²⁴); [`decode_observations`] reads them.
 fn encode(v: &VisibleTracks) -> Vec<u8> {
     let data: Vec<f32> = v
         .frames
@@ -127,8 +127,10 @@ fn encode(v: &VisibleTracks) -> Vec<u8> {
     npy::encode_f32(&[data.len() / 4, 4], &data)
 }
 
-/// [`encode`]'s inverse for `t` frames; `None` for anything else.
-fn decode(bytes: &[u8], t: usize) -> Option<VisibleTracks> {
+/// The SIFT stage's cached observations (`[M, 4]` float32 `(track, frame,
+/// x, y)`, as the stage writes them) for `t` frames; `None` for anything
+/// else (the stage then matches again).
+pub fn decode_observations(bytes: &[u8], t: usize) -> Option<VisibleTracks> {
     let (shape, data) = npy::decode_f32(bytes).ok()?;
     if shape.len() != 2 || shape[1] != 4 {
         return None;

@@ -16,6 +16,7 @@ use splatting_tapir::geometry::{DepthMap, ImageSize, Trajectory};
 use splatting_tapir::gpu::Weights;
 use splatting_tapir::npy;
 use splatting_tapir::pipeline::cache::StageCache;
+use splatting_tapir::pipeline::features::decode_observations;
 use splatting_tapir::splat::checkpoint;
 use splatting_tapir::splat::ply as splat_ply;
 use splatting_tapir::track::{check_queries, read_queries};
@@ -41,6 +42,7 @@ pub const TARGETS: &[&str] = &[
     "checkpoint",
     "depth_png",
     "view_script",
+    "sift_observations",
 ];
 
 /// A scratch folder per process: parsers that take paths read from it.
@@ -167,6 +169,13 @@ pub fn run(name: &str, data: &[u8]) {
         "kitti_times" => {
             let p = file("times.txt", data);
             named(read_times(&p), &p);
+        }
+        "sift_observations" => {
+            // The first byte sets the frame count; a cache it cannot read
+            // is `None` (matched again), never a panic or a huge allocation.
+            if let Some((&t, rest)) = data.split_first() {
+                let _ = decode_observations(rest, 1 + t as usize);
+            }
         }
         "stage_cache" => {
             // A stage's journal as a killed or damaged run left it, opened

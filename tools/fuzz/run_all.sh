@@ -9,7 +9,7 @@ SECONDS_EACH="${1:-600}"
 shift || true
 TARGETS=("$@")
 if [ ${#TARGETS[@]} -eq 0 ]; then
-  TARGETS=(safetensors splat_ply npy colmap colmap_binary points_ply trajectory transforms queries calibration kitti_calibration depth_config tum_file_list kitti_times stage_cache checkpoint depth_png view_script)
+  TARGETS=(safetensors splat_ply npy colmap colmap_binary points_ply trajectory transforms queries calibration kitti_calibration depth_config tum_file_list kitti_times stage_cache checkpoint depth_png view_script sift_observations)
 fi
 : > tools/fuzz/last_run.txt
 for t in "${TARGETS[@]}"; do

@@ -103,6 +103,12 @@ for rel in ["rgbd_dataset_freiburg1_xyz/rgb.txt", "rgbd_dataset_freiburg1_xyz/de
 # kitti_times: KITTI's layout (scientific notation, one per line).
 put("kitti_times", "three", "0.000000e+00\n1.036203e-01\n2.072408e-01\n")
 put("kitti_times", "two_fields", "0.0 1.0\n")
+# sift_observations: a frame-count byte, then the SIFT stage's [M, 4] float32
+# (track, frame, x, y): one track over two frames, a frame out of range, ids
+# that no observations back.
+put("sift_observations", "two", b"\x02" + npy([2, 4], [0, 0, 10.5, 20.5, 0, 1, 11.5, 19.5]))
+put("sift_observations", "frame_out", b"\x01" + npy([1, 4], [0, 7, 1.0, 1.0]))
+put("sift_observations", "huge_id", b"\x02" + npy([2, 4], [4e9, 0, 1.0, 1.0, 4e9, 1, 1.0, 1.0]))
 
 
 # stage_cache: journals as a run, a killed run (a `writing` line, a torn last line) and
