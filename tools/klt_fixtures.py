@@ -115,13 +115,13 @@ import json
 import os
 import platform
 import shutil
-import struct
 import subprocess
 import sys
 import tempfile
 
 import cv2
 import numpy as np
+from sorted_safetensors import save_sorted
 
 ROOT = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..")
 OUT = os.path.join(ROOT, "tests", "fixtures", "klt")
@@ -134,29 +134,6 @@ MAX_LEVEL = 3
 CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01)
 MIN_EIG = 1e-4
 GFTT = dict(maxCorners=200, qualityLevel=0.01, minDistance=5, blockSize=3)
-
-DTYPES = {np.dtype(np.float32): "F32", np.dtype(np.uint8): "U8", np.dtype(np.int16): "I16"}
-
-
-def save_sorted(arrays, path, metadata):
-    """A safetensors file with sorted header keys and tensors in name order (byte-identical
-    reruns; safetensors' save_file orders the header from a hash map)."""
-    header, blobs, offset = {"__metadata__": dict(sorted(metadata.items()))}, [], 0
-    for k in sorted(arrays):
-        v = np.ascontiguousarray(arrays[k])
-        data = v.astype(v.dtype.newbyteorder("<"), copy=False).tobytes(order="C")
-        header[k] = {"dtype": DTYPES[v.dtype], "shape": list(v.shape),
-                     "data_offsets": [offset, offset + len(data)]}
-        blobs.append(data)
-        offset += len(data)
-    text = json.dumps(header, separators=(",", ":")).encode()
-    text += b" " * (-len(text) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)))
-        f.write(text)
-        for b in blobs:
-            f.write(b)
-
 
 def render(binary):
     for scene, frames in SCENES.items():

@@ -24,12 +24,11 @@ Tensors:
   * descriptors: float32 [K, 128], OpenCV's (unit vector times 512, clamped at 0.2 of the
     norm before, saturated to 255 after; orientation bins counter-clockwise from the angle).
 """
-import json
-import struct
 from pathlib import Path
 
 import cv2
 import numpy as np
+from sorted_safetensors import save_sorted
 
 OUT = Path(__file__).resolve().parent.parent / "tests" / "fixtures" / "sift"
 W, H = 192, 144
@@ -47,27 +46,6 @@ def dead_leaves(seed=7, discs=600):
     # A little blur: a camera's, so edges are not one-pixel steps.
     img = cv2.GaussianBlur(img, (0, 0), 0.8)
     return np.clip(np.round(img), 0, 255).astype(np.uint8)
-
-
-DTYPES = {np.dtype("float32"): "F32", np.dtype("uint8"): "U8"}
-
-
-def save_sorted(arrays, path, metadata):
-    header, blobs, offset = {"__metadata__": dict(sorted(metadata.items()))}, [], 0
-    for k in sorted(arrays):
-        v = np.ascontiguousarray(arrays[k])
-        data = v.astype(v.dtype.newbyteorder("<"), copy=False).tobytes(order="C")
-        header[k] = {"dtype": DTYPES[v.dtype], "shape": list(v.shape),
-                     "data_offsets": [offset, offset + len(data)]}
-        blobs.append(data)
-        offset += len(data)
-    text = json.dumps(header, separators=(",", ":")).encode()
-    text += b" " * (-len(text) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)))
-        f.write(text)
-        for b in blobs:
-            f.write(b)
 
 
 def main():

@@ -113,16 +113,15 @@ reimplementation cannot land on the other side of one by rounding.
 import argparse
 import importlib.metadata
 import importlib.util
-import json
 import math
 import os
-import struct
 import sys
 
 import numpy as np
 import torch
 from safetensors import safe_open
 from safetensors.numpy import load_file
+from sorted_safetensors import save_sorted
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 OUT = os.path.join(HERE, "..", "tests", "fixtures", "splat")
@@ -653,33 +652,6 @@ def raster_case(ti, name, seed):
 
 
 # ---------------------------------------------------------------------------------------------
-
-DTYPES = {np.dtype(np.float32): "F32", np.dtype(np.int32): "I32", np.dtype(np.int64): "I64"}
-
-
-def save_sorted(arrays, path, metadata):
-    """A safetensors file with sorted header keys and tensors in name order.
-
-    safetensors' own save_file writes the header from a hash map, in a different order each
-    run; this writer makes regenerated files byte-identical. Same format: u64 little-endian
-    header size, JSON header padded with spaces to 8 bytes, then the little-endian data.
-    """
-    header, blobs, offset = {"__metadata__": dict(sorted(metadata.items()))}, [], 0
-    for k in sorted(arrays):
-        v = arrays[k]
-        data = v.astype(v.dtype.newbyteorder("<"), copy=False).tobytes(order="C")
-        header[k] = {"dtype": DTYPES[v.dtype], "shape": list(v.shape),
-                     "data_offsets": [offset, offset + len(data)]}
-        blobs.append(data)
-        offset += len(data)
-    text = json.dumps(header, separators=(",", ":")).encode()
-    text += b" " * (-len(text) % 8)
-    with open(path, "wb") as f:
-        f.write(struct.pack("<Q", len(text)))
-        f.write(text)
-        for b in blobs:
-            f.write(b)
-
 
 def write(name, tensors, meta, seed):
     arrays = {}

@@ -23,6 +23,16 @@ fn room(dir: &Path, frames: usize) -> std::path::PathBuf {
     crate::common::textured_room(&dir.join("room"), frames, (640, 480), false).root
 }
 
+/// The room's frames (`rgb/`), in name order.
+fn sorted_frames(data: &Path) -> Vec<std::path::PathBuf> {
+    let mut names: Vec<_> = std::fs::read_dir(data.join("rgb"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    names.sort();
+    names
+}
+
 #[test]
 fn sift_matches_pose_a_set_of_photos_far_apart() {
     // 12 frames over the room's 2.4 m sweep: 20 cm and several degrees
@@ -66,11 +76,7 @@ fn photos_of_slightly_different_sizes_are_cropped_to_the_size_they_share() {
     // (a border of grey), as undistorted photos differ.
     let photos = dir.path().join("photos");
     std::fs::create_dir(&photos).unwrap();
-    let mut names: Vec<_> = std::fs::read_dir(data.join("rgb"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    names.sort();
+    let names = sorted_frames(&data);
     for (i, p) in names.iter().enumerate() {
         let im = image::open(p).unwrap().to_rgb8();
         let im = if i % 3 == 1 {
@@ -152,11 +158,7 @@ fn a_jump_the_tracker_cannot_follow_is_bridged_by_sift() {
     let data = room(dir.path(), 40);
     let frames = dir.path().join("frames");
     std::fs::create_dir(&frames).unwrap();
-    let mut names: Vec<_> = std::fs::read_dir(data.join("rgb"))
-        .unwrap()
-        .map(|e| e.unwrap().path())
-        .collect();
-    names.sort();
+    let names = sorted_frames(&data);
     let kept: Vec<usize> = (0..10).chain(25..40).collect();
     for &i in &kept {
         std::fs::copy(&names[i], frames.join(names[i].file_name().unwrap())).unwrap();
