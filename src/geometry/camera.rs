@@ -187,16 +187,25 @@ impl Camera {
 
     /// The default when a video comes with no calibration: focal length
     /// 1.2 × the larger image side (COLMAP's prior, about 45° across the
-    /// longer side), principal point at the centre, no distortion. Logs a
-    /// warning, since poses and metric depth both depend on it.
+    /// longer side), principal point at the centre, no distortion. The
+    /// caller should say it guessed ([`Camera::guess_warning`]): poses and
+    /// metric depth both depend on it.
     pub fn guess(width: u32, height: u32) -> Self {
         let f = 1.2 * width.max(height) as f64;
         let fov_x = 2.0 * (0.5 * width as f64 / f).atan().to_degrees();
-        log::warn!(
-            "no intrinsics given for {width}x{height} frames: assuming focal length {f:.1} px \
-             ({fov_x:.1}° horizontal field of view), centred principal point, no distortion"
-        );
         Self::from_fov(width, height, fov_x)
+    }
+
+    /// What [`Camera::guess`] assumed, for a warning.
+    pub fn guess_warning(&self) -> String {
+        format!(
+            "no intrinsics given for {}x{} frames: assuming focal length {:.1} px ({:.1}° \
+             horizontal field of view), centred principal point, no distortion",
+            self.width,
+            self.height,
+            self.fx,
+            2.0 * (0.5 * self.width as f64 / self.fx).atan().to_degrees()
+        )
     }
 
     /// The same intrinsics and size without distortion.

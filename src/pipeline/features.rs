@@ -11,6 +11,8 @@
 
 use std::path::Path;
 
+use rayon::prelude::*;
+
 use super::cache::StageCache;
 use super::input::RunInput;
 use super::tracks::{working_size, TrackStageOptions, TrackStageOutput};
@@ -163,49 +165,30 @@ fn features_of(
     let work = working_size(full, options.max_side);
     let (sx, sy) = (full.0 as f32 / work.0 as f32, full.1 as f32 / work.1 as f32);
     let sift_options = SiftOptions::default();
-    let t = frames.len();
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |p| p.get())
-        .min(t.max(1));
-    let per = t.div_ceil(threads).max(1);
-    let results: Vec<Result<Features, PipelineError>> = std::thread::scope(|s| {
-        let handles: Vec<_> = frames
-            .chunks(per)
-            .map(|chunk| {
-                s.spawn(move || {
-                    chunk
-                        .iter()
-                        .map(|&f| {
-                            let mut image = input.frame(f)?;
-                            if work != full {
-                                image = image::imageops::resize(
-                                    &image,
-                                    work.0,
-                                    work.1,
-                                    image::imageops::FilterType::Triangle,
-                                );
-                            }
-                            let (mut keypoints, descriptors) = sift(&image, &sift_options);
-                            // In the frames' pixels (centres at integers).
-                            for k in &mut keypoints {
-                                k.x = (k.x + 0.5) * sx - 0.5;
-                                k.y = (k.y + 0.5) * sy - 0.5;
-                            }
-                            Ok(Features {
-                                keypoints,
-                                descriptors,
-                            })
-                        })
-                        .collect::<Vec<_>>()
-                })
+    frames
+        .par_iter()
+        .map(|&f| {
+            let mut image = input.frame(f)?;
+            if work != full {
+                image = image::imageops::resize(
+                    &image,
+                    work.0,
+                    work.1,
+                    image::imageops::FilterType::Triangle,
+                );
+            }
+            let (mut keypoints, descriptors) = sift(&image, &sift_options);
+            // In the frames' pixels (centres at integers).
+            for k in &mut keypoints {
+                k.x = (k.x + 0.5) * sx - 0.5;
+                k.y = (k.y + 0.5) * sy - 0.5;
+            }
+            Ok(Features {
+                keypoints,
+                descriptors,
             })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("SIFT thread"))
-            .collect()
-    });
-    results.into_iter().collect()
+        })
+        .collect()
 }
 
 /// Consecutive frames that share fewer tracks than this are a gap the
@@ -245,13 +228,25 @@ pub fn bridge_gaps(
         .filter(|&(_, n)| n < GAP_BELOW)
         .collect();
     let mut bridges = Vec::new();
+    // Gaps close together share frames: each frame's features are found
+    // once, and dropped when the gaps have moved past it.
+    let mut found_features: std::collections::BTreeMap<usize, Features> = Default::default();
     for (f, n) in gaps {
         let frames: Vec<usize> = (f.saturating_sub(3)..=(f + 4).min(t - 1)).collect();
+        found_features.retain(|&g, _| g >= frames[0]);
+        let missing: Vec<usize> = frames
+            .iter()
+            .copied()
+            .filter(|g| !found_features.contains_key(g))
+            .collect();
+        for (g, found) in missing.iter().zip(features_of(input, &missing, options)?) {
+            found_features.insert(*g, found);
+        }
+        let features: Vec<Features> = frames.iter().map(|g| found_features[g].clone()).collect();
         let before = frames.iter().filter(|&&g| g <= f).count();
         let pairs: Vec<(usize, usize)> = (0..before)
             .flat_map(|i| (before..frames.len()).map(move |j| (i, j)))
             .collect();
-        let features = features_of(input, &frames, options)?;
         let (found, _) = match_pairs(&features, &pairs, &input.camera, &MatchOptions::default());
         let first = visible.tracks as u32;
         for (k, obs) in found.frames.into_iter().enumerate() {

@@ -333,10 +333,9 @@ impl RunInput {
                 size: (w, h),
                 crop: false,
                 stems,
-                // Guessed (with a warning) only when no --intrinsics replaces it below.
-                camera: options
-                    .intrinsics
-                    .map_or_else(|| Camera::guess(w, h), |k| k.camera(w, h)),
+                // Guessed (with a warning below, once the frames' size is
+                // known) when no --intrinsics replaces it.
+                camera: Camera::guess(w, h),
                 intrinsics_from: GUESSED,
                 groundtruth: None,
                 frames_hash: 0,
@@ -390,15 +389,17 @@ impl RunInput {
             // The crop is part of what every frame is.
             hash.extend(common.0.to_le_bytes());
             hash.extend(common.1.to_le_bytes());
-            input.camera = options.intrinsics.map_or_else(
-                || Camera::guess(common.0, common.1),
-                |k| k.camera(common.0, common.1),
-            );
+            input.camera = Camera::guess(common.0, common.1);
         }
         input.frames_hash = fnv1a_bytes(&hash);
         if let Some(k) = options.intrinsics {
             input.camera = k.camera(input.size.0, input.size.1);
             input.intrinsics_from = "--intrinsics";
+        } else if input.intrinsics_guessed() {
+            log::warn!(
+                "{} (--intrinsics fx,fy,cx,cy gives them)",
+                input.camera.guess_warning()
+            );
         }
         Ok(input)
     }

@@ -28,6 +28,7 @@
 //! their world points: the geometric verification of loop closure).
 
 use glam::{DVec2, DVec3};
+use rayon::prelude::*;
 
 use super::pnp::ransac_pnp;
 use super::ransac::Ransac;
@@ -446,18 +447,5 @@ fn align_all(
         let (back, _, _) = align_window(target, x, reference, inv, c.at, &options.align)?;
         ((back[0] - c.at[0]).hypot(back[1] - c.at[1]) <= options.max_fb_px).then_some((x, offset))
     };
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |p| p.get())
-        .min(candidates.len().max(1));
-    let per = candidates.len().div_ceil(threads).max(1);
-    std::thread::scope(|s| {
-        let handles: Vec<_> = candidates
-            .chunks(per)
-            .map(|chunk| s.spawn(move || chunk.iter().map(one).collect::<Vec<_>>()))
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("link thread"))
-            .collect()
-    })
+    candidates.par_iter().map(one).collect()
 }

@@ -9,6 +9,7 @@
 //! the same point: one of the matches is wrong).
 
 use glam::{DMat3, DVec2};
+use rayon::prelude::*;
 
 use super::ransac::{ransac_trials, sample, Ransac};
 use super::two_view::{eight_point_rank2, sampson2};
@@ -43,6 +44,7 @@ impl Default for MatchOptions {
 }
 
 /// One frame's features.
+#[derive(Clone)]
 pub struct Features {
     /// Keypoints, input pixels (centres at integers).
     pub keypoints: Vec<Keypoint>,
@@ -220,20 +222,7 @@ pub fn match_pairs(
             verify(&a.keypoints, &b.keypoints, &m, camera, options),
         )
     };
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |p| p.get())
-        .min(pairs.len().max(1));
-    let per = pairs.len().div_ceil(threads).max(1);
-    let verified: Vec<VerifiedPair> = std::thread::scope(|s| {
-        let handles: Vec<_> = pairs
-            .chunks(per)
-            .map(|chunk| s.spawn(move || chunk.iter().map(one).collect::<Vec<_>>()))
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().expect("matching thread"))
-            .collect()
-    });
+    let verified: Vec<VerifiedPair> = pairs.par_iter().map(one).collect();
     let mut report = MatchReport {
         pairs: pairs.len(),
         ..MatchReport::default()

@@ -11,6 +11,7 @@ use std::path::{Path, PathBuf};
 
 use glam::{DVec2, DVec3, Vec3};
 use image::RgbImage;
+use rayon::prelude::*;
 
 use crate::datasets::tum::{write_calibration, CALIBRATION_FILE, DEPTH_SCALE};
 use crate::fileio::{write_atomically, write_png, FileError, OutputFolder};
@@ -422,36 +423,20 @@ pub fn write_sequence_in(
     for l in lists {
         folder.claim(l)?;
     }
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |n| n.get())
-        .min(options.frames);
-    let results: Vec<Result<(), FileError>> = std::thread::scope(|s| {
-        let workers: Vec<_> = (0..threads)
-            .map(|k| {
-                let (rays, world, traj, names) = (&rays, &world, &traj, &names);
-                s.spawn(move || -> Result<(), FileError> {
-                    for i in (k..options.frames).step_by(threads) {
-                        let (rgb, depth) = render(world, rays, &traj.poses[i]);
-                        write_png(&out.join(format!("rgb/{}.png", names[i])), &rgb)?;
-                        depth
-                            .write_png(&out.join(format!("depth/{}.png", names[i])), DEPTH_SCALE)?;
-                        if options.corrupt_depth {
-                            corrupt_depth(&depth, i).write_png(
-                                &out.join(format!("depth_corrupted/{}.png", names[i])),
-                                DEPTH_SCALE,
-                            )?;
-                        }
-                    }
-                    Ok(())
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .map(|w| w.join().expect("render thread panicked"))
-            .collect()
-    });
-    results.into_iter().collect::<Result<(), _>>()?;
+    (0..options.frames)
+        .into_par_iter()
+        .try_for_each(|i| -> Result<(), FileError> {
+            let (rgb, depth) = render(&world, &rays, &traj.poses[i]);
+            write_png(&out.join(format!("rgb/{}.png", names[i])), &rgb)?;
+            depth.write_png(&out.join(format!("depth/{}.png", names[i])), DEPTH_SCALE)?;
+            if options.corrupt_depth {
+                corrupt_depth(&depth, i).write_png(
+                    &out.join(format!("depth_corrupted/{}.png", names[i])),
+                    DEPTH_SCALE,
+                )?;
+            }
+            Ok(())
+        })?;
     let list = |folder: &str, what: &str| {
         let mut s = format!(
             "# {what} (synthetic {:?})\n# timestamp filename\n",

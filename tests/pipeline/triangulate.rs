@@ -327,7 +327,8 @@ fn a_loop_is_closed_by_guided_matching() {
     // Measured (lavapipe, 2026-12-24): 7,102 links of 8,551 candidates
     // over 44 frame pairs, 0.23 px median from the prediction; ATE 0.0091 %
     // of the path and RPE-rot@10 0.041° linked, 0.0158 % and 0.055°
-    // without. Bounds about 3x, and the unlinked run at least 1.3x worse.
+    // without. Bounds about 3x, and the unlinked run at least 1.3x worse
+    // in ATE and 1.15x in RPE (measured 1.74x and 1.34x).
     assert!(links["linked"].as_u64().unwrap() >= 3000, "{links}");
     assert!(links["frame_pairs"].as_u64().unwrap() >= 20, "{links}");
     assert!(links["median_offset_px"].as_f64().unwrap() < 0.7, "{links}");
@@ -337,7 +338,7 @@ fn a_loop_is_closed_by_guided_matching() {
         "unlinked {plain} % against linked {ate} %"
     );
     assert!(
-        plain_rpe > rpe,
+        plain_rpe > 1.15 * rpe,
         "unlinked {plain_rpe}° against linked {rpe}°"
     );
 }

@@ -43,6 +43,7 @@
 //! frames already in memory, one thread per core.
 
 use image::RgbImage;
+use rayon::prelude::*;
 
 /// The alignment's settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -425,38 +426,16 @@ pub fn refine_to_anchors(
     if n == 0 || t == 0 {
         return AnchorReport::default();
     }
-    let threads = std::thread::available_parallelism()
-        .map_or(1, |p| p.get())
-        .min(n);
-    let per = n.div_ceil(threads);
-    let results: Vec<Tally> = std::thread::scope(|s| {
-        let handles: Vec<_> = pos
-            .chunks_mut(per * t)
-            .zip(vis.chunks_mut(per * t))
-            .zip(query_frames.chunks(per))
-            .map(|((pos, vis), qs)| {
-                s.spawn(move || {
-                    let mut tally = Tally::default();
-                    for (k, &q) in qs.iter().enumerate() {
-                        let r = k * t..(k + 1) * t;
-                        refine_track(
-                            frames,
-                            q,
-                            &mut pos[r.clone()],
-                            &mut vis[r],
-                            options,
-                            &mut tally,
-                        );
-                    }
-                    tally
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("anchor thread"))
-            .collect()
-    });
+    // A track's positions and visibilities are `t` consecutive entries.
+    let results: Vec<Tally> = pos
+        .par_chunks_mut(t)
+        .zip(vis.par_chunks_mut(t))
+        .zip(query_frames.par_iter())
+        .fold(Tally::default, |mut tally, ((pos, vis), &q)| {
+            refine_track(frames, q, pos, vis, options, &mut tally);
+            tally
+        })
+        .collect();
     let mut report = AnchorReport::default();
     let mut shifts = Vec::new();
     for r in results {
