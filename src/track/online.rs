@@ -17,8 +17,8 @@ use crate::ops::Unary;
 /// of each refinement iteration.
 struct Chunk {
     first: usize,
-    /// (hires `[n, 128]`, lowres `[n, 256]`) per distinct resolution.
-    features: Vec<(Tensor, Tensor)>,
+    /// Per distinct resolution.
+    features: Vec<QueryFeatures>,
     states: Vec<CausalState>,
     /// Query points with t = −1: the online model has no query frame to pin.
     unpinned: Tensor,
@@ -41,7 +41,19 @@ pub struct OnlineTracker<'m> {
     chunks: Vec<Chunk>,
     points: usize,
     seen: usize,
+    /// The grids of the frame the queries were last taken from, which the
+    /// next step is usually given (tapnet's live loop tracks the query frame
+    /// first): that step reuses them instead of running the backbone again.
+    pending: Option<(RgbImage, Vec<Level>)>,
 }
+
+/// One frame's grids at one distinct resolution, with the pooled lowres
+/// grid where the model reads a third pyramid level.
+type Level = (FeatureGrids, Option<Tensor>);
+
+/// Query features (hires `[n, 128]`, lowres `[n, 256]`) at one distinct
+/// resolution.
+type QueryFeatures = (Tensor, Tensor);
 
 impl<'m> OnlineTracker<'m> {
     /// Query features of `points` (y, x) in pixels of `query_frame`, and a
@@ -81,7 +93,8 @@ impl<'m> OnlineTracker<'m> {
             .iter()
             .map(|r| unique.iter().position(|u| u == r).expect("listed"))
             .collect();
-        let per_level = query_features(ctx, model, &unique, options.resize, query_frame, points)?;
+        let (per_level, levels) =
+            query_features(ctx, model, &unique, options.resize, query_frame, points)?;
         let iterations = cfg.pips_iterations * (resolutions.len() - 1);
         let chunk = options.query_chunk_size.max(1);
         let mut chunks = Vec::new();
@@ -121,6 +134,7 @@ impl<'m> OnlineTracker<'m> {
             chunks,
             points: points.len(),
             seen: 0,
+            pending: Some((query_frame.clone(), levels)),
         })
     }
 
@@ -144,7 +158,9 @@ impl<'m> OnlineTracker<'m> {
             )));
         }
         let points: Vec<[f32; 2]> = updates.iter().map(|&(_, p)| p).collect();
-        let per_level = query_features(ctx, self.model, &self.unique, self.resize, frame, &points)?;
+        let (per_level, levels) =
+            query_features(ctx, self.model, &self.unique, self.resize, frame, &points)?;
+        self.pending = Some((frame.clone(), levels));
         let host = per_level
             .iter()
             .map(|(hi, lo)| Ok((hi.to_vec(ctx)?, lo.to_vec(ctx)?)))
@@ -187,18 +203,10 @@ impl<'m> OnlineTracker<'m> {
     pub fn step(&mut self, ctx: &GpuContext, frame: &RgbImage) -> Result<Tracks, TrackError> {
         self.check_size(frame)?;
         let cfg = self.model.config();
-        let clip = Clip::new(vec![frame.clone()])?;
-        let mut levels: Vec<(FeatureGrids, Option<Tensor>)> = Vec::new();
-        for &r in &self.unique {
-            let grids =
-                self.model
-                    .backbone
-                    .forward(ctx, &clip.upload(ctx, 0..1)?, r, self.resize)?;
-            let pooled = (cfg.pyramid_level() > 0)
-                .then(|| pool(ctx, &grids.lowres))
-                .transpose()?;
-            levels.push((grids, pooled));
-        }
+        let levels = match self.pending.take() {
+            Some((seen, levels)) if seen.as_raw() == frame.as_raw() => levels,
+            _ => frame_levels(ctx, self.model, &self.unique, self.resize, frame)?,
+        };
         let initial = cfg.initial_resolution;
         let lowres0 = &levels[self.level_of[0]].0.lowres;
         let argmax = SoftArgmax {
@@ -276,8 +284,30 @@ impl<'m> OnlineTracker<'m> {
     }
 }
 
+/// The grids of `frame` at each resolution of `unique`.
+fn frame_levels(
+    ctx: &GpuContext,
+    model: &Tapir,
+    unique: &[(usize, usize)],
+    resize: FrameResize,
+    frame: &RgbImage,
+) -> Result<Vec<Level>, TrackError> {
+    let clip = Clip::new(vec![frame.clone()])?;
+    let mut levels = Vec::new();
+    for &r in unique {
+        let grids = model
+            .backbone
+            .forward(ctx, &clip.upload(ctx, 0..1)?, r, resize)?;
+        let pooled = (model.config().pyramid_level() > 0)
+            .then(|| pool(ctx, &grids.lowres))
+            .transpose()?;
+        levels.push((grids, pooled));
+    }
+    Ok(levels)
+}
+
 /// Features of `points` (y, x) in pixels of `frame`: (hires `[n, 128]`,
-/// lowres `[n, 256]`) per resolution of `unique`.
+/// lowres `[n, 256]`) per resolution of `unique`, and the frame's grids.
 fn query_features(
     ctx: &GpuContext,
     model: &Tapir,
@@ -285,20 +315,17 @@ fn query_features(
     resize: FrameResize,
     frame: &RgbImage,
     points: &[[f32; 2]],
-) -> Result<Vec<(Tensor, Tensor)>, TrackError> {
+) -> Result<(Vec<QueryFeatures>, Vec<Level>), TrackError> {
     let size = (frame.height() as usize, frame.width() as usize);
-    let clip = Clip::new(vec![frame.clone()])?;
     let queries: Vec<[f32; 3]> = points.iter().map(|&[y, x]| [0.0, y, x]).collect();
+    let levels = frame_levels(ctx, model, unique, resize, frame)?;
     let mut per_level = Vec::new();
-    for &r in unique {
-        let grids = model
-            .backbone
-            .forward(ctx, &clip.upload(ctx, 0..1)?, r, resize)?;
+    for (grids, _) in &levels {
         let (lo, hi) = grids.sample(ctx, &queries, size)?;
         per_level.push((
             hi.reshape(&[points.len(), 128])?,
             lo.reshape(&[points.len(), 256])?,
         ));
     }
-    Ok(per_level)
+    Ok((per_level, levels))
 }

@@ -49,7 +49,9 @@ fn online_bootstapir_matches_tapnets_live_loop() {
     );
     let t = video.len();
     // Four frames: by the fourth the state holds only tracked frames (the
-    // causal window is 3), and each frame costs three BootsTAPIR backbones.
+    // causal window is 3); a frame costs two BootsTAPIR backbones (its two
+    // resolutions), the first none: it is the query frame, whose grids the
+    // tracker kept.
     for (f, frame) in video.frames().iter().enumerate().take(4) {
         let got = online.step(ctx(), frame).unwrap();
         let col = |h: &HostTensor, k: usize| -> Vec<f32> {

@@ -34,13 +34,20 @@ fn feature_grids_and_query_features_match_tapnet() {
         ),
     ] {
         // With a GPU's kernels on lavapipe (CI's second pass) the tiled
-        // matmul takes about a minute a frame here; the backbone runs each
-        // frame alone, so one frame carries every kernel of the six (frame
-        // 0 holds 5 of tapir_256x256's queries, the assert below needs 4).
-        let frames = match ctx().kernel_class() == ctx().adapter_class() {
-            true => frames,
-            false => 1,
-        };
+        // matmul takes about a minute a frame of TAPIR here (2.4 of
+        // BootsTAPIR's); the backbone runs each frame alone, so one frame
+        // carries every kernel of the six (frame 0 holds 5 of
+        // tapir_256x256's queries, the assert below needs 4). BootsTAPIR's
+        // frame adds only its extra blocks (layer norm, GELU-tanh, biased
+        // 3x3 convolutions), which ops:: and Depth-Anything's 518x518 case
+        // run with a GPU's kernels in the same pass: it is left to the
+        // first.
+        let gpu_kernels = ctx().kernel_class() != ctx().adapter_class();
+        if gpu_kernels && variant == TapirVariant::BootsTapir {
+            eprintln!("{name}: with the adapter's own kernels only (see above)");
+            continue;
+        }
+        let frames = if gpu_kernels { 1 } else { frames };
         let config = TapirConfig::new(variant, Temporal::Offline);
         let path = dir.path().join(format!("{name}.safetensors"));
         synthetic::write_checkpoint(&path, &config.tensors(), SEED).unwrap();
