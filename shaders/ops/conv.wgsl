@@ -32,7 +32,9 @@ struct ConvParams {
     batch_index: u32,
     p0: u32,
     pcount: u32,
-    _pad: u32,
+    // im2col: floats per row of the output (K, or K rounded up with zeros
+    // after it, for the matmul's fast kernels).
+    col_stride: u32,
 }
 
 @group(0) @binding(0) var<uniform> p: ConvParams;
@@ -125,7 +127,7 @@ fn im2col(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let ci = i % p.cin;
     let pix = p.p0 + i / p.cin;
     let taps = p.kh * p.kw;
-    let out = i * taps;
+    let out = (i / p.cin) * p.col_stride + ci * taps;
     let oy = pix / p.ow;
     let ox = pix % p.ow;
     let base = (p.batch_index * p.cin + ci) * p.h * p.w;

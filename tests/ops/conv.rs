@@ -109,6 +109,46 @@ fn conv2d_im2col_in_chunks_equals_one_pass() {
     }
 }
 
+/// TAPIR's stem: a 7x7 convolution of RGB, K = 147, which the CPU
+/// adapter's fast matmul cannot take (K not in whole 64-float rows): the
+/// columns and the weight are padded with zeros to K = 192 for it, one
+/// image in one pass (the product is the output) or in chunks.
+#[test]
+fn conv2d_with_k_padded_for_the_fast_matmul_equals_the_reference() {
+    let c = ctx();
+    let op = Conv2d::new(2, 3);
+    let mm = splatting_tapir::ops::Matmul {
+        bias_per_row: true,
+        ..splatting_tapir::ops::Matmul::linear()
+    };
+    let (plain, padded) = (
+        mm.kernel_for(c, &[16, 147], &[90, 147]).unwrap(),
+        mm.kernel_for(c, &[16, 192], &[90, 192]).unwrap(),
+    );
+    eprintln!("K = 147: {plain:?}; K = 192: {padded:?}");
+    if c.kernel_class() == splatting_tapir::gpu::AdapterClass::Cpu {
+        assert_ne!(plain, padded, "the padding is what this test is about");
+    }
+    for (n, chunk) in [(1, None), (2, None), (1, Some(37))] {
+        let (x, w, b) = (
+            random(&[n, 3, 20, 18], 70),
+            random(&[16, 3, 7, 7], 71),
+            random(&[16], 72),
+        );
+        let want = op.reference(&x, &w, Some(&b));
+        let got = gpu(&op
+            .forward_im2col(
+                c,
+                &x.to_gpu(c).unwrap(),
+                &w.to_gpu(c).unwrap(),
+                Some(&b.to_gpu(c).unwrap()),
+                chunk,
+            )
+            .unwrap());
+        assert_close(&got, &want, TOL, &format!("batch {n}, chunk {chunk:?}"));
+    }
+}
+
 #[test]
 fn conv_transpose2d_kernel_equals_stride_and_general() {
     let c = ctx();

@@ -40,7 +40,7 @@ struct ConvParams {
     batch_index: u32,
     p0: u32,
     pcount: u32,
-    _pad: u32,
+    col_stride: u32,
 }
 
 crate::kernel_entry!(static CONV2D: ConvParams = SHADER, "conv2d";);
@@ -201,10 +201,12 @@ impl Conv2d {
     }
 
     /// The im2col path (groups = 1): per batch item and chunk of output
-    /// pixels, a transposed im2col `[pixels, K]`, an NT matmul with the weight
-    /// `[Cout, K]` and fused bias, then a strided write of `[pixels, Cout]`
-    /// into NCHW. By default chunks keep each temporary under the binding
-    /// limit and 64 MiB; `chunk_pixels` sets a smaller chunk.
+    /// pixels, a transposed im2col `[pixels, K]`, then the weight `[Cout, K]`
+    /// times its transpose with the bias fused per row: `[Cout, pixels]`,
+    /// the output's own layout, so a single item in one chunk is the output
+    /// and otherwise a contiguous copy places each chunk. By default chunks
+    /// keep each temporary under the binding limit and 64 MiB;
+    /// `chunk_pixels` sets a smaller chunk.
     pub fn forward_im2col(
         &self,
         ctx: &GpuContext,
@@ -220,16 +222,68 @@ impl Conv2d {
                 "the im2col path needs groups = 1",
             ));
         }
-        let y = Tensor::uninit(ctx, &p.out_shape())?;
         let kdim = (p.cin * p.kh * p.kw) as usize;
         let (cout, pixels) = (p.cout as usize, (p.oh * p.ow) as usize);
         let budget = ctx.max_binding_bytes().min(64 << 20) as usize / 4;
-        let fits = (budget / kdim.max(cout)).max(1);
+        // Room for the columns with K padded (below).
+        let padded = kdim.next_multiple_of(64);
+        let fits = (budget / padded.max(cout)).max(1);
         let chunk = chunk_pixels.unwrap_or(fits).clamp(1, fits).min(pixels);
-        let w2 = w.reshape(&[cout, kdim])?;
         ctx.check_loop_budget("im2col", (p.kh * (p.kw + 1)) as u64)?;
         let col_spec = IM2COL.kernel().with("WG", WG);
-        let mm = super::Matmul::linear();
+        let mm = super::Matmul {
+            bias_per_row: true,
+            ..super::Matmul::linear()
+        };
+        // K in whole rows of 64 floats (zeros after it, in the weight and the
+        // columns) where that is what lets the adapter's fast matmul run:
+        // TAPIR's 7x7 stem (K = 147) otherwise takes the scalar fallback,
+        // an order of magnitude slower on llvmpipe than the padded product.
+        let kp = if padded != kdim
+            && 2 * padded <= 3 * kdim
+            && mm.kernel_for(ctx, &[cout, kdim], &[chunk, kdim])?
+                != mm.kernel_for(ctx, &[cout, padded], &[chunk, padded])?
+        {
+            padded
+        } else {
+            kdim
+        };
+        let w2 = if kp == kdim {
+            w.reshape(&[cout, kdim])?
+        } else {
+            let wp = Tensor::zeros(ctx, &[cout, kp])?;
+            super::layout::scatter(ctx, w, &wp, &[cout, kdim], &[kp, 1], 0)?;
+            wp
+        };
+        let columns = |rows: usize| {
+            if kp == kdim {
+                Tensor::uninit(ctx, &[rows, kp])
+            } else {
+                Tensor::zeros(ctx, &[rows, kp])
+            }
+        };
+        let p = ConvParams {
+            col_stride: kp as u32,
+            ..p
+        };
+        if p.n == 1 && chunk == pixels {
+            let col = columns(pixels)?;
+            let cp = ConvParams {
+                batch_index: 0,
+                p0: 0,
+                pcount: pixels as u32,
+                ..p
+            };
+            launch(
+                ctx,
+                &col_spec,
+                &cp,
+                &[x, &col],
+                grid_1d(ctx, pixels * p.cin as usize, WG),
+            )?;
+            return mm.forward(ctx, &w2, &col, bias)?.reshape(&p.out_shape());
+        }
+        let y = Tensor::uninit(ctx, &p.out_shape())?;
         for b in 0..p.n {
             for p0 in (0..pixels).step_by(chunk) {
                 let pcount = chunk.min(pixels - p0);
@@ -239,14 +293,14 @@ impl Conv2d {
                     pcount: pcount as u32,
                     ..p
                 };
-                let col = Tensor::uninit(ctx, &[pcount, kdim])?;
+                let col = columns(pcount)?;
                 let bound = [x, &col];
                 let windows = pcount * p.cin as usize;
                 launch(ctx, &col_spec, &cp, &bound, grid_1d(ctx, windows, WG))?;
-                let out = mm.forward(ctx, &col, &w2, bias)?;
-                // out[pc, co] -> y[b, co, p0 + pc]
+                let out = mm.forward(ctx, &w2, &col, bias)?;
+                // out[co, pc] -> y[b, co, p0 + pc]
                 let offset = b as usize * cout * pixels + p0;
-                super::layout::scatter(ctx, &out, &y, &[pcount, cout], &[1, pixels], offset)?;
+                super::layout::scatter(ctx, &out, &y, &[cout, pcount], &[pixels, 1], offset)?;
             }
         }
         Ok(y)
