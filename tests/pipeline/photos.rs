@@ -3,17 +3,12 @@
 //! of photos of slightly different sizes (as COLMAP's undistorter writes
 //! them) where plain `run` refuses it, naming the frame and the option.
 
-use super::run::{ate_in_frame_order, intrinsics_arg, read_report, run_bin};
+use super::run::{ate_in_frame_order, intrinsics_arg, read_report, run_bin, run_output};
 use std::path::Path;
 
 /// `run ARGS…`, which must fail: its stderr.
 fn run_fails(args: &[&str]) -> String {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
-        .arg("run")
-        .args(args)
-        .env("XDG_RUNTIME_DIR", std::env::temp_dir())
-        .output()
-        .unwrap();
+    let o = run_output(args);
     assert!(!o.status.success(), "run {args:?} succeeded");
     String::from_utf8_lossy(&o.stderr).into_owned()
 }

@@ -119,13 +119,18 @@ fn run_until_poses_writes_every_output_and_reuses_its_stages() {
     );
 }
 
-pub(super) fn run_bin(args: &[&str]) -> (String, String) {
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
+/// `run ARGS…`, whatever its outcome.
+pub(super) fn run_output(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_splatting-tapir"))
         .arg("run")
         .args(args)
         .env("XDG_RUNTIME_DIR", std::env::temp_dir())
         .output()
-        .unwrap();
+        .unwrap()
+}
+
+pub(super) fn run_bin(args: &[&str]) -> (String, String) {
+    let o = run_output(args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     (
         String::from_utf8_lossy(&o.stdout).into_owned(),
